@@ -1,0 +1,1 @@
+"""Non-learned and single-sensor baselines."""

@@ -1,0 +1,189 @@
+"""One pydantic configuration for the whole pipeline, with presets, YAML files and overrides.
+
+Precedence, lowest first: preset -> YAML file -> environment (RADAR2LIDAR__SECTION__FIELD=value)
+-> command-line `--set section.field=value`. Every output directory records the config it used.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from radar2lidar.errors import ConfigError
+from radar2lidar.io_utils import write_text_atomic
+
+ENV_PREFIX = "RADAR2LIDAR__"
+
+
+class Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class RepresentationConfig(Section):
+    """Submaps and scan-context images (paper Sec. 3.1-3.2); shared by both sensors."""
+
+    rings: int = Field(40, gt=0, description="radial bins of the polar image")
+    sectors: int = Field(120, gt=0, description="angular bins of the polar image")
+    max_range: float = Field(80.0, gt=0, description="metres covered by the polar image")
+    lidar_min_points: int = Field(3, ge=1, description="voxel points that make a lidar cell 1")
+    blank_rings: int = Field(0, ge=0, description="innermost rings zeroed (ego-vehicle clutter)")
+    voxel_size: float = Field(0.5, gt=0, description="submap voxel size, metres")
+    height_band: tuple[float, float] = Field(
+        (-1.5, 3.0), description="kept lidar heights, metres relative to the radar plane"
+    )
+    submap_max_distance: float = Field(80.0, gt=0, description="Algorithm 1 r_max, metres")
+    submap_max_yaw_deg: float = Field(90.0, gt=0, description="Algorithm 1 theta_max, degrees")
+    submap_min_motion: float = Field(0.2, ge=0, description="skip lidar scans closer than this")
+
+    def digest(self) -> str:
+        """Stable hash of the fields that change prepared data, to detect stale outputs."""
+        blob = json.dumps(self.model_dump(mode="json"), sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+class SimulationConfig(Section):
+    world: Literal["town", "map"] = "town"
+    sessions: int = Field(2, ge=1)
+    seed: int = 0
+    layout: Literal["mulran", "oxford"] = "mulran"
+    route_length: float = Field(2000.0, gt=0, description="town route length, metres")
+    speed: float = Field(10.0, gt=0, description="mean driving speed, m/s")
+    radar_rate_hz: float = Field(4.0, gt=0)
+    lidar_rate_hz: float = Field(10.0, gt=0)
+    lidar_model: Literal["hdl32", "os1-64"] = "hdl32"
+    lidar_columns: int | None = Field(None, description="override the lidar preset's columns")
+    weather: Literal["clear", "fog", "rain"] = "clear"
+
+
+class ModelConfig(Section):
+    """The shared U-Net and its FFT signature (paper Sec. 3.2)."""
+
+    base_channels: int = Field(64, gt=0, description="encoder widths are 1x, 2x, 4x this")
+    circular_padding: bool = Field(True, description="pad the sector axis circularly, not zeros")
+    variant: Literal["shared", "separate", "separate-transform"] = "shared"
+    signature_size: int = Field(32, gt=0, description="side of the low-frequency FFT crop")
+    transform_loss_weight: float = Field(0.2, ge=0, description="weight of L2 (Fig. 4C)")
+
+
+class TrainingConfig(Section):
+    method: Literal["joint", "disco-radar", "disco-lidar"] = "joint"
+    lr: float = Field(1e-3, gt=0)
+    lr_decay: float = Field(0.9, gt=0, le=1, description="exponential decay per epoch")
+    batch_size: int = Field(16, gt=0)
+    epochs: int = Field(6, gt=0)
+    triplets_per_epoch: int = Field(8000, gt=0)
+    margin: float = Field(1.0, gt=0, description="triplet margin m")
+    disco_margins: tuple[float, float] = Field((0.5, 0.2), description="quadruplet margins")
+    positive_radius: float = Field(1.5, gt=0, description="metres")
+    negative_radius: float = Field(5.0, gt=0, description="metres")
+    hard_negative_fraction: float = Field(0.25, ge=0, le=1)
+    hard_negative_window: int = Field(50, ge=1, description="frames either side")
+    seed: int = 0
+    num_threads: int | None = Field(None, description="torch CPU threads; None = all cores")
+
+
+class EvaluationConfig(Section):
+    distance_threshold: float = Field(3.0, gt=0, description="metres for a true match")
+    index: Literal["flat", "ivf", "hnsw"] = "flat"
+    max_n: int = Field(25, gt=0, description="recall@N for N = 1..max_n")
+    loop_exclusion_frames: int = Field(50, ge=0, description="recent frames ignored in loops")
+    sc_candidate_fraction: float = Field(0.01, gt=0, le=1, description="ring-key candidates")
+
+
+class Radar2LidarConfig(Section):
+    preset: str = "paper"
+    representation: RepresentationConfig = RepresentationConfig()
+    simulation: SimulationConfig = SimulationConfig()
+    model: ModelConfig = ModelConfig()
+    training: TrainingConfig = TrainingConfig()
+    evaluation: EvaluationConfig = EvaluationConfig()
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+
+    def save(self, path: str | Path) -> None:
+        write_text_atomic(path, self.to_yaml())
+
+
+# Presets differ only where the published settings cannot run on 2 CPU cores in minutes.
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "cpu": {
+        "model": {"base_channels": 16},
+        "training": {"epochs": 4, "triplets_per_epoch": 2000, "batch_size": 16, "lr_decay": 0.8},
+        "simulation": {"route_length": 1500.0, "lidar_rate_hz": 4.0, "lidar_columns": 720},
+    },
+}
+
+
+def _deep_update(base: dict[str, Any], new: Mapping[str, Any]) -> dict[str, Any]:
+    for key, value in new.items():
+        if isinstance(value, Mapping) and isinstance(base.get(key), dict):
+            _deep_update(base[key], value)
+        else:
+            base[key] = value
+    return base
+
+
+def _set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:
+    *parents, leaf = dotted.split(".")
+    node = tree
+    for p in parents:
+        node = node.setdefault(p, {})
+    node[leaf] = value
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """['training.epochs=3', ...] -> nested dict; values are parsed as YAML scalars/lists."""
+    tree: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} is not of the form section.field=value")
+        key, raw = item.split("=", 1)
+        _set_dotted(tree, key.strip(), yaml.safe_load(raw))
+    return tree
+
+
+def env_overrides(environ: Mapping[str, str] | None = None) -> dict[str, Any]:
+    environ = os.environ if environ is None else environ
+    items = [
+        k[len(ENV_PREFIX) :].lower().replace("__", ".") + "=" + v
+        for k, v in environ.items()
+        if k.startswith(ENV_PREFIX)
+    ]
+    return parse_overrides(items)
+
+
+def load_config(
+    preset: str = "paper",
+    path: str | Path | None = None,
+    overrides: Sequence[str] = (),
+    environ: Mapping[str, str] | None = None,
+) -> Radar2LidarConfig:
+    """Build a config from a preset, an optional YAML file, the environment and overrides."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+    tree: dict[str, Any] = _deep_update({"preset": preset}, json.loads(json.dumps(PRESETS[preset])))
+    if path is not None:
+        path = Path(path)
+        try:
+            loaded = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError) as e:
+            raise ConfigError(f"{path}: cannot read config: {e}") from e
+        if not isinstance(loaded, dict):
+            raise ConfigError(f"{path}: a config file must hold a mapping of sections")
+        _deep_update(tree, loaded)
+    _deep_update(tree, env_overrides(environ))
+    _deep_update(tree, parse_overrides(overrides))
+    try:
+        return Radar2LidarConfig.model_validate(tree)
+    except ValidationError as e:
+        where = f"{path}: " if path else ""
+        raise ConfigError(f"{where}invalid configuration:\n{e}") from e

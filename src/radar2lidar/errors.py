@@ -1,0 +1,22 @@
+"""Errors that name the offending file, so users can fix their data instead of debugging ours."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class Radar2LidarError(Exception):
+    """Base class for every error radar2lidar raises on purpose."""
+
+
+class DatasetError(Radar2LidarError):
+    """Bad or unreadable input data: always says which file and what is wrong with it."""
+
+    def __init__(self, path: str | Path, problem: str):
+        self.path = Path(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")
+
+
+class ConfigError(Radar2LidarError):
+    """An invalid configuration file, preset or override."""

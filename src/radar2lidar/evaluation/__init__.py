@@ -1,0 +1,1 @@
+"""Retrieval, metrics, loop closure and reports (paper Sec. 4)."""

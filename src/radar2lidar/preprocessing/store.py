@@ -1,0 +1,102 @@
+"""The prepared-sequence store: one .npz per sequence with both sensors' scan contexts.
+
+npz because every tool reads it (numpy, and any language with a zip and .npy reader), it needs no
+extra dependency, and a whole sequence of uint8 images is small enough to load at once.
+
+Keys:
+- timestamps int64 [N] (us), poses float64 [N, 3] (x, y, yaw)
+- radar_sc uint8 [N, R, S]: radar scan context in [0, 1], quantised to 0..255
+- lidar_sc uint8 [N, R, S]: lidar occupancy, 0 or 1
+- config_json, config_hash, source, name: 0-d unicode arrays
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from radar2lidar.config import RepresentationConfig
+from radar2lidar.errors import DatasetError
+from radar2lidar.io_utils import savez_atomic
+
+REQUIRED_KEYS = ("timestamps", "poses", "radar_sc", "lidar_sc", "config_json", "config_hash")
+
+
+@dataclass
+class PreparedSequence:
+    name: str
+    source: str
+    timestamps: np.ndarray
+    poses: np.ndarray
+    radar_sc: np.ndarray  # uint8 [N, R, S]
+    lidar_sc: np.ndarray  # uint8 [N, R, S]
+    config: RepresentationConfig
+
+    def __len__(self) -> int:
+        return len(self.timestamps)
+
+    def radar_images(self) -> np.ndarray:
+        """float32 [N, R, S] in [0, 1]."""
+        return self.radar_sc.astype(np.float32) / 255.0
+
+    def lidar_images(self) -> np.ndarray:
+        """float32 [N, R, S] in {0, 1}."""
+        return self.lidar_sc.astype(np.float32)
+
+    def images(self, modality: str) -> np.ndarray:
+        if modality == "radar":
+            return self.radar_images()
+        if modality == "lidar":
+            return self.lidar_images()
+        raise ValueError(f"modality must be 'radar' or 'lidar', not {modality!r}")
+
+
+def save_prepared(path: str | Path, seq: PreparedSequence) -> None:
+    savez_atomic(
+        path,
+        compressed=True,
+        timestamps=np.asarray(seq.timestamps, np.int64),
+        poses=np.asarray(seq.poses, np.float64),
+        radar_sc=np.asarray(seq.radar_sc, np.uint8),
+        lidar_sc=np.asarray(seq.lidar_sc, np.uint8),
+        config_json=np.array(seq.config.model_dump_json()),
+        config_hash=np.array(seq.config.digest()),
+        source=np.array(str(seq.source)),
+        name=np.array(seq.name),
+    )
+
+
+def load_prepared(path: str | Path) -> PreparedSequence:
+    """Load a prepared sequence, with a clear error for anything that is not one."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(path, "no such prepared file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in REQUIRED_KEYS if k not in z.files]
+            if missing:
+                raise DatasetError(path, f"not a prepared sequence: missing {missing}")
+            data = {k: z[k] for k in z.files}
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
+        raise DatasetError(path, f"corrupt or truncated prepared file ({e})") from e
+    config = RepresentationConfig.model_validate(json.loads(str(data["config_json"])))
+    n = len(data["timestamps"])
+    shape = (n, config.rings, config.sectors)
+    for key in ("radar_sc", "lidar_sc"):
+        if data[key].shape != shape:
+            raise DatasetError(path, f"{key} has shape {data[key].shape}, expected {shape}")
+    if data["poses"].shape != (n, 3):
+        raise DatasetError(path, f"poses have shape {data['poses'].shape}, expected ({n}, 3)")
+    return PreparedSequence(
+        name=str(data.get("name", path.stem)),
+        source=str(data.get("source", "")),
+        timestamps=data["timestamps"],
+        poses=data["poses"],
+        radar_sc=data["radar_sc"],
+        lidar_sc=data["lidar_sc"],
+        config=config,
+    )

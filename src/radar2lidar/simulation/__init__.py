@@ -1,0 +1,1 @@
+"""Multi-session radar and lidar simulation written in the real datasets' layouts."""

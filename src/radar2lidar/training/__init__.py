@@ -1,0 +1,1 @@
+"""Triplet sampling, the training loop and signature extraction."""
