@@ -95,6 +95,21 @@ class EvaluationConfig(Section):
     max_n: int = Field(25, gt=0, description="recall@N for N = 1..max_n")
     loop_exclusion_frames: int = Field(50, ge=0, description="recent frames ignored in loops")
     sc_candidate_fraction: float = Field(0.01, gt=0, le=1, description="ring-key candidates")
+    backend: Literal["faiss", "kdtree", "numpy"] = Field(
+        "faiss", description="nearest-neighbour search: FAISS, scipy KD-tree, or numpy brute force"
+    )
+    ivf_nlist: int | None = Field(None, gt=0, description="IVF cells; None = sqrt(database)")
+    ivf_nprobe: int = Field(8, gt=0, description="IVF cells visited per query")
+    hnsw_m: int = Field(32, gt=1, description="HNSW graph degree")
+    hnsw_ef_search: int = Field(64, gt=0, description="HNSW search breadth")
+    full_matrix_max_pairs: int = Field(
+        25_000_000, gt=0, description="above this many query-database pairs PR is streamed top-k"
+    )
+    pr_top_k: int = Field(100, gt=0, description="neighbours kept per query by the streamed PR")
+    sweep_distances: tuple[float, ...] = Field(
+        (1, 2, 3, 4, 5, 6, 7, 8, 9, 10), description="metres, recall@1 against d (Fig. 4A)"
+    )
+    sweep_margins: tuple[float, ...] = Field((0.5, 1.0, 1.5, 2.0), description="Fig. 4B")
 
 
 class Radar2LidarConfig(Section):
