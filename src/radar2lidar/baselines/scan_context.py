@@ -1,0 +1,177 @@
+"""Scan Context (Kim & Kim 2018; radar form of MulRan) as the non-learned baseline.
+
+Distance between two scan contexts = 1 - max over the column shifts s of the mean cosine
+similarity of the columns non-zero in both (column c of the query against column c+s of the
+candidate). Every shift is computed at once: both the summed column cosines and the count of
+shared non-zero columns are circular cross-correlations along the sector axis, so one FFT, one
+batched complex product per frequency and one inverse FFT give all S shifts for many pairs.
+Top-1 retrieval takes candidates from a KD-tree over ring keys (row means), as the paper does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+
+def _device(device: str | torch.device | None) -> torch.device:
+    if device is not None:
+        return torch.device(device)
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def _check(sc: np.ndarray, name: str) -> np.ndarray:
+    sc = np.asarray(sc)
+    if sc.ndim != 3:
+        raise ValueError(f"{name} must be [N, rings, sectors], got shape {sc.shape}")
+    return sc
+
+
+def ring_key(sc: np.ndarray) -> np.ndarray:
+    """Rotation-invariant ring key: the mean of each ring (row) [N, R]."""
+    return _check(sc, "scan contexts").astype(np.float32).mean(axis=2)
+
+
+def _spectra(sc: np.ndarray, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """rfft along sectors of unit-norm columns [N, R, K] and of the non-zero column mask [N, K]."""
+    x = torch.as_tensor(np.asarray(sc, np.float32), device=device)
+    norm = x.norm(dim=1, keepdim=True)  # [N, 1, S]
+    mask = (norm > 0).to(x.dtype)
+    unit = x / norm.clamp_min(1e-12) * mask
+    return torch.fft.rfft(unit, dim=-1), torch.fft.rfft(mask[:, 0], dim=-1)
+
+
+def _best_over_shifts(corr: torch.Tensor, count: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    count = torch.round(count)
+    sim = torch.where(count > 0, corr / count.clamp_min(1.0), torch.zeros_like(corr))
+    best, shift = sim.max(dim=-1)
+    return 1.0 - best, shift
+
+
+def sc_distance_pairs(
+    a: np.ndarray, b: np.ndarray, device: str | torch.device | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance and best shift for matched pairs a[p] vs b[p] ([P, R, S] each) -> [P], [P]."""
+    a, b = _check(a, "a"), _check(b, "b")
+    if a.shape != b.shape:
+        raise ValueError(f"paired scan contexts differ in shape: {a.shape} vs {b.shape}")
+    dev, sectors = _device(device), a.shape[2]
+    fa, ma = _spectra(a, dev)
+    fb, mb = _spectra(b, dev)
+    corr = torch.fft.irfft((fa.conj() * fb).sum(dim=1), n=sectors, dim=-1)
+    count = torch.fft.irfft(ma.conj() * mb, n=sectors, dim=-1)
+    dist, shift = _best_over_shifts(corr, count)
+    return dist.cpu().numpy(), shift.cpu().numpy()
+
+
+def _matrix_chunks(query: np.ndarray, database: np.ndarray, device, budget_bytes: float):
+    """Yield (start, distances [c, M] tensor, shifts [c, M]) over query chunks."""
+    query, database = _check(query, "query"), _check(database, "database")
+    if query.shape[1:] != database.shape[1:]:
+        raise ValueError(f"query {query.shape[1:]} and database {database.shape[1:]} differ")
+    dev, sectors = _device(device), query.shape[2]
+    fd, md = _spectra(database, dev)  # [M, R, K], [M, K]
+    fd_k = fd.permute(2, 1, 0).contiguous()  # [K, R, M]
+    md_k = md.t().contiguous()[:, None, :]  # [K, 1, M]
+    n_db, n_freq = len(database), fd.shape[2]
+    per_query = n_db * (n_freq * 16 + sectors * 12)  # complex products + real shifts
+    chunk = int(max(1, min(len(query), budget_bytes // max(per_query, 1))))
+    for s in range(0, len(query), chunk):
+        fq, mq = _spectra(query[s : s + chunk], dev)
+        corr_f = torch.bmm(fq.conj().permute(2, 0, 1), fd_k)  # [K, c, M]
+        count_f = torch.bmm(mq.conj().t()[:, :, None], md_k)  # [K, c, M]
+        corr = torch.fft.irfft(corr_f.permute(1, 2, 0), n=sectors, dim=-1)
+        count = torch.fft.irfft(count_f.permute(1, 2, 0), n=sectors, dim=-1)
+        dist, shift = _best_over_shifts(corr, count)
+        yield s, dist, shift
+
+
+def sc_distance_matrix(
+    query: np.ndarray,
+    database: np.ndarray,
+    *,
+    device: str | torch.device | None = None,
+    budget_bytes: float = 256e6,
+) -> np.ndarray:
+    """All-pairs Scan Context distance [Q, M] float32, computed in query chunks."""
+    out = np.empty((len(query), len(database)), np.float32)
+    for s, dist, _ in _matrix_chunks(query, database, device, budget_bytes):
+        out[s : s + len(dist)] = dist.cpu().numpy()
+    return out
+
+
+def sc_distance_topk(
+    query: np.ndarray,
+    database: np.ndarray,
+    k: int,
+    *,
+    device: str | torch.device | None = None,
+    budget_bytes: float = 256e6,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The k smallest all-pairs distances per query without the full matrix: ([Q,k], [Q,k])."""
+    k = max(1, min(int(k), len(database)))
+    dist_out = np.empty((len(query), k), np.float32)
+    idx_out = np.empty((len(query), k), np.int64)
+    for s, dist, _ in _matrix_chunks(query, database, device, budget_bytes):
+        d, i = torch.topk(dist, k, dim=1, largest=False, sorted=True)
+        dist_out[s : s + len(d)], idx_out[s : s + len(d)] = d.cpu().numpy(), i.cpu().numpy()
+    return dist_out, idx_out
+
+
+def candidate_count(database_size: int, fraction: float) -> int:
+    """Ring-key candidates per query: `fraction` of the database, at least one."""
+    return max(1, min(database_size, int(round(fraction * database_size))))
+
+
+@dataclass
+class ScanContextRetrieval:
+    candidates: np.ndarray  # [Q, C] ring-key candidates ordered by Scan Context distance
+    distances: np.ndarray  # [Q, C] their distances
+    shifts: np.ndarray  # [Q, C] best column shift of each
+
+    @property
+    def top1(self) -> np.ndarray:
+        return self.candidates[:, 0]
+
+
+def scan_context_retrieve(
+    query: np.ndarray,
+    database: np.ndarray,
+    candidate_fraction: float = 0.01,
+    *,
+    device: str | torch.device | None = None,
+) -> ScanContextRetrieval:
+    """Two-stage retrieval: ring-key KD-tree candidates, re-ranked by Scan Context distance."""
+    query, database = _check(query, "query"), _check(database, "database")
+    c = candidate_count(len(database), candidate_fraction)
+    _, cand = cKDTree(ring_key(database)).query(ring_key(query), k=c)
+    cand = np.asarray(cand, np.int64).reshape(len(query), c)
+    pairs_q = np.repeat(query, c, axis=0)
+    dist, shift = sc_distance_pairs(pairs_q, database[cand.ravel()], device=device)
+    dist, shift = dist.reshape(cand.shape), shift.reshape(cand.shape)
+    order = np.argsort(dist, axis=1, kind="stable")
+    take = lambda a: np.take_along_axis(a, order, axis=1)  # noqa: E731
+    return ScanContextRetrieval(take(cand), take(dist), take(shift))
+
+
+def sc_distance_naive(a: np.ndarray, b: np.ndarray) -> tuple[float, int]:
+    """Reference: the per-shift Python loop of the original Scan Context (for tests, benchmarks)."""
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    sectors = a.shape[1]
+    best, best_shift = -np.inf, 0
+    for s in range(sectors):
+        bs = np.roll(b, -s, axis=1)  # bs[:, c] = b[:, c + s]
+        na, nb = np.linalg.norm(a, axis=0), np.linalg.norm(bs, axis=0)
+        both = (na > 0) & (nb > 0)
+        if both.any():
+            cos = (a[:, both] * bs[:, both]).sum(0) / (na[both] * nb[both])
+            sim = float(cos.mean())
+        else:
+            sim = 0.0
+        if sim > best:
+            best, best_shift = sim, s
+    return 1.0 - best, best_shift
