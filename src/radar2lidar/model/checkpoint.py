@@ -1,0 +1,171 @@
+"""Checkpoints that never execute code: safetensors tensors plus JSON/YAML for everything else.
+
+A run directory holds `config.yaml` (the whole configuration) and `checkpoints/epoch_NNNN/`,
+one per finished epoch, each written atomically:
+- `model.safetensors`: network weights, with the model config and method in its metadata;
+- `optimizer.safetensors`: Adam moments and the torch RNG state;
+- `state.json`: epoch, optimizer hyper-parameters, scheduler state, loss history.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import torch
+import yaml
+from pydantic import ValidationError
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from radar2lidar.config import Radar2LidarConfig
+from radar2lidar.errors import DatasetError
+from radar2lidar.io_utils import atomic_directory, write_json_atomic
+
+CONFIG_NAME = "config.yaml"
+CHECKPOINTS = "checkpoints"
+MODEL_FILE = "model.safetensors"
+OPTIM_FILE = "optimizer.safetensors"
+STATE_FILE = "state.json"
+_EPOCH_DIR = re.compile(r"^epoch_(\d{4,})$")
+
+
+def read_run_config(run_dir: Path) -> Radar2LidarConfig:
+    """The config a run was trained with (YAML, safe loader only)."""
+    path = Path(run_dir) / CONFIG_NAME
+    if not path.is_file():
+        raise DatasetError(path, "not a training run: config.yaml is missing")
+    try:
+        return Radar2LidarConfig.model_validate(yaml.safe_load(path.read_text()))
+    except (yaml.YAMLError, ValidationError, OSError) as e:
+        raise DatasetError(path, f"unreadable run config: {e}") from e
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The newest complete epoch directory (incomplete ones never get their final name)."""
+    root = Path(run_dir) / CHECKPOINTS
+    if not root.is_dir():
+        return None
+    found = [(int(m.group(1)), p) for p in root.iterdir() if (m := _EPOCH_DIR.match(p.name))]
+    return max(found)[1] if found else None
+
+
+def _load_tensors(path: Path) -> dict[str, torch.Tensor]:
+    if not path.is_file():
+        raise DatasetError(path, "checkpoint file is missing")
+    try:
+        return load_file(str(path))
+    except (SafetensorError, OSError, ValueError) as e:
+        raise DatasetError(path, f"not a readable safetensors file ({e})") from e
+
+
+def load_weights(path: Path, module: nn.Module) -> None:
+    """Load weights into `module`, naming the file and the first mismatch if they don't fit."""
+    path = Path(path)
+    tensors = _load_tensors(path)
+    expected = module.state_dict()
+    missing = sorted(set(expected) - set(tensors))
+    extra = sorted(set(tensors) - set(expected))
+    if missing or extra:
+        raise DatasetError(
+            path,
+            f"weights do not fit this model (missing {missing[:3]}, unexpected {extra[:3]}); "
+            "was it trained with another model.variant or method?",
+        )
+    for key, value in expected.items():
+        if tensors[key].shape != value.shape:
+            raise DatasetError(
+                path,
+                f"{key} has shape {tuple(tensors[key].shape)}, the model expects "
+                f"{tuple(value.shape)}; was it trained with another model.base_channels?",
+            )
+    module.load_state_dict(tensors)
+
+
+def _split_optimizer(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    tensors: dict[str, torch.Tensor] = {}
+    scalars: dict[str, dict[str, Any]] = {}
+    for idx, entry in state["state"].items():
+        for name, value in entry.items():
+            if isinstance(value, torch.Tensor):
+                tensors[f"state.{idx}.{name}"] = value.detach().cpu().contiguous()
+            else:
+                scalars.setdefault(str(idx), {})[name] = value
+    return tensors, {"param_groups": state["param_groups"], "scalars": scalars}
+
+
+def _join_optimizer(tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> dict[str, Any]:
+    state: dict[int, dict[str, Any]] = {}
+    for key, value in tensors.items():
+        if key.startswith("state."):
+            _, idx, name = key.split(".", 2)
+            state.setdefault(int(idx), {})[name] = value
+    for idx, entry in meta["scalars"].items():
+        state.setdefault(int(idx), {}).update(entry)
+    return {"state": state, "param_groups": meta["param_groups"]}
+
+
+def save_checkpoint(
+    run_dir: Path,
+    epoch: int,
+    network: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
+    cfg: Radar2LidarConfig,
+    history: list[dict[str, Any]],
+) -> Path:
+    """Write checkpoints/epoch_NNNN atomically; returns its path."""
+    final = Path(run_dir) / CHECKPOINTS / f"epoch_{epoch:04d}"
+    weights = {k: v.detach().cpu().contiguous() for k, v in network.state_dict().items()}
+    meta = {
+        "format": "radar2lidar-weights-1",
+        "method": cfg.training.method,
+        "model_config": cfg.model.model_dump_json(),
+        "epoch": str(epoch),
+    }
+    opt_tensors, opt_meta = _split_optimizer(optimizer.state_dict())
+    opt_tensors["rng.torch"] = torch.get_rng_state()
+    with atomic_directory(final) as tmp:
+        save_file(weights, str(tmp / MODEL_FILE), metadata=meta)
+        save_file(opt_tensors, str(tmp / OPTIM_FILE))
+        write_json_atomic(
+            tmp / STATE_FILE,
+            {
+                "epoch": epoch,
+                "optimizer": opt_meta,
+                "scheduler": scheduler.state_dict(),
+                "history": history,
+            },
+        )
+    return final
+
+
+def load_training_state(
+    ckpt: Path,
+    network: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
+) -> dict[str, Any]:
+    """Restore weights, optimizer, scheduler and RNG in place; returns the state.json content."""
+    ckpt = Path(ckpt)
+    load_weights(ckpt / MODEL_FILE, network)
+    state_path = ckpt / STATE_FILE
+    try:
+        state = json.loads(state_path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise DatasetError(state_path, f"unreadable training state ({e})") from e
+    tensors = _load_tensors(ckpt / OPTIM_FILE)
+    rng = tensors.pop("rng.torch", None)
+    try:
+        optimizer.load_state_dict(_join_optimizer(tensors, state["optimizer"]))
+        scheduler.load_state_dict(state["scheduler"])
+    except (KeyError, ValueError, RuntimeError) as e:
+        raise DatasetError(
+            ckpt / OPTIM_FILE, f"optimizer state does not fit this model ({e})"
+        ) from e
+    if rng is not None:
+        torch.set_rng_state(rng)
+    return state

@@ -1,0 +1,61 @@
+"""Metric-learning losses: the joint triplet loss (paper Eq. 1-2), the transformation loss of the
+separate-network variant (Fig. 4C) and DiSCO's quadruplet loss for the single-sensor baseline.
+
+Every loss pairs row i of one tensor with row i of the others only: no slicing or reshaping that
+could mix samples across rows (the published joint loss slices [0:B-1] and reshapes).
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def pair_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Row-wise plain Euclidean distance, [..., D] x [..., D] -> [...]."""
+    return torch.linalg.vector_norm(a - b, dim=-1)
+
+
+def joint_triplet_loss(
+    anchor: dict[str, torch.Tensor],
+    positive: dict[str, torch.Tensor],
+    negative: dict[str, torch.Tensor],
+    margin: float = 1.0,
+) -> torch.Tensor:
+    """Mean over the batch and all 8 modality triples of max(0, m + d(a, p) - d(a, n)).
+
+    Each argument maps 'radar' and 'lidar' to [B, D] signatures of the same B frames.
+    """
+    mods = ("radar", "lidar")
+    a = torch.stack([anchor[m] for m in mods])  # [2, B, D]
+    p = torch.stack([positive[m] for m in mods])
+    n = torch.stack([negative[m] for m in mods])
+    d_ap = pair_distance(a[:, None], p[None, :])  # [anchor mod, positive mod, B]
+    d_an = pair_distance(a[:, None], n[None, :])  # [anchor mod, negative mod, B]
+    hinge = margin + d_ap[:, :, None] - d_an[:, None, :]  # [a mod, p mod, n mod, B]
+    return torch.relu(hinge).mean()
+
+
+def transformation_loss(radar: torch.Tensor, lidar: torch.Tensor) -> torch.Tensor:
+    """L2 = mean over frames of ||F_R - F_L||: pulls the two networks' signatures together."""
+    return pair_distance(radar, lidar).mean()
+
+
+def quadruplet_loss(
+    anchor: torch.Tensor,
+    positive: torch.Tensor,
+    negative: torch.Tensor,
+    other: torch.Tensor,
+    margins: tuple[float, float] = (0.5, 0.2),
+) -> torch.Tensor:
+    """DiSCO's quadruplet loss (after PointNetVLAD), one positive and one negative per anchor.
+
+    mean max(0, m1 + d(a, p) - d(a, n)) + mean max(0, m2 + d(a, p) - d(o, n)), with d the
+    squared Euclidean distance as in DiSCO and `other` a frame far from anchor, positive and
+    negative. DiSCO's supervised yaw term is left out: our signature is yaw-invariant by design
+    and the paper's comparison concerns place retrieval.
+    """
+    m1, m2 = margins
+    d_ap = (anchor - positive).pow(2).sum(-1)
+    d_an = (anchor - negative).pow(2).sum(-1)
+    d_on = (other - negative).pow(2).sum(-1)
+    return torch.relu(m1 + d_ap - d_an).mean() + torch.relu(m2 + d_ap - d_on).mean()

@@ -1,0 +1,55 @@
+"""The trainable model: one shared U-Net (the paper's joint model), two separate ones (ablation,
+Fig. 4C, with or without the transformation loss), or one single-sensor net for DiSCO.
+
+`PlaceNetwork.nets` holds either {'shared': UNet} or {'radar': UNet, 'lidar': UNet}; the state
+dict keys say which, so a checkpoint cannot be loaded into the wrong variant silently.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from radar2lidar.config import ModelConfig
+from radar2lidar.model.signature import fft_signature
+from radar2lidar.model.unet import UNet
+
+MODALITIES = ("radar", "lidar")
+
+
+def check_modality(modality: str) -> str:
+    if modality not in MODALITIES:
+        raise ValueError(f"modality must be 'radar' or 'lidar', not {modality!r}")
+    return modality
+
+
+class PlaceNetwork(nn.Module):
+    """Images -> embeddings -> FFT signatures, for the radar and lidar branches."""
+
+    def __init__(self, cfg: ModelConfig, method: str = "joint"):
+        super().__init__()
+        self.signature_size = cfg.signature_size
+        self.separate = method == "joint" and cfg.variant != "shared"
+        names = MODALITIES if self.separate else ("shared",)
+        self.nets = nn.ModuleDict({n: UNet(cfg.base_channels, cfg.circular_padding) for n in names})
+
+    def net(self, modality: str) -> UNet:
+        return self.nets[check_modality(modality) if self.separate else "shared"]
+
+    def embed(self, images: torch.Tensor, modality: str) -> torch.Tensor:
+        """[B, R, S] or [B, 1, R, S] -> [B, 1, R, S]."""
+        if images.dim() == 3:
+            images = images.unsqueeze(1)
+        return self.net(modality)(images)
+
+    def signature(self, images: torch.Tensor, modality: str) -> torch.Tensor:
+        return fft_signature(self.embed(images, modality), self.signature_size)
+
+    def signatures_joint(
+        self, radar: torch.Tensor, lidar: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both modalities' signatures; the shared net sees them in one batch (one BN batch)."""
+        if self.separate:
+            return self.signature(radar, "radar"), self.signature(lidar, "lidar")
+        sig = self.signature(torch.cat([radar, lidar]), "radar")
+        return sig[: len(radar)], sig[len(radar) :]

@@ -1,0 +1,118 @@
+"""Signatures from a trained run: the one object evaluation, localisation and the demo use.
+
+A joint run embeds both sensors (with the modality's own network for the separate variants);
+a DiSCO run's single network serves whichever modality is asked, so radar-to-lidar evaluation
+pairs a disco-radar embedder (queries) with a disco-lidar embedder (database).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors import SafetensorError, safe_open
+
+from radar2lidar.errors import DatasetError
+from radar2lidar.io_utils import savez_atomic
+from radar2lidar.model.checkpoint import (
+    MODEL_FILE,
+    latest_checkpoint,
+    load_weights,
+    read_run_config,
+)
+from radar2lidar.model.network import PlaceNetwork, check_modality
+from radar2lidar.preprocessing.store import PreparedSequence
+from radar2lidar.training.device import pick_device
+
+
+class Embedder:
+    """A trained network in eval mode, turning float32 polar images into signatures."""
+
+    def __init__(self, network: PlaceNetwork, method: str, device: torch.device, shape: tuple):
+        self.network = network.eval().to(device)
+        self.method = method
+        self.device = device
+        self.shape = tuple(shape)  # (rings, sectors) the network was trained on
+
+    def _batches(self, images: np.ndarray, batch_size: int):
+        images = np.asarray(images, np.float32)
+        if images.ndim != 3 or images.shape[1:] != self.shape:
+            want = f"[N, {self.shape[0]}, {self.shape[1]}]"
+            raise ValueError(f"images must be {want}, got {list(images.shape)}")
+        for i in range(0, len(images), batch_size):
+            yield torch.from_numpy(images[i : i + batch_size]).to(self.device)
+
+    @torch.inference_mode()
+    def signatures(self, images: np.ndarray, modality: str, batch_size: int = 256) -> np.ndarray:
+        """float32 [N, R, S] images -> float32 [N, signature_size**2] signatures."""
+        check_modality(modality)
+        out = [self.network.signature(b, modality).cpu() for b in self._batches(images, batch_size)]
+        size = self.network.signature_size**2
+        return torch.cat(out).numpy() if out else np.zeros((0, size), np.float32)
+
+    @torch.inference_mode()
+    def embeddings(self, images: np.ndarray, modality: str, batch_size: int = 256) -> np.ndarray:
+        """float32 [N, R, S] images -> float32 [N, R, S] U-Net embeddings."""
+        check_modality(modality)
+        out = [
+            self.network.embed(b, modality)[:, 0].cpu() for b in self._batches(images, batch_size)
+        ]
+        return torch.cat(out).numpy() if out else np.zeros((0, *self.shape), np.float32)
+
+
+def _resolve(path: Path) -> tuple[Path, Path]:
+    """(run dir, checkpoint dir) from either a run dir or one of its epoch directories."""
+    path = Path(path)
+    if (path / MODEL_FILE).is_file():
+        return path.parent.parent, path
+    ckpt = latest_checkpoint(path)
+    if ckpt is None:
+        raise DatasetError(path, "no finished checkpoint here (is it a training run directory?)")
+    return path, ckpt
+
+
+def load_embedder(run_dir: Path, device: str | None = None) -> Embedder:
+    """Load a run's latest checkpoint (or a given epoch directory) for inference."""
+    run, ckpt = _resolve(Path(run_dir))
+    cfg = read_run_config(run)
+    weights = ckpt / MODEL_FILE
+    try:
+        with safe_open(str(weights), framework="pt") as f:
+            meta = f.metadata() or {}
+    except (SafetensorError, OSError) as e:
+        raise DatasetError(weights, f"not a readable safetensors file ({e})") from e
+    saved_model = json.loads(meta.get("model_config", "{}"))
+    if saved_model and saved_model != cfg.model.model_dump(mode="json"):
+        raise DatasetError(
+            weights,
+            f"trained with model settings {saved_model}, but {run / 'config.yaml'} "
+            f"says {cfg.model.model_dump(mode='json')}",
+        )
+    method = meta.get("method", cfg.training.method)
+    if method != cfg.training.method:
+        raise DatasetError(
+            weights, f"weights are for method {method!r}, the config says {cfg.training.method!r}"
+        )
+    network = PlaceNetwork(cfg.model, method)
+    load_weights(weights, network)
+    shape = (cfg.representation.rings, cfg.representation.sectors)
+    return Embedder(network, method, pick_device(device), shape)
+
+
+def embed_sequence(
+    embedder: Embedder, seq: PreparedSequence, batch_size: int = 256
+) -> dict[str, np.ndarray]:
+    """Radar and lidar signatures of every frame, with poses and timestamps."""
+    return {
+        "radar": embedder.signatures(seq.radar_images(), "radar", batch_size),
+        "lidar": embedder.signatures(seq.lidar_images(), "lidar", batch_size),
+        "poses": np.asarray(seq.poses, np.float64),
+        "timestamps": np.asarray(seq.timestamps, np.int64),
+    }
+
+
+def save_signatures(path: Path, sigs: dict[str, np.ndarray], method: str, name: str) -> None:
+    """One npz that `np.load(path)` opens without pickles."""
+    savez_atomic(path, method=np.array(method), name=np.array(name), **sigs)

@@ -1,0 +1,205 @@
+"""The training loop: joint triplet learning (paper Sec. 3.3) or a DiSCO single-sensor baseline.
+
+Deterministic on CPU: each epoch's tuples come from a generator seeded by (seed, epoch), and a
+checkpoint after every epoch holds weights, Adam moments, scheduler and RNG state, so `resume`
+continues a run exactly where its last finished epoch left it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from radar2lidar.config import Radar2LidarConfig
+from radar2lidar.errors import ConfigError, DatasetError
+from radar2lidar.io_utils import atomic_path, write_json_atomic, write_text_atomic
+from radar2lidar.model.checkpoint import (
+    CONFIG_NAME,
+    latest_checkpoint,
+    load_training_state,
+    read_run_config,
+    save_checkpoint,
+)
+from radar2lidar.model.losses import joint_triplet_loss, quadruplet_loss, transformation_loss
+from radar2lidar.model.network import PlaceNetwork
+from radar2lidar.preprocessing.store import load_prepared
+from radar2lidar.training.device import setup
+from radar2lidar.training.sampling import TupleSampler
+
+RUN_INFO = "run.json"
+
+
+@dataclass
+class TrainingData:
+    """All training frames, concatenated; images stay uint8 until a batch needs them."""
+
+    radar: torch.Tensor  # uint8 [N, R, S], 0..255
+    lidar: torch.Tensor  # uint8 [N, R, S], 0/1
+    poses: list[np.ndarray]
+    sources: list[dict[str, Any]]
+
+    def batch(self, idx: np.ndarray, modality: str) -> torch.Tensor:
+        i = torch.as_tensor(idx, device=self.radar.device)
+        if modality == "radar":
+            return self.radar[i].float().div_(255.0)
+        return self.lidar[i].float()
+
+
+def load_training_data(paths: Sequence[Path], device: torch.device) -> TrainingData:
+    """Load prepared sequences; they must share one representation config."""
+    if not paths:
+        raise ConfigError("no training data: pass at least one prepared .npz with --train")
+    seqs = [load_prepared(p) for p in paths]
+    ref = seqs[0].config.digest()
+    for p, s in zip(paths, seqs, strict=True):
+        if s.config.digest() != ref:
+            raise DatasetError(p, f"prepared with other representation settings than {paths[0]}")
+    return TrainingData(
+        radar=torch.from_numpy(np.concatenate([s.radar_sc for s in seqs])).to(device),
+        lidar=torch.from_numpy(np.concatenate([s.lidar_sc for s in seqs])).to(device),
+        poses=[s.poses for s in seqs],
+        sources=[
+            {"path": str(p), "frames": len(s), "config_hash": s.config.digest()}
+            for p, s in zip(paths, seqs, strict=True)
+        ],
+    )
+
+
+def tuple_loss(
+    net: PlaceNetwork, data: TrainingData, t: dict[str, np.ndarray], cfg: Radar2LidarConfig
+) -> torch.Tensor:
+    """The loss of one batch of tuples for the configured method and variant."""
+    method = cfg.training.method
+    if method == "joint":
+        idx = np.concatenate([t["anchor"], t["positive"], t["negative"]])
+        sig_r, sig_l = net.signatures_joint(data.batch(idx, "radar"), data.batch(idx, "lidar"))
+        thirds = zip(sig_r.chunk(3), sig_l.chunk(3), strict=True)
+        anchor, positive, negative = ({"radar": r, "lidar": li} for r, li in thirds)
+        loss = joint_triplet_loss(anchor, positive, negative, margin=cfg.training.margin)
+        if cfg.model.variant == "separate-transform":
+            loss = loss + cfg.model.transform_loss_weight * transformation_loss(sig_r, sig_l)
+        return loss
+    modality = "radar" if method == "disco-radar" else "lidar"
+    idx = np.concatenate([t["anchor"], t["positive"], t["negative"], t["other"]])
+    a, p, n, o = net.signature(data.batch(idx, modality), modality).chunk(4)
+    return quadruplet_loss(a, p, n, o, cfg.training.disco_margins)
+
+
+def _check_resumable(out: Path, cfg: Radar2LidarConfig, sources: list[dict[str, Any]]) -> None:
+    saved = read_run_config(out)
+    for section in ("model", "training"):
+        old = getattr(saved, section).model_dump(exclude={"epochs"})
+        new = getattr(cfg, section).model_dump(exclude={"epochs"})
+        diff = sorted(k for k in new if old.get(k) != new[k])
+        if diff:
+            raise ConfigError(
+                f"{out / CONFIG_NAME}: cannot resume with changed {section} settings {diff}; "
+                "only training.epochs may change"
+            )
+    info_path = out / RUN_INFO
+    if info_path.is_file():
+        old_sources = json.loads(info_path.read_text()).get("sources", [])
+        if [s["config_hash"] for s in old_sources] != [s["config_hash"] for s in sources]:
+            raise ConfigError(f"{info_path}: cannot resume on different training data")
+
+
+def write_metrics(path: Path, history: list[dict[str, Any]]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=["epoch", "step", "loss", "lr", "seconds"])
+    writer.writeheader()
+    writer.writerows(history)
+    write_text_atomic(path, buf.getvalue())
+
+
+def plot_loss(path: Path, history: list[dict[str, Any]]) -> None:
+    """Per-step loss and its per-epoch mean; Figure() avoids pyplot's global state."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 3.5), dpi=120)
+    ax = fig.add_subplot()
+    steps = np.array([h["step"] for h in history])
+    loss = np.array([h["loss"] for h in history])
+    ax.plot(steps, loss, lw=0.6, alpha=0.5, label="batch")
+    epochs = np.array([h["epoch"] for h in history])
+    for e in np.unique(epochs):
+        m = epochs == e
+        ax.plot(steps[m], np.full(m.sum(), loss[m].mean()), color="C1", lw=2)
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.set_title("training loss (orange: epoch mean)")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+
+
+def train(
+    cfg: Radar2LidarConfig,
+    train_paths: Sequence[Path],
+    out: Path,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Train into run directory `out` (checkpoints, config.yaml, metrics.csv, loss_curve.png)."""
+    out = Path(out)
+    tc = cfg.training
+    device = setup(tc.seed, tc.num_threads)
+    data = load_training_data([Path(p) for p in train_paths], device)
+    sampler = TupleSampler(data.poses, tc)
+    net = PlaceNetwork(cfg.model, tc.method).to(device)
+    optimizer = torch.optim.Adam(net.parameters(), lr=tc.lr)
+    scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=tc.lr_decay)
+    start, history = 0, []
+    ckpt = latest_checkpoint(out)
+    if ckpt is not None:
+        if not resume:
+            raise ConfigError(
+                f"{out} already holds a training run; pass --resume to continue it "
+                "or choose another --out"
+            )
+        _check_resumable(out, cfg, data.sources)
+        state = load_training_state(ckpt, net, optimizer, scheduler)
+        start, history = state["epoch"], state["history"]
+    out.mkdir(parents=True, exist_ok=True)
+    cfg.save(out / CONFIG_NAME)
+    write_json_atomic(out / RUN_INFO, {"sources": data.sources, "device": str(device)})
+    batch = tc.batch_size
+    steps = max(1, tc.triplets_per_epoch // batch)
+    for epoch in range(start, tc.epochs):
+        tuples = sampler.sample(steps * batch, np.random.default_rng([tc.seed, epoch]))
+        net.train()
+        bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{tc.epochs}", disable=not progress)
+        t0 = time.perf_counter()
+        for step in bar:
+            sl = slice(step * batch, (step + 1) * batch)
+            loss = tuple_loss(net, data, {k: v[sl] for k, v in tuples.items()}, cfg)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            value = float(loss.detach())
+            bar.set_postfix(loss=f"{value:.4f}")
+            history.append(
+                {
+                    "epoch": epoch + 1,
+                    "step": epoch * steps + step + 1,
+                    "loss": value,
+                    "lr": optimizer.param_groups[0]["lr"],
+                    "seconds": round(time.perf_counter() - t0, 3),
+                }
+            )
+        scheduler.step()
+        save_checkpoint(out, epoch + 1, net, optimizer, scheduler, cfg, history)
+        write_metrics(out / "metrics.csv", history)
+    if history:
+        plot_loss(out / "loss_curve.png", history)
+    return out
