@@ -15,6 +15,9 @@ import numpy as np
 OXFORD_RADAR = (-0.71813, 0.12, -0.54479, 0.0, 0.05, 0.0)
 OXFORD_VELODYNE_LEFT = (-0.60072, -0.34077, -0.26837, -0.0053948, -0.041998, -3.1337)
 OXFORD_VELODYNE_RIGHT = (-0.61153, 0.55676, -0.27023, 0.0027052, -0.041999, -3.1357)
+# extrinsics/ins.txt of the RobotCar SDK (INS relative to the same vehicle frame), used to turn
+# INS poses into vehicle poses. Quoted from the SDK as distributed; not found in our search index.
+OXFORD_INS = (-1.7132, 0.1181, 1.1948, -0.0125, 0.0400, 0.0050)
 OXFORD_RANGE_RESOLUTION_SDK = 0.0432  # metres per bin, as the official SDK uses
 OXFORD_RANGE_RESOLUTION_DOC = 0.0438  # as the dataset's documentation states
 OXFORD_ENCODER_SIZE = 5600

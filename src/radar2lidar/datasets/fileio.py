@@ -1,0 +1,150 @@
+"""Low-level file readers shared by the dataset readers; every defect becomes a DatasetError.
+
+Kept apart from the readers so that Oxford and MulRan check PNGs, point files and CSV indexes in
+exactly the same way, and so that their error messages read the same.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from radar2lidar.datasets.base import Mount
+from radar2lidar.errors import DatasetError
+
+
+def read_gray_png(path: Path) -> np.ndarray:
+    """An 8-bit greyscale PNG as uint8 [H, W]; missing, truncated or corrupt files raise."""
+    if not path.is_file():
+        raise DatasetError(path, "file not found")
+    try:
+        with Image.open(path) as im:
+            im.load()
+            if im.mode != "L":
+                raise DatasetError(path, f"expected an 8-bit greyscale image, got mode {im.mode}")
+            return np.asarray(im)
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as e:
+        raise DatasetError(path, f"corrupt or truncated PNG ({e})") from e
+
+
+def read_points_bin(path: Path, channel_major: bool) -> np.ndarray:
+    """float32 point file -> [N, 4] (x, y, z, intensity), sensor frame.
+
+    `channel_major`: Oxford stores 4 x N (all x, then all y, ...); MulRan stores N x 4.
+    """
+    if not path.is_file():
+        raise DatasetError(path, "file not found")
+    size = path.stat().st_size
+    if size % 16:
+        raise DatasetError(
+            path, f"size {size} bytes is not a whole number of points (16 bytes = 4 float32 each)"
+        )
+    data = np.fromfile(path, dtype="<f4")
+    pts = data.reshape(4, -1).T if channel_major else data.reshape(-1, 4)
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        first = int(np.argmax(bad))
+        problem = f"{int(bad.sum())} point(s) with NaN or inf (first: point {first})"
+        raise DatasetError(path, problem)
+    return np.ascontiguousarray(pts, dtype=np.float32)
+
+
+def transform_cloud(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 transform to [N, 4] (x, y, z, intensity) points; intensity passes through."""
+    out = np.empty_like(points, dtype=np.float32)
+    xyz = points[:, :3].astype(np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
+    out[:, :3] = xyz
+    out[:, 3] = points[:, 3]
+    return out
+
+
+def planar_mount(matrix: np.ndarray) -> Mount:
+    """The (x, y, z, yaw) of a sensor from its 4x4 sensor-to-vehicle transform (our frame)."""
+    yaw = float(np.arctan2(matrix[1, 0], matrix[0, 0]))
+    return Mount(x=float(matrix[0, 3]), y=float(matrix[1, 3]), z=float(matrix[2, 3]), yaw=yaw)
+
+
+def read_csv_table(path: Path, required: tuple[str, ...]) -> tuple[list[str], np.ndarray]:
+    """A comma-separated file with a header row -> (header, str array [rows, columns]).
+
+    Raises on a missing file, missing required columns, ragged rows or no data rows.
+    """
+    if not path.is_file():
+        raise DatasetError(path, "file not found")
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    lines = [ln for ln in lines if ln.strip()]
+    if not lines:
+        raise DatasetError(path, "empty file")
+    header = [h.strip() for h in lines[0].split(",")]
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise DatasetError(path, f"missing column(s) {', '.join(missing)} in header {header}")
+    rows = [ln.split(",") for ln in lines[1:]]
+    if not rows:
+        raise DatasetError(path, "no data rows after the header")
+    widths = np.fromiter((len(r) for r in rows), dtype=np.int64, count=len(rows))
+    ragged = np.nonzero(widths != len(header))[0]
+    if len(ragged):
+        k = int(ragged[0])
+        problem = f"line {k + 2}: {widths[k]} values, expected {len(header)} (truncated file?)"
+        raise DatasetError(path, problem)
+    return header, np.asarray(rows, dtype=str)
+
+
+def to_int64(path: Path, column: np.ndarray, name: str, first_line: int = 2) -> np.ndarray:
+    """Parse a str column as int64 exactly (timestamps must not pass through float64)."""
+    try:
+        return np.char.strip(column).astype(np.int64)
+    except ValueError:
+        for k, v in enumerate(column):
+            try:
+                int(v)
+            except ValueError:
+                raise DatasetError(
+                    path, f"line {k + first_line}: {name} {v.strip()!r} is not an integer"
+                ) from None
+        raise
+
+
+def to_float64(path: Path, column: np.ndarray, name: str, first_line: int = 2) -> np.ndarray:
+    """Parse a str column as float64; non-numbers and non-finite values name their line."""
+    try:
+        out = np.char.strip(column).astype(np.float64)
+    except ValueError:
+        for k, v in enumerate(column):
+            try:
+                float(v)
+            except ValueError:
+                raise DatasetError(
+                    path, f"line {k + first_line}: {name} {v.strip()!r} is not a number"
+                ) from None
+        raise
+    bad = np.nonzero(~np.isfinite(out))[0]
+    if len(bad):
+        raise DatasetError(path, f"line {int(bad[0]) + first_line}: {name} is not finite")
+    return out
+
+
+def check_increasing(path: Path, times: np.ndarray, what: str, first_line: int = 2) -> None:
+    """Timestamps must strictly increase; say where they do not."""
+    bad = np.nonzero(np.diff(times) <= 0)[0]
+    if len(bad):
+        k = int(bad[0]) + 1
+        raise DatasetError(
+            path,
+            f"{what} out of order at line {k + first_line}: {times[k]} after {times[k - 1]}",
+        )
+
+
+def check_covered(path: Path, pose_times: np.ndarray, query: np.ndarray, what: str) -> None:
+    """Every query time must lie inside the pose file's time span (no silent extrapolation)."""
+    outside = (query < pose_times[0]) | (query > pose_times[-1])
+    if outside.any():
+        first = int(query[np.argmax(outside)])
+        raise DatasetError(
+            path,
+            f"timestamps missing: {int(outside.sum())} {what} (first {first}) lie outside the "
+            f"pose span {int(pose_times[0])}..{int(pose_times[-1])}",
+        )
