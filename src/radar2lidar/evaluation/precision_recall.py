@@ -90,9 +90,7 @@ def exclusion_mask(n: int, window: int) -> np.ndarray:
     return i[None, :] < (i[:, None] - window)
 
 
-def pr_full(
-    similarity: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None
-) -> PRCurve:
+def pr_full(similarity: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None) -> PRCurve:
     """PR over every (valid) pair of a full similarity matrix [Q, M]."""
     similarity = np.asarray(similarity)
     gt = np.asarray(gt, bool)
