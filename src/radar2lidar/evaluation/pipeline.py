@@ -211,11 +211,12 @@ def run_tasks(
     db_session: str = "database",
     query_session: str = "query",
     with_pr: bool = True,
+    methods: tuple[str, ...] = tuple(METHODS),
     log: Callable[[str], None] = lambda s: None,
 ) -> dict[str, dict[str, Retrieval]]:
     """Retrieval of every runnable method on every task: {method: {task: Retrieval}}."""
     out: dict[str, dict[str, Retrieval]] = {}
-    for method in METHODS:
+    for method in methods:
         for task, (q_mod, db_mod) in TASKS.items():
             if not bank.can_run(method, task):
                 continue
@@ -260,7 +261,7 @@ def _session_info(path: Path, seq: PreparedSequence) -> dict:
     return {"path": str(path), "name": seq.name, "frames": len(seq), "source": seq.source}
 
 
-def _logger(progress: bool) -> Callable[[str], None]:
+def make_logger(progress: bool) -> Callable[[str], None]:
     if not progress:
         return lambda s: None
     from rich.console import Console
@@ -386,7 +387,7 @@ def evaluate(
     from radar2lidar.evaluation.report import write_report
 
     database, query, out = Path(database), Path(query), Path(out)
-    log = _logger(progress)
+    log = make_logger(progress)
     db_seq, q_seq = load_sessions(database, query)
     embedders = load_embedders(joint, disco_radar, disco_lidar)
     bank = DescriptorBank({"database": db_seq, "query": q_seq}, embedders)
