@@ -49,7 +49,6 @@ def build_faiss_index(
         index.cp.min_points_per_centroid = 1  # small maps: do not warn, just train
         index.train(db)
         index.nprobe = min(nprobe, cells)
-        index._keep_quantizer = quantizer  # the IVF index does not own its quantizer
     elif kind == "hnsw":
         index = faiss.IndexHNSWFlat(dim, hnsw_m)
         index.hnsw.efSearch = ef_search

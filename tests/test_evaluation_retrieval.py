@@ -1,0 +1,56 @@
+"""FAISS, KD-tree and numpy retrieval agree; the approximate indexes stay close to exact."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import cdist
+
+from radar2lidar.config import EvaluationConfig
+from radar2lidar.evaluation.retrieval import knn, knn_from_config, pairwise_distances
+
+
+@pytest.fixture
+def data():
+    rng = np.random.default_rng(0)
+    return rng.normal(size=(500, 16)).astype(np.float32), rng.normal(size=(60, 16)).astype(
+        np.float32
+    )
+
+
+def test_exact_backends_agree(data):
+    db, q = data
+    results = {b: knn(db, q, 10, backend=b) for b in ("faiss", "kdtree", "numpy")}
+    truth = cdist(q, db)
+    order = np.argsort(truth, axis=1)[:, :10]
+    for backend, (dist, idx) in results.items():
+        np.testing.assert_array_equal(idx, order, err_msg=backend)
+        np.testing.assert_allclose(dist, np.take_along_axis(truth, order, 1), rtol=1e-4)
+
+
+@pytest.mark.parametrize("kind", ["ivf", "hnsw"])
+def test_approximate_indexes_close_to_exact(data, kind):
+    db, q = data
+    _, exact = knn(db, q, 10, backend="numpy")
+    dist, idx = knn(db, q, 10, backend="faiss", index=kind, nprobe=8)
+    recall = np.mean([len(set(a) & set(b)) / 10 for a, b in zip(exact, idx)])
+    assert recall >= 0.8, recall
+    assert np.all(np.diff(dist, axis=1) >= -1e-6)
+
+
+def test_k_is_clipped_and_shapes_checked(data):
+    db, q = data
+    dist, idx = knn(db[:3], q, 10, backend="kdtree")
+    assert idx.shape == (60, 3)
+    with pytest.raises(ValueError, match="dims"):
+        knn(db, q[:, :5], 1)
+    with pytest.raises(ValueError, match="2-D"):
+        knn(db[0], q, 1)
+
+
+def test_from_config_and_pairwise(data):
+    db, q = data
+    _, a = knn_from_config(db, q, 5, EvaluationConfig(backend="faiss"))
+    _, b = knn_from_config(db, q, 5, EvaluationConfig(backend="numpy"))
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(pairwise_distances(db, q), cdist(q, db), rtol=1e-4, atol=1e-5)
