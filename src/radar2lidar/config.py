@@ -41,6 +41,9 @@ class RepresentationConfig(Section):
     submap_max_distance: float = Field(80.0, gt=0, description="Algorithm 1 r_max, metres")
     submap_max_yaw_deg: float = Field(90.0, gt=0, description="Algorithm 1 theta_max, degrees")
     submap_min_motion: float = Field(0.2, ge=0, description="skip lidar scans closer than this")
+    radar_normalise: Literal["minmax", "none"] = Field(
+        "minmax", description="stretch each radar image to [0, 1] ('minmax') or keep raw power"
+    )
 
     def digest(self) -> str:
         """Stable hash of the fields that change prepared data, to detect stale outputs."""

@@ -8,6 +8,8 @@ Keys:
 - radar_sc uint8 [N, R, S]: radar scan context in [0, 1], quantised to 0..255
 - lidar_sc uint8 [N, R, S]: lidar occupancy, 0 or 1
 - config_json, config_hash, source, name: 0-d unicode arrays
+- frame_index int64 [N]: each row's radar frame in the source sequence (bad frames may be skipped)
+- source_digest: 0-d unicode, fingerprint of the source's timestamps and poses (stale detection)
 """
 
 from __future__ import annotations
@@ -35,6 +37,12 @@ class PreparedSequence:
     radar_sc: np.ndarray  # uint8 [N, R, S]
     lidar_sc: np.ndarray  # uint8 [N, R, S]
     config: RepresentationConfig
+    frame_index: np.ndarray | None = None  # int64 [N]; None means 0..N-1
+    source_digest: str = ""
+
+    def __post_init__(self) -> None:
+        if self.frame_index is None:
+            self.frame_index = np.arange(len(self.timestamps), dtype=np.int64)
 
     def __len__(self) -> int:
         return len(self.timestamps)
@@ -67,6 +75,8 @@ def save_prepared(path: str | Path, seq: PreparedSequence) -> None:
         config_hash=np.array(seq.config.digest()),
         source=np.array(str(seq.source)),
         name=np.array(seq.name),
+        frame_index=np.asarray(seq.frame_index, np.int64),
+        source_digest=np.array(seq.source_digest),
     )
 
 
@@ -99,4 +109,6 @@ def load_prepared(path: str | Path) -> PreparedSequence:
         radar_sc=data["radar_sc"],
         lidar_sc=data["lidar_sc"],
         config=config,
+        frame_index=data.get("frame_index"),
+        source_digest=str(data.get("source_digest", "")),
     )

@@ -1,0 +1,321 @@
+"""The prepare pipeline: a dataset directory -> one prepared .npz of scan contexts per sequence.
+
+Frames are processed in fixed chunks of `CHUNK_FRAMES` radar frames. Each chunk is written
+atomically to `.<name>.chunks/<key>/` beside the output, where the key combines the
+representation config hash, a fingerprint of the source's timestamps and poses, and the chunk
+size; an interrupted run resumes from the finished chunks, and chunks made under any other key
+are deleted rather than reused. Workers (processes) each open the dataset themselves, so nothing
+large crosses process boundaries. The final file records the config hash and source fingerprint:
+re-running with both unchanged does nothing.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import multiprocessing as mp
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from radar2lidar.config import RepresentationConfig
+from radar2lidar.datasets.base import Sequence
+from radar2lidar.errors import DatasetError
+from radar2lidar.io_utils import savez_atomic, write_text_atomic
+from radar2lidar.preprocessing.scan_context import (
+    lidar_scan_context,
+    quantise,
+    radar_scan_context,
+)
+from radar2lidar.preprocessing.store import PreparedSequence, save_prepared
+from radar2lidar.preprocessing.submaps import SubmapAccumulator, SubmapPlan, plan_submaps
+
+CHUNK_FRAMES = 128
+Opener = Callable[[Path], Sequence]
+Log = Callable[[str], None]
+
+
+def open_dataset_default(path: Path) -> Sequence:
+    """The readers' factory, imported late so preprocessing does not depend on every reader."""
+    from radar2lidar.datasets.factory import open_dataset
+
+    return open_dataset(path)
+
+
+def validate_sequence(seq: Sequence) -> None:
+    """Fail early, naming the dataset, on what would otherwise break deep inside a worker."""
+    t = np.asarray(seq.timestamps)
+    if len(t) == 0:
+        raise DatasetError(seq.root, "has no radar frames")
+    poses = np.asarray(seq.poses)
+    if poses.size == 0:
+        raise DatasetError(seq.root, "has no poses; submaps and evaluation need ground truth")
+    if poses.ndim != 2 or poses.shape[1] != 3:
+        raise DatasetError(seq.root, f"poses have shape {poses.shape}, expected ({len(t)}, 3)")
+    if len(poses) < len(t):
+        raise DatasetError(
+            seq.root, f"the pose file is shorter than the scans: {len(poses)} poses, {len(t)} scans"
+        )
+    if len(poses) != len(t):
+        raise DatasetError(seq.root, f"{len(poses)} poses for {len(t)} radar scans")
+    if not np.isfinite(poses).all():
+        raise DatasetError(seq.root, "poses contain NaN or infinite values")
+    if np.any(np.diff(t) <= 0):
+        raise DatasetError(seq.root, "radar timestamps are not strictly increasing")
+
+
+def sequence_fingerprint(seq: Sequence) -> str:
+    """Hash of what decides the prepared content besides the config: times, poses, mount."""
+    h = hashlib.sha256()
+    for a in (seq.timestamps, seq.poses, seq.lidar_timestamps, seq.lidar_poses):
+        arr = np.ascontiguousarray(a)
+        h.update(str(arr.shape).encode())
+        h.update(arr.tobytes())
+    h.update(repr(seq.radar_mount).encode())
+    return h.hexdigest()[:16]
+
+
+# One opened dataset per worker process, so a worker that runs many chunks opens it once
+# (the main process always opens afresh, so an edited dataset is never served from here).
+_OPENED: dict[tuple[str, str], tuple[Sequence, SubmapPlan]] = {}
+
+
+def _opened(opener: Opener, path: Path, cfg: RepresentationConfig) -> tuple[Sequence, SubmapPlan]:
+    key = (f"{opener.__module__}.{opener.__qualname__}:{path}", cfg.digest())
+    if key not in _OPENED:
+        _OPENED.clear()
+        seq = opener(path)
+        validate_sequence(seq)
+        _OPENED[key] = (seq, plan_submaps(seq, cfg))
+    return _OPENED[key]
+
+
+def compute_chunk(
+    seq: Sequence,
+    plan: SubmapPlan,
+    cfg: RepresentationConfig,
+    start: int,
+    end: int,
+    skip_bad_frames: bool,
+    on_frame: Callable[[int], object] | None = None,
+) -> dict[str, np.ndarray]:
+    """Scan contexts of radar frames [start, end); bad frames raise unless skipped."""
+    n = end - start
+    radar_sc = np.zeros((n, cfg.rings, cfg.sectors), np.uint8)
+    lidar_sc = np.zeros((n, cfg.rings, cfg.sectors), np.uint8)
+    valid = np.ones(n, bool)
+    problems: list[str] = []
+    frames = np.arange(start, end)
+    acc = SubmapAccumulator(seq, cfg, plan, frames)
+    for j, i in enumerate(frames):
+        try:
+            if plan.window_size(int(i)) == 0:
+                raise DatasetError(
+                    seq.root,
+                    f"radar frame {i} (t={int(seq.timestamps[i])} us): no lidar scan within "
+                    f"{cfg.submap_max_distance} m and {cfg.submap_max_yaw_deg} deg of its pose",
+                )
+            radar_sc[j] = quantise(radar_scan_context(seq.radar(int(i)), cfg))
+            lidar_sc[j] = lidar_scan_context(acc.submap(int(i)), cfg)
+        except DatasetError as e:
+            if not skip_bad_frames:
+                raise
+            valid[j] = False
+            problems.append(e.problem)
+        if on_frame is not None:
+            on_frame(1)
+    return {
+        "radar_sc": radar_sc,
+        "lidar_sc": lidar_sc,
+        "valid": valid,
+        "problems": np.array(problems if problems else [""], dtype=str),
+    }
+
+
+def _chunk_task(
+    opener: Opener,
+    path: Path,
+    cfg: RepresentationConfig,
+    start: int,
+    end: int,
+    skip_bad_frames: bool,
+    chunk_path: Path,
+) -> tuple[str, str] | None:
+    """Worker entry point; returns (path, problem) of a DatasetError (it does not pickle)."""
+    try:
+        seq, plan = _opened(opener, path, cfg)
+        savez_atomic(chunk_path, **compute_chunk(seq, plan, cfg, start, end, skip_bad_frames))
+    except DatasetError as e:
+        return (str(e.path), e.problem)
+    return None
+
+
+def _chunk_name(start: int, end: int) -> str:
+    return f"frames_{start:07d}_{end:07d}.npz"
+
+
+def _load_chunk(path: Path, n: int, cfg: RepresentationConfig) -> dict[str, np.ndarray] | None:
+    """A finished chunk, or None when it is missing or unreadable (then it is recomputed)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in ("radar_sc", "lidar_sc", "valid", "problems")}
+    except (OSError, ValueError, KeyError, EOFError):
+        return None
+    if data["radar_sc"].shape != (n, cfg.rings, cfg.sectors) or data["valid"].shape != (n,):
+        return None
+    return data
+
+
+def _stored_header(path: Path) -> tuple[str, str] | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            digest = str(z["source_digest"]) if "source_digest" in z.files else ""
+            return str(z["config_hash"]), digest
+    except (OSError, ValueError, KeyError, EOFError):
+        return None
+
+
+def prepare_sequence(
+    dataset_dir: Path,
+    out_dir: Path,
+    cfg: RepresentationConfig,
+    *,
+    workers: int = 1,
+    skip_bad_frames: bool = False,
+    progress: bool = True,
+    opener: Opener | None = None,
+    log: Log | None = None,
+    chunk_frames: int = CHUNK_FRAMES,
+) -> Path:
+    """Prepare one sequence into `out_dir/<name>.npz` (+ `<name>.yaml`) and return the .npz path.
+
+    `opener` maps the directory to a Sequence (default: the readers' `open_dataset`); it must be
+    a module-level function when `workers > 1`. `log` receives one-line status messages.
+    """
+    dataset_dir, out_dir = Path(dataset_dir), Path(out_dir)
+    opener = opener or open_dataset_default
+    say: Log = log or (tqdm.write if progress else (lambda _m: None))
+    seq = opener(dataset_dir)
+    validate_sequence(seq)
+    name, n = seq.name, len(seq)
+    out = out_dir / f"{name}.npz"
+    digest, fingerprint = cfg.digest(), sequence_fingerprint(seq)
+
+    header = _stored_header(out) if out.exists() else None
+    if header == (digest, fingerprint):
+        say(f"{out} is up to date (config {digest}); nothing to do")
+        return out
+    if header is not None:
+        what = "config" if header[0] != digest else "source data"
+        say(f"{out} was prepared with a different {what} ({header[0]}); recomputing with {digest}")
+
+    chunk_root = out_dir / f".{name}.chunks"
+    chunk_dir = chunk_root / f"{digest}-{fingerprint}-c{chunk_frames}"
+    if chunk_root.is_dir():
+        for stale in sorted(p for p in chunk_root.iterdir() if p != chunk_dir):
+            say(f"discarding chunks made with another config or source: {stale.name}")
+            shutil.rmtree(stale, ignore_errors=True)
+    chunk_dir.mkdir(parents=True, exist_ok=True)
+
+    spans = [(s, min(s + chunk_frames, n)) for s in range(0, n, chunk_frames)]
+    done = {sp for sp in spans if _load_chunk(chunk_dir / _chunk_name(*sp), sp[1] - sp[0], cfg)}
+    todo = [sp for sp in spans if sp not in done]
+    if done:
+        say(f"resuming {name}: reusing {len(done)} of {len(spans)} finished chunks")
+    bar = tqdm(
+        total=n,
+        initial=sum(e - s for s, e in done),
+        unit="frame",
+        desc=f"prepare {name}",
+        disable=not progress,
+    )
+    try:
+        _run_chunks(opener, dataset_dir, seq, cfg, todo, chunk_dir, skip_bad_frames, workers, bar)
+    finally:
+        bar.close()
+
+    parts = [_load_chunk(chunk_dir / _chunk_name(s, e), e - s, cfg) for s, e in spans]
+    if any(p is None for p in parts):
+        raise DatasetError(chunk_dir, "a finished chunk could not be read back; run again")
+    valid = np.concatenate([p["valid"] for p in parts])  # type: ignore[index]
+    problems = [str(m) for p in parts for m in p["problems"] if str(m)]  # type: ignore[index]
+    if not valid.all() and not skip_bad_frames:
+        raise DatasetError(dataset_dir, f"{(~valid).sum()} bad frames, first: {problems[0]}")
+    if not valid.any():
+        raise DatasetError(dataset_dir, f"every frame is bad, first: {problems[0]}")
+    keep = np.flatnonzero(valid)
+    prepared = PreparedSequence(
+        name=name,
+        source=str(dataset_dir.resolve()),
+        timestamps=np.asarray(seq.timestamps, np.int64)[keep],
+        poses=np.asarray(seq.poses, np.float64)[keep],
+        radar_sc=np.concatenate([p["radar_sc"] for p in parts])[keep],  # type: ignore[index]
+        lidar_sc=np.concatenate([p["lidar_sc"] for p in parts])[keep],  # type: ignore[index]
+        config=cfg,
+        frame_index=keep.astype(np.int64),
+        source_digest=fingerprint,
+    )
+    save_prepared(out, prepared)
+    write_text_atomic(out_dir / f"{name}.yaml", _config_yaml(cfg))
+    shutil.rmtree(chunk_root, ignore_errors=True)
+    if problems:
+        say(f"skipped {len(problems)} bad frames of {name}; first: {problems[0]}")
+    say(f"wrote {out}: {len(keep)} frames")
+    return out
+
+
+def _config_yaml(cfg: RepresentationConfig) -> str:
+    import yaml
+
+    return yaml.safe_dump({"representation": cfg.model_dump(mode="json")}, sort_keys=False)
+
+
+def _run_chunks(
+    opener: Opener,
+    path: Path,
+    seq: Sequence,
+    cfg: RepresentationConfig,
+    todo: list[tuple[int, int]],
+    chunk_dir: Path,
+    skip_bad_frames: bool,
+    workers: int,
+    bar: tqdm,
+) -> None:
+    if not todo:
+        return
+    if workers <= 1 or len(todo) == 1:
+        plan = plan_submaps(seq, cfg)
+        for s, e in todo:
+            data = compute_chunk(seq, plan, cfg, s, e, skip_bad_frames, on_frame=bar.update)
+            savez_atomic(chunk_dir / _chunk_name(s, e), **data)
+        return
+    ctx = mp.get_context("spawn")  # fork is unsafe once torch or BLAS threads exist
+    with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+        futures = {
+            pool.submit(
+                _chunk_task, opener, path, cfg, s, e, skip_bad_frames, chunk_dir / _chunk_name(s, e)
+            ): (s, e)
+            for s, e in todo
+        }
+        try:
+            for fut in cf.as_completed(futures):
+                failure = fut.result()
+                if failure is not None:
+                    raise DatasetError(*failure)
+                s, e = futures[fut]
+                bar.update(e - s)
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+
+
+__all__ = [
+    "CHUNK_FRAMES",
+    "compute_chunk",
+    "prepare_sequence",
+    "sequence_fingerprint",
+    "validate_sequence",
+]
