@@ -42,6 +42,26 @@ def test_info_written_mulran(tmp_path: Path):
     assert "mulran" in out and "lidar frames" in out
 
 
+def test_info_oxford_lidar_counts_per_velodyne(tmp_path: Path):
+    write_oxford(tmp_path, n=3, lidar=True)
+    out = _ok(["info", str(tmp_path)])
+    assert "velodyne left frames │ 3" in out and "velodyne right frames │ 3" in out
+    assert "0.002 km" in out  # 2 x 1 m of odometry
+
+
+def test_info_without_poses_still_describes_the_folder(tmp_path: Path):
+    write_oxford(tmp_path, n=3)
+    (tmp_path / "gt" / "radar_odometry.csv").unlink()
+    out = _ok(["info", str(tmp_path)])
+    assert "radar frames │ 3" in out and "unknown (no usable poses)" in out
+    assert "no poses" in out
+
+
+def test_info_rejects_unknown_pose_source(oxford_partial: Path):
+    r = runner.invoke(app, ["info", str(oxford_partial), "--pose-source", "gps"])
+    assert r.exit_code == 2 and "Traceback" not in r.output
+
+
 def test_info_empty_dir_is_one_red_line(tmp_path: Path):
     r = runner.invoke(app, ["info", str(tmp_path)])
     assert r.exit_code == 2

@@ -35,10 +35,15 @@ def sequence_table(summary: dict[str, Any]) -> Table:
         if key.endswith("_frames") and key not in ("radar_frames", "lidar_frames"):
             table.add_row(key.removesuffix("_frames").replace("_", " ") + " frames", str(value))
     table.add_row("duration", _duration(float(summary["duration_s"])))
-    table.add_row("driven", f"{float(summary['length_km']):.3f} km")
+    km = summary["length_km"]
+    table.add_row("driven", "unknown (no usable poses)" if km is None else f"{float(km):.3f} km")
     table.add_row("time span (UTC)", f"{_utc(summary['start_us'])} -> {_utc(summary['end_us'])}")
     if "pose_source" in summary:
         table.add_row("poses from", str(summary["pose_source"]))
+    if summary.get("utm_origin") is not None:
+        table.add_row("UTM origin subtracted", ", ".join(f"{v:.0f}" for v in summary["utm_origin"]))
+    if "pose_problem" in summary:
+        table.add_row("poses", f"[red]{summary['pose_problem']}[/]")
     return table
 
 
@@ -63,6 +68,16 @@ def map_tables(summary: dict[str, Any]) -> list[Table]:
     return [head, sessions]
 
 
+POSE_SOURCES = ("auto", "ins", "odometry")
+
+
+def check_pose_source(value: str) -> None:
+    if value not in POSE_SOURCES:
+        raise typer.BadParameter(
+            f"{value!r} is not one of {', '.join(POSE_SOURCES)}", param_hint="--pose-source"
+        )
+
+
 def register(app: typer.Typer) -> None:
     @app.command("info")
     @friendly_errors
@@ -81,11 +96,17 @@ def register(app: typer.Typer) -> None:
 
             radar2lidar info ../shared/real/oxford-radar-partial
         """
+        from radar2lidar.datasets.base import Sequence
         from radar2lidar.datasets.factory import detect_layout, open_dataset
+        from radar2lidar.datasets.fileio import summary_without_failing
 
+        check_pose_source(pose_source)
         layout = detect_layout(dataset_dir)
         options = {"pose_source": pose_source} if layout == "oxford" else {}
-        summary = open_dataset(dataset_dir, **options).summary()
-        tables = map_tables(summary) if layout == "map" else [sequence_table(summary)]
+        ds = open_dataset(dataset_dir, **options)
+        if isinstance(ds, Sequence):
+            tables = [sequence_table(summary_without_failing(ds))]
+        else:
+            tables = map_tables(ds.summary())
         for t in tables:
             console.print(t)

@@ -110,7 +110,10 @@ def register(app: typer.Typer) -> None:
             _show_prepared(dataset_dir, frame, out)
             console.print(f"wrote {out}")
             return
+        from radar2lidar.cli.cmd_info import check_pose_source
         from radar2lidar.datasets.factory import detect_layout, open_sequence
+
+        check_pose_source(pose_source)
 
         layout = detect_layout(dataset_dir)
         options = {"pose_source": pose_source} if layout == "oxford" else {}

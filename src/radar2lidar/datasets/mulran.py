@@ -134,6 +134,12 @@ class MulRanSequence(Sequence):
         check_covered(self.pose_path, times, self.timestamps, "radar frame(s)")
         return interpolate_poses(times, poses, self.timestamps)
 
+    def summary(self) -> dict[str, object]:
+        out = super().summary()
+        out["pose_source"] = "global_pose.csv"
+        out["utm_origin"] = self.utm_origin
+        return out
+
     # --- lidar ---------------------------------------------------------------------------
     @cached_property
     def _lidar_index(self) -> tuple[np.ndarray, dict[int, str]]:

@@ -300,7 +300,11 @@ class OxfordSequence(Sequence):
     def summary(self) -> dict[str, object]:
         out = super().summary()
         out["pose_source"] = self.pose_source
-        out["lidar"] = self.lidar_choice if self.has_lidar else "none"
+        if self.pose_source == "ins":
+            out["utm_origin"] = self.utm_origin
+        if self.lidar_choice == "both" and self.has_lidar:
+            for side in ("left", "right"):
+                out[f"velodyne_{side}_frames"] = len(self._lidar_stamps(side))
         return out
 
 
