@@ -2,15 +2,51 @@
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
-from radar2lidar.cli.common import coming
+from radar2lidar.cli.common import (
+    ConfigFileOption,
+    PresetOption,
+    SetOption,
+    build_config,
+    console,
+    friendly_errors,
+)
+
+
+@friendly_errors
+def demo(
+    out: Annotated[
+        Path, typer.Option("--out", help="Directory for everything the demo writes.")
+    ] = Path("demo_out"),
+    preset: PresetOption = "cpu",
+    config_file: ConfigFileOption = None,
+    overrides: SetOption = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bars.")] = False,
+) -> None:
+    """Simulate a town (a map session and a query session), prepare both, train the joint
+    model and the two DiSCO models, run Scan Context, evaluate every method on every task, and
+    print the paper-style tables. Re-running on the same --out resumes where it stopped.
+
+    [bold]Example[/]: radar2lidar demo --out demo_out
+    """
+    from radar2lidar.evaluation.report import rich_tables
+    from radar2lidar.experiments.demo import run_demo
+
+    cfg = build_config(preset, config_file, overrides)
+    t0 = time.perf_counter()
+    metrics = run_demo(out, cfg, progress=not quiet, log=console.print)
+    for table in rich_tables(metrics):
+        console.print(table)
+    console.print(
+        f"[green]demo finished in {time.perf_counter() - t0:.0f} s[/]; "
+        f"tables in {out / 'results' / 'results.md'}, figures in {out / 'results'}"
+    )
 
 
 def register(app: typer.Typer) -> None:
-    app.command("demo")(
-        coming(
-            "demo",
-            "simulate, prepare, train, evaluate and report, on a fresh machine, in one command.",
-        )
-    )
+    app.command("demo")(demo)
