@@ -94,3 +94,11 @@ def test_no_lidar_folder(tmp_path: Path):
     assert not seq.has_lidar
     with pytest.raises(IndexError):
         seq.lidar(0)
+
+
+def test_lidar_outside_pose_span_left_out(tmp_path: Path):
+    ns = write_mulran(tmp_path, n=2)
+    ouster_bin(tmp_path / "sensor_data" / "Ouster" / f"{ns[-1] + 10**9}.bin", np.zeros((1, 4)))
+    seq = MulRanSequence(tmp_path)
+    assert len(seq.lidar_timestamps) == 2 and seq.lidar_without_pose == 1
+    assert np.isfinite(seq.lidar_poses).all()

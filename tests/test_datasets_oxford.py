@@ -102,7 +102,7 @@ def test_velodyne_points_in_vehicle_frame(tmp_path: Path):
     # origin of the left Velodyne, and a point 10 m along its own +x (which faces backwards)
     pts = np.array([[0, 0, 0, 1], [10, 0, 0, 2]], np.float32)
     velodyne_bin(tmp_path / "velodyne_left" / f"{stamps[0] + 1000}.bin", pts)
-    velodyne_bin(tmp_path / "velodyne_left" / f"{stamps[1] + 1000}.bin", pts)
+    velodyne_bin(tmp_path / "velodyne_left" / f"{stamps[1] - 1000}.bin", pts)
     seq = OxfordSequence(tmp_path, lidar="left")
     assert seq.has_lidar and len(seq.lidar_timestamps) == 2
     cloud = seq.lidar(1)
@@ -163,9 +163,12 @@ def test_ins_heading_east_is_minus_y(tmp_path: Path):
     assert p[1, 0] == pytest.approx(p[0, 0], abs=1e-6)
 
 
-def test_lidar_poses_nan_outside_pose_span(tmp_path: Path):
+def test_lidar_outside_pose_span_left_out_and_counted(tmp_path: Path):
     stamps = write_oxford(tmp_path, n=2)
-    for t in (stamps[0] - 500_000, stamps[0] + 1000):
+    for t in (stamps[0] - 500_000, stamps[0] + 1000, stamps[1] + 900_000):
         velodyne_bin(tmp_path / "velodyne_left" / f"{t}.bin", np.zeros((1, 4)))
-    lp = OxfordSequence(tmp_path, lidar="left").lidar_poses
-    assert np.isnan(lp[0]).all() and np.isfinite(lp[1]).all()
+    seq = OxfordSequence(tmp_path, lidar="left")
+    np.testing.assert_array_equal(seq.lidar_timestamps, [stamps[0] + 1000])
+    assert seq.lidar_without_pose == 2
+    assert np.isfinite(seq.lidar_poses).all() and seq.lidar_poses.shape == (1, 3)
+    assert seq.summary()["lidar_without_pose_frames"] == 2

@@ -169,3 +169,8 @@ def summary_without_failing(seq: Sequence) -> dict[str, object]:
         "end_us": int(t[-1]) if len(t) else None,
         "pose_problem": problem,
     }
+
+
+def within_pose_span(stamps_us: np.ndarray, pose_times_us: np.ndarray) -> np.ndarray:
+    """bool mask of the sensor stamps a pose file covers (scans outside it cannot be placed)."""
+    return (stamps_us >= pose_times_us[0]) & (stamps_us <= pose_times_us[-1])

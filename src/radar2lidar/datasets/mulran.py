@@ -27,6 +27,7 @@ from radar2lidar.datasets.fileio import (
     read_gray_png,
     read_points_bin,
     transform_cloud,
+    within_pose_span,
 )
 from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import interpolate_poses
@@ -50,6 +51,7 @@ class MulRanSequence(Sequence):
 
     layout = "mulran"
     radar_mount: Mount = planar_mount(RADAR_TO_BASE)
+    lidar_without_pose: int = 0
 
     def __init__(
         self,
@@ -138,14 +140,25 @@ class MulRanSequence(Sequence):
         out = super().summary()
         out["pose_source"] = "global_pose.csv"
         out["utm_origin"] = self.utm_origin
+        if self.lidar_without_pose:
+            out["lidar_without_pose_frames"] = self.lidar_without_pose
         return out
 
     # --- lidar ---------------------------------------------------------------------------
     @cached_property
     def _lidar_index(self) -> tuple[np.ndarray, dict[int, str]]:
+        """Ouster scans that global_pose.csv covers (others cannot be placed; counted in
+        `lidar_without_pose`). Unfiltered when the poses are unreadable."""
         if not self.lidar_dir.is_dir():
             return np.zeros(0, dtype=np.int64), {}
-        return _stamped_files(self.lidar_dir, ".bin")
+        ns, names = _stamped_files(self.lidar_dir, ".bin")
+        try:
+            times, _ = self._timed_poses
+        except DatasetError:
+            return ns, names
+        keep = within_pose_span(ns // 1000, times)
+        self.lidar_without_pose = int((~keep).sum())
+        return ns[keep], names
 
     @property
     def lidar_timestamps(self) -> np.ndarray:
@@ -153,12 +166,8 @@ class MulRanSequence(Sequence):
 
     @cached_property
     def lidar_poses(self) -> np.ndarray:
-        """Vehicle pose per lidar scan; NaN rows where the pose file does not cover the scan."""
         times, poses = self._timed_poses
-        lt = self.lidar_timestamps
-        out = interpolate_poses(times, poses, lt)
-        out[(lt < times[0]) | (lt > times[-1])] = np.nan
-        return out
+        return interpolate_poses(times, poses, self.lidar_timestamps)
 
     def lidar_scan(self, k: int) -> np.ndarray:
         ns, names = self._lidar_index

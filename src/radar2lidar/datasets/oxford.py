@@ -35,6 +35,7 @@ from radar2lidar.datasets.fileio import (
     to_float64,
     to_int64,
     transform_cloud,
+    within_pose_span,
 )
 from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import accumulate, compose, interpolate_poses, inverse
@@ -83,6 +84,7 @@ class OxfordSequence(Sequence):
 
     layout = "oxford"
     radar_mount: Mount = _radar_mount()
+    lidar_without_pose: int = 0
 
     def __init__(
         self,
@@ -264,19 +266,24 @@ class OxfordSequence(Sequence):
                 return side
         return None
 
-    @property
+    @cached_property
     def lidar_timestamps(self) -> np.ndarray:
+        """The primary Velodyne's scans that the pose file covers (others cannot be placed;
+        `lidar_without_pose` counts them). Unfiltered when the poses are unreadable."""
         side = self._primary_side
-        return self._lidar_stamps(side) if side else np.zeros(0, dtype=np.int64)
+        stamps = self._lidar_stamps(side) if side else np.zeros(0, dtype=np.int64)
+        try:
+            _, times, _ = self._timed_poses
+        except DatasetError:
+            return stamps
+        keep = within_pose_span(stamps, times)
+        self.lidar_without_pose = int((~keep).sum())
+        return stamps[keep]
 
     @cached_property
     def lidar_poses(self) -> np.ndarray:
-        """Vehicle pose per lidar scan; NaN rows where the pose file does not cover the scan."""
-        path, times, poses = self._timed_poses
-        lt = self.lidar_timestamps
-        out = interpolate_poses(times, poses, lt)
-        out[(lt < times[0]) | (lt > times[-1])] = np.nan
-        return out
+        _, times, poses = self._timed_poses
+        return interpolate_poses(times, poses, self.lidar_timestamps)
 
     def _velodyne(self, side: str, stamp: int) -> np.ndarray:
         path = self.root / f"velodyne_{side}" / f"{stamp}.bin"
@@ -305,6 +312,8 @@ class OxfordSequence(Sequence):
         if self.lidar_choice == "both" and self.has_lidar:
             for side in ("left", "right"):
                 out[f"velodyne_{side}_frames"] = len(self._lidar_stamps(side))
+        if self.lidar_without_pose:
+            out["lidar_without_pose_frames"] = self.lidar_without_pose
         return out
 
 
