@@ -20,7 +20,6 @@ GOOD, BAD, GREY = "#2a9d3f", "#d62728", "#9a9a9a"
 
 def _save(fig, path: Path) -> Path:
     path = Path(path)
-    fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)
@@ -29,7 +28,7 @@ def _save(fig, path: Path) -> Path:
 
 def plot_pr_curves(path: Path, task: str, curves: Mapping[str, Mapping]) -> Path:
     """One task's PR curves, one line per method; `curves` maps a name to a PR summary."""
-    fig, ax = plt.subplots(figsize=(4.5, 4))
+    fig, ax = plt.subplots(figsize=(4.5, 4), layout="constrained")
     for name, pr in curves.items():
         if pr.get("recall"):
             ax.plot(pr["recall"], pr["precision"], label=f"{name} (F1 {pr['max_f1']:.2f})")
@@ -52,7 +51,7 @@ def _thin(m: np.ndarray, side: int = 800) -> np.ndarray:
 
 def plot_similarity(path: Path, gt: np.ndarray, similarity: np.ndarray, title: str) -> Path:
     """Ground-truth and predicted query-database similarity side by side."""
-    fig, axes = plt.subplots(1, 2, figsize=(9, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4.2), layout="constrained")
     axes[0].imshow(_thin(gt.astype(np.float32)), cmap="gray_r", aspect="auto")
     axes[0].set_title("ground truth (within d)")
     im = axes[1].imshow(_thin(similarity), cmap="viridis", aspect="auto")
@@ -72,7 +71,7 @@ def plot_matches(
     title: str,
 ) -> Path:
     """Database trajectory with each query coloured by its top-1 outcome; wrong ones linked."""
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = plt.subplots(figsize=(6, 6), layout="constrained")
     ax.plot(db_poses[:, 0], db_poses[:, 1], color=GREY, lw=1, label="database")
     wrong = ~correct
     seg = np.stack([query_poses[wrong, :2], db_poses[top1[wrong], :2]], axis=1)
@@ -93,7 +92,7 @@ def plot_loops(
     title: str,
 ) -> Path:
     """One session's trajectory with every detected loop drawn to its matched earlier frame."""
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = plt.subplots(figsize=(6, 6), layout="constrained")
     ax.plot(poses[:, 0], poses[:, 1], color=GREY, lw=1)
     for ok, colour, label in ((True, GOOD, "true loop"), (False, BAD, "false loop")):
         sel = detected & (correct == ok) & (top1 >= 0)
@@ -112,7 +111,9 @@ def _square(sig: np.ndarray) -> np.ndarray:
 
 def plot_case_study(path: Path, rows: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray]]):
     """Rows of (label, scan context, embedding, signature): a query, its match, a wrong one."""
-    fig, axes = plt.subplots(len(rows), 3, figsize=(11, 2.3 * len(rows)), squeeze=False)
+    fig, axes = plt.subplots(
+        len(rows), 3, figsize=(11, 2.3 * len(rows)), squeeze=False, layout="constrained"
+    )
     names = ("scan context", "embedding", "signature")
     for r, (label, sc, emb, sig) in enumerate(rows):
         for c, img in enumerate((sc, emb, _square(sig))):
@@ -130,7 +131,7 @@ def plot_sweep(
     path: Path, x: Sequence, series: Mapping[str, Sequence[float]], xlabel: str, title: str
 ) -> Path:
     """Recall@1 (%) against a swept parameter, one line (or bar group) per series."""
-    fig, ax = plt.subplots(figsize=(5, 4))
+    fig, ax = plt.subplots(figsize=(5, 4), layout="constrained")
     numeric = all(isinstance(v, (int, float)) for v in x)
     if numeric:
         for name, ys in series.items():

@@ -331,7 +331,7 @@ def write_figures(
     gt = None
     for m, per in retrievals.items():
         for task, r in per.items():
-            if task != "R2L" and m != "joint":
+            if task != "R2L":
                 continue
             name = f"{METHODS[m]} {task}"
             if r.similarity is not None:
@@ -348,7 +348,7 @@ def write_figures(
             )
     for m, per in loops.items():
         for task, lc in per.items():
-            if task != "R2L" and m != "joint":
+            if task != "R2L":
                 continue
             path = out / f"loops_{m}_{task}.png"
             written.append(

@@ -1,0 +1,224 @@
+"""The evaluate pipeline end to end on synthetic sessions, its report, CLI and sweeps."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from evaluation_util import FakeEmbedder, write_pair
+from typer.testing import CliRunner
+
+import radar2lidar.training.embed as embed_mod
+from radar2lidar.cli.main import app
+from radar2lidar.config import EvaluationConfig, load_config
+from radar2lidar.errors import DatasetError
+from radar2lidar.evaluation.pipeline import evaluate, load_sessions
+from radar2lidar.evaluation.report import markdown_tables
+from radar2lidar.evaluation.sweeps import sweep_distance, sweep_training
+from radar2lidar.preprocessing.store import load_prepared, save_prepared
+
+
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory) -> tuple[Path, Path]:
+    return write_pair(tmp_path_factory.mktemp("sessions"))
+
+
+@pytest.fixture
+def fake_runs(monkeypatch):
+    """Run directories named after their method load as FakeEmbedders of that method."""
+    monkeypatch.setattr(embed_mod, "load_embedder", lambda p, device=None: FakeEmbedder(p.name))
+    return {m: Path("/runs") / m for m in ("joint", "disco-radar", "disco-lidar")}
+
+
+def test_session_against_itself_is_perfect(pair, fake_runs, tmp_path):
+    db, _ = pair
+    m = evaluate(
+        db,
+        db,
+        tmp_path,
+        EvaluationConfig(),
+        joint=fake_runs["joint"],
+        progress=False,
+        figures=False,
+    )
+    for method in ("scan_context", "joint"):
+        for task in ("L2L", "R2R"):
+            r = m["results"][method][task]
+            assert r["recall@1"] == 1.0 and r["recall@1_matched"] == 1.0, (method, task)
+    assert "disco" not in m["results"]
+
+
+def test_evaluate_writes_everything(pair, fake_runs, tmp_path):
+    db, q = pair
+    cfg = EvaluationConfig(loop_exclusion_frames=5)
+    m = evaluate(
+        db,
+        q,
+        tmp_path,
+        cfg,
+        joint=fake_runs["joint"],
+        disco_radar=fake_runs["disco-radar"],
+        disco_lidar=fake_runs["disco-lidar"],
+        progress=False,
+        loop_closure=True,
+    )
+    on_disk = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(on_disk["results"]) == {"scan_context", "disco", "joint"}
+    for per in on_disk["results"].values():
+        assert set(per) == {"L2L", "R2R", "R2L", "L2R"}
+        for r in per.values():
+            assert 0 <= r["recall@1"] <= r["recall@n"][-1] <= 1
+            assert r["pr_mode"] == "full" and 0 <= r["max_f1"] <= 1
+            assert len(r["recall@n"]) == cfg.max_n
+    assert set(on_disk["loop_closure"]["joint"]) == {"L2L", "R2R", "R2L", "L2R"}
+    for name in m["figures"]:
+        assert (tmp_path / name).stat().st_size > 1000, name
+    for name in (
+        "pr_R2L.png",
+        "similarity_joint_R2L.png",
+        "matches_scan_context_R2L.png",
+        "case_study.png",
+        "loops_joint_R2L.png",
+    ):
+        assert name in m["figures"]
+    md = (tmp_path / "results.md").read_text()
+    assert "| Method | L2L | R2R | R2L | L2R |" in md
+    rows = [line.split(" | ")[0] for line in md.splitlines() if line.startswith("| ")]
+    assert rows[1:4] == ["| Scan Context", "| DiSCO", "| Joint"]
+
+
+def test_streamed_pr_matches_full_ranking(pair, fake_runs, tmp_path):
+    db, q = pair
+    full = evaluate(
+        db,
+        q,
+        tmp_path / "a",
+        EvaluationConfig(),
+        joint=fake_runs["joint"],
+        progress=False,
+        figures=False,
+    )
+    cfg = EvaluationConfig(full_matrix_max_pairs=1, pr_top_k=10)
+    streamed = evaluate(
+        db, q, tmp_path / "b", cfg, joint=fake_runs["joint"], progress=False, figures=False
+    )
+    for method in ("scan_context", "joint"):
+        a, b = full["results"][method]["R2L"], streamed["results"][method]["R2L"]
+        assert b["pr_mode"].startswith("top-")
+        assert a["recall@n"] == pytest.approx(b["recall@n"])  # ranking does not depend on it
+        assert b["auc"] <= a["auc"] + 1e-9
+
+
+def test_disco_runs_only_where_its_models_are_given(pair, fake_runs, tmp_path):
+    db, q = pair
+    m = evaluate(
+        db,
+        q,
+        tmp_path,
+        EvaluationConfig(),
+        disco_radar=fake_runs["disco-radar"],
+        progress=False,
+        figures=False,
+    )
+    assert set(m["results"]["disco"]) == {"R2R"}
+    assert "–" in markdown_tables(m)  # DiSCO's missing tasks are dashes
+
+
+def test_wrong_run_role_and_bad_inputs_are_clear(pair, fake_runs, tmp_path):
+    db, q = pair
+    with pytest.raises(DatasetError, match="given as the disco-radar model"):
+        evaluate(
+            db, q, tmp_path, EvaluationConfig(), disco_radar=fake_runs["joint"], progress=False
+        )
+    seq = load_prepared(q)
+    seq.radar_sc, seq.lidar_sc = seq.radar_sc[:, :20], seq.lidar_sc[:, :20]
+    seq.config = seq.config.model_copy(update={"rings": 20})
+    save_prepared(tmp_path / "small.npz", seq)
+    with pytest.raises(DatasetError, match="small.npz: polar grid"):
+        load_sessions(db, tmp_path / "small.npz")
+
+
+def test_cli_evaluate_and_friendly_error(pair, tmp_path):
+    db, q = pair
+    runner = CliRunner()
+    r = runner.invoke(
+        app,
+        [
+            "evaluate",
+            "--database",
+            str(db),
+            "--query",
+            str(q),
+            "--out",
+            str(tmp_path / "res"),
+            "--no-progress",
+            "--no-figures",
+            "--set",
+            "evaluation.distance_threshold=5",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    assert "Scan Context" in r.output and "d = 5 m" in r.output
+    assert (tmp_path / "res" / "results.md").is_file()
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip")
+    r = runner.invoke(
+        app,
+        [
+            "evaluate",
+            "--database",
+            str(bad),
+            "--query",
+            str(q),
+            "--out",
+            str(tmp_path / "res2"),
+            "--no-progress",
+        ],
+    )
+    assert r.exit_code == 2 and "bad.npz" in r.output
+
+
+def test_distance_sweep(pair, fake_runs, tmp_path):
+    db, q = pair
+    rows = sweep_distance(
+        db, q, tmp_path, EvaluationConfig(), joint=fake_runs["joint"], progress=False
+    )
+    assert len(rows) == 10 * 2 * 4  # d = 1..10, two methods, four tasks
+    with open(tmp_path / "sweep_distance.csv") as f:
+        assert len(list(csv.DictReader(f))) == len(rows)
+    assert (tmp_path / "sweep_distance.png").stat().st_size > 1000
+    for method in ("scan_context", "joint"):
+        curve = [r["recall_at_1"] for r in rows if r["method"] == method and r["task"] == "R2L"]
+        assert np.all(np.diff(curve) >= 0)  # a looser threshold never loses a hit
+    assert curve[-1] > curve[0]
+
+
+def test_margin_and_variant_sweeps_smoke(pair, tmp_path):
+    db, q = pair
+    cfg = load_config(
+        "cpu",
+        overrides=[
+            "model.base_channels=2",
+            "training.epochs=1",
+            "training.triplets_per_epoch=8",
+            "training.batch_size=4",
+            "training.num_threads=1",
+            "training.positive_radius=10",
+            "training.negative_radius=20",
+        ],
+    )
+    rows = sweep_training("margin", cfg, [db, q], db, q, tmp_path, values=[0.5])
+    assert {r["task"] for r in rows} == {"L2L", "R2R", "R2L", "L2R"}
+    assert all(r["margin"] == 0.5 and 0 <= r["recall_at_1"] <= 1 for r in rows)
+    assert (tmp_path / "sweep_margin.png").is_file()
+    rows = sweep_training(
+        "variant", cfg, [db, q], db, q, tmp_path, values=["separate"], progress=False
+    )
+    assert (tmp_path / "runs" / "variant_separate" / "config.yaml").is_file()
+    again = sweep_training(
+        "variant", cfg, [db, q], db, q, tmp_path, values=["separate"], progress=False
+    )  # a finished run is reused, not retrained
+    assert [r["recall_at_1"] for r in again] == [r["recall_at_1"] for r in rows]
