@@ -33,7 +33,7 @@ def test_approximate_indexes_close_to_exact(data, kind):
     db, q = data
     _, exact = knn(db, q, 10, backend="numpy")
     dist, idx = knn(db, q, 10, backend="faiss", index=kind, nprobe=8)
-    recall = np.mean([len(set(a) & set(b)) / 10 for a, b in zip(exact, idx)])
+    recall = np.mean([len(set(a) & set(b)) / 10 for a, b in zip(exact, idx, strict=True)])
     assert recall >= 0.8, recall
     assert np.all(np.diff(dist, axis=1) >= -1e-6)
 

@@ -42,11 +42,11 @@ def test_pairs_recover_the_shift():
     rng = np.random.default_rng(1)
     a = sparse_sc(rng, 5)
     shifts = np.array([0, 1, 30, 119, 64])
-    b = np.stack([np.roll(x, s, axis=1) for x, s in zip(a, shifts)])
+    b = np.stack([np.roll(x, s, axis=1) for x, s in zip(a, shifts, strict=True)])
     dist, shift = sc_distance_pairs(a, b)
     np.testing.assert_allclose(dist, 0.0, atol=1e-5)
     np.testing.assert_array_equal(shift, shifts)
-    for x, y, s in zip(a, b, shift):
+    for x, y, s in zip(a, b, shift, strict=True):
         assert sc_distance_naive(x, y)[1] == s
 
 
@@ -61,7 +61,7 @@ def test_pairs_equal_naive_any_shape(rings, sectors, seed, empty):
     rng = np.random.default_rng(seed)
     a, b = sparse_sc(rng, 3, rings, sectors, empty), sparse_sc(rng, 3, rings, sectors, empty)
     dist, _ = sc_distance_pairs(a, b)
-    slow = [sc_distance_naive(x, y)[0] for x, y in zip(a, b)]
+    slow = [sc_distance_naive(x, y)[0] for x, y in zip(a, b, strict=True)]
     np.testing.assert_allclose(dist, slow, atol=1e-5)
 
 
