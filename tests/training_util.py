@@ -47,7 +47,12 @@ def synthetic_sessions(
         yaw = arc + np.pi / 2 + rng.normal(0, 0.3, frames_per_session)
         poses = np.stack([x, y, yaw], 1)
         lidar = polar_occupancy(poses, points, cfg.rings, cfg.sectors, cfg.max_range)
-        blurred = (lidar + np.roll(lidar, 1, 2) + np.roll(lidar, -1, 2)).astype(np.float32) / 3
+        # Radar: sees a random 60 % of the landmarks plus clutter, blurred in azimuth, noisy.
+        seen = points[rng.random(len(points)) < 0.6]
+        clutter = rng.uniform(-radius - 60, radius + 60, (300, 2))
+        hits = polar_occupancy(poses, np.concatenate([seen, clutter]), cfg.rings, cfg.sectors,
+                               cfg.max_range).astype(np.float32)  # fmt: skip
+        blurred = (hits + np.roll(hits, 1, 2) + np.roll(hits, -1, 2)) / 3
         radar = np.clip(blurred * 0.8 + rng.normal(0.05, 0.05, blurred.shape), 0, 1)
         seqs.append(
             PreparedSequence(
@@ -70,3 +75,22 @@ def write_synthetic(tmp: Path, **kw) -> list[Path]:
         save_prepared(p, seq)
         paths.append(p)
     return paths
+
+
+def tiny_config(method: str = "joint", *extra: str):
+    """A config that trains in about a second: width 4, a few small batches."""
+    from radar2lidar.config import load_config
+
+    return load_config(
+        "cpu",
+        overrides=[
+            "model.base_channels=4",
+            "training.batch_size=4",
+            "training.triplets_per_epoch=8",
+            "training.epochs=2",
+            "training.num_threads=1",
+            f"training.method={method}",
+            *extra,
+        ],
+        environ={},
+    )

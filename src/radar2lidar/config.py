@@ -90,6 +90,9 @@ class TrainingConfig(Section):
     hard_negative_window: int = Field(50, ge=1, description="frames either side")
     seed: int = 0
     num_threads: int | None = Field(None, description="torch CPU threads; None = all cores")
+    bn_recalibration_batches: int = Field(
+        32, ge=0, description="batches re-estimating BatchNorm statistics after each epoch"
+    )
 
 
 class EvaluationConfig(Section):

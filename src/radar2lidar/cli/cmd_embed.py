@@ -2,14 +2,56 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
-from radar2lidar.cli.common import coming
+from radar2lidar.cli.common import console, friendly_errors
+
+
+@friendly_errors
+def embed_command(
+    checkpoint: Annotated[
+        Path,
+        typer.Option("--checkpoint", help="Training run directory (or one epoch directory)."),
+    ],
+    prepared: Annotated[
+        Path, typer.Option("--prepared", help="Prepared sequence (.npz) to embed.", exists=True)
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Signatures file to write (.npz).")],
+    batch_size: Annotated[int, typer.Option(help="Images per forward pass.", min=1)] = 256,
+    device: Annotated[
+        str | None, typer.Option(help="torch device, e.g. cpu or cuda (default: CUDA if present).")
+    ] = None,
+) -> None:
+    """Compute the FFT signatures of every frame, for both sensors, in one .npz.
+
+    Keys: radar [N, 1024], lidar [N, 1024], poses [N, 3], timestamps [N], method, name.
+
+    Load it with [bold]np.load(path)[/] (no pickles needed).
+
+    [bold]Example[/]:
+
+        radar2lidar embed --checkpoint runs/joint --prepared prep/s2.npz --out sigs/s2.npz
+    """
+    from radar2lidar.preprocessing.store import load_prepared
+    from radar2lidar.training.embed import embed_sequence, load_embedder, save_signatures
+
+    embedder = load_embedder(checkpoint, device)
+    seq = load_prepared(prepared)
+    if (seq.config.rings, seq.config.sectors) != embedder.shape:
+        from radar2lidar.errors import DatasetError
+
+        raise DatasetError(
+            prepared,
+            f"images are {seq.config.rings}x{seq.config.sectors}, the model was trained on "
+            f"{embedder.shape[0]}x{embedder.shape[1]}",
+        )
+    sigs = embed_sequence(embedder, seq, batch_size)
+    save_signatures(out, sigs, embedder.method, seq.name)
+    console.print(f"[green]wrote[/] {out}: {len(seq)} frames, {sigs['radar'].shape[1]} values each")
 
 
 def register(app: typer.Typer) -> None:
-    app.command("embed")(
-        coming(
-            "embed", "compute radar and lidar signatures for every frame of a prepared sequence."
-        )
-    )
+    app.command("embed")(embed_command)

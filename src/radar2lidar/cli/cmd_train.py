@@ -2,12 +2,67 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
-from radar2lidar.cli.common import coming
+from radar2lidar.cli.common import (
+    ConfigFileOption,
+    PresetOption,
+    SetOption,
+    build_config,
+    console,
+    friendly_errors,
+)
+
+METHODS = ("joint", "disco-radar", "disco-lidar")
+
+
+@friendly_errors
+def train_command(
+    train: Annotated[
+        list[Path],
+        typer.Option("--train", help="Prepared sequence(s) of one place; repeat it.", exists=True),
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Run directory to create (or resume).")],
+    method: Annotated[
+        str | None,
+        typer.Option("--method", help="joint | disco-radar | disco-lidar (default: config)."),
+    ] = None,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Continue the run in --out from its last epoch.")
+    ] = False,
+    preset: PresetOption = "paper",
+    config: ConfigFileOption = None,
+    overrides: SetOption = None,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar with the loss.")] = True,
+) -> None:
+    """Train the shared U-Net with the joint triplet loss, or a single-sensor DiSCO baseline.
+
+    Writes RUN/config.yaml, RUN/metrics.csv, RUN/loss_curve.png and a checkpoint per epoch.
+
+    Checkpoints (RUN/checkpoints/epoch_NNNN) hold safetensors weights, optimizer and RNG state.
+
+    [bold]Example[/]:
+
+        radar2lidar train --preset cpu --train prep/s1.npz --train prep/s2.npz --out runs/joint
+    """
+    from radar2lidar.training.trainer import train as run_training
+
+    items = list(overrides or [])
+    if method is not None:
+        if method not in METHODS:
+            raise typer.BadParameter(f"choose one of {', '.join(METHODS)}", param_hint="--method")
+        items.append(f"training.method={method}")
+    cfg = build_config(preset, config, items)
+    console.print(
+        f"training [bold]{cfg.training.method}[/] ({cfg.model.variant}, width "
+        f"{cfg.model.base_channels}) on {len(train)} sequence(s) -> {out}"
+    )
+    run = run_training(cfg, train, out, resume=resume, progress=progress)
+    console.print(f"[green]done[/]: {run}")
 
 
 def register(app: typer.Typer) -> None:
-    app.command("train")(
-        coming("train", "train the joint model (or a DiSCO baseline) on prepared sequences.")
-    )
+    app.command("train")(train_command)

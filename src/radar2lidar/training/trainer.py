@@ -95,6 +95,34 @@ def tuple_loss(
     return quadruplet_loss(a, p, n, o, cfg.training.disco_margins)
 
 
+def recalibrate_batchnorm(
+    net: PlaceNetwork, data: TrainingData, tuples: dict[str, np.ndarray], cfg: Radar2LidarConfig
+) -> None:
+    """Re-estimate BatchNorm running statistics as a plain average over training batches.
+
+    Momentum-averaged statistics lag the weights; after a short run (the cpu preset's few
+    hundred steps) eval-mode outputs then differ from training-mode ones and retrieval
+    suffers. Training-mode forward passes never read these buffers, so this changes
+    inference only and keeps resumed runs exact.
+    """
+    bns = [m for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    batch = cfg.training.batch_size
+    count = min(cfg.training.bn_recalibration_batches, len(tuples["anchor"]) // batch)
+    if not bns or count == 0:
+        return
+    momenta = [m.momentum for m in bns]
+    for m in bns:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative average
+    net.train()
+    with torch.no_grad():
+        for b in range(count):
+            sl = slice(b * batch, (b + 1) * batch)
+            tuple_loss(net, data, {k: v[sl] for k, v in tuples.items()}, cfg)
+    for m, momentum in zip(bns, momenta, strict=True):
+        m.momentum = momentum
+
+
 def _check_resumable(out: Path, cfg: Radar2LidarConfig, sources: list[dict[str, Any]]) -> None:
     saved = read_run_config(out)
     for section in ("model", "training"):
@@ -198,6 +226,7 @@ def train(
                 }
             )
         scheduler.step()
+        recalibrate_batchnorm(net, data, tuples, cfg)
         save_checkpoint(out, epoch + 1, net, optimizer, scheduler, cfg, history)
         write_metrics(out / "metrics.csv", history)
     if history:

@@ -1,0 +1,90 @@
+"""Checkpoints load back exactly, and bad or mismatched files get clear errors, never code."""
+
+from __future__ import annotations
+
+import pickle
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from training_util import tiny_config, write_synthetic
+
+from radar2lidar.errors import DatasetError
+from radar2lidar.model.checkpoint import MODEL_FILE, latest_checkpoint, load_weights
+from radar2lidar.model.network import PlaceNetwork
+from radar2lidar.model.signature import fft_signature
+from radar2lidar.training.embed import load_embedder
+from radar2lidar.training.trainer import train
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("ckpt")
+    paths = write_synthetic(tmp, frames_per_session=40)
+    return train(tiny_config(), paths, tmp / "run", progress=False)
+
+
+def test_roundtrip_signatures(run):
+    emb = load_embedder(run, "cpu")
+    x = np.random.default_rng(0).random((5, 40, 120), dtype=np.float32)
+    sig = emb.signatures(x, "radar")
+    assert sig.shape == (5, 1024) and sig.dtype == np.float32
+    # batch size does not matter in eval mode, and signatures are the embeddings' FFT
+    tol = 1e-4 * float(sig.max())
+    np.testing.assert_allclose(emb.signatures(x, "radar", batch_size=2), sig, atol=tol)
+    ref = fft_signature(torch.from_numpy(emb.embeddings(x, "radar"))).numpy()
+    np.testing.assert_allclose(ref, sig, atol=tol)
+    # the shared network serves both sensors with the same weights
+    np.testing.assert_array_equal(emb.signatures(x, "lidar"), sig)
+    with pytest.raises(ValueError, match="modality"):
+        emb.signatures(x, "sonar")
+    with pytest.raises(ValueError, match="40, 120"):
+        emb.signatures(x[:, :20], "radar")
+
+
+def test_width_mismatch_names_file(run):
+    weights = latest_checkpoint(run) / MODEL_FILE
+    with pytest.raises(DatasetError, match="base_channels") as e:
+        load_weights(weights, PlaceNetwork(tiny_config("joint", "model.base_channels=8").model))
+    assert str(weights) in str(e.value)
+
+
+def test_variant_mismatch_names_file(run):
+    weights = latest_checkpoint(run) / MODEL_FILE
+    net = PlaceNetwork(tiny_config("joint", "model.variant=separate").model)
+    with pytest.raises(DatasetError, match="variant") as e:
+        load_weights(weights, net)
+    assert str(weights) in str(e.value)
+
+
+def test_config_disagreeing_with_weights(run, tmp_path):
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    tiny_config("joint", "model.base_channels=8").save(copy / "config.yaml")
+    with pytest.raises(DatasetError, match="model settings"):
+        load_embedder(copy)
+
+
+class _Boom:
+    def __reduce__(self):
+        return (Path("/tmp/radar2lidar_pickle_ran").touch, ())
+
+
+def test_pickle_is_never_executed(run, tmp_path):
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    weights = latest_checkpoint(copy) / MODEL_FILE
+    weights.write_bytes(pickle.dumps(_Boom()))
+    marker = Path("/tmp/radar2lidar_pickle_ran")
+    marker.unlink(missing_ok=True)
+    with pytest.raises(DatasetError, match="safetensors") as e:
+        load_embedder(copy)
+    assert str(weights) in str(e.value)
+    assert not marker.exists()
+
+
+def test_not_a_run(tmp_path):
+    with pytest.raises(DatasetError, match="no finished checkpoint"):
+        load_embedder(tmp_path)

@@ -1,0 +1,77 @@
+"""Losses against direct loop-based references, row pairing included."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import torch
+
+from radar2lidar.model.losses import joint_triplet_loss, quadruplet_loss, transformation_loss
+
+MODS = ("radar", "lidar")
+
+
+def _random_sets(b: int = 5, d: int = 7, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    return [{m: torch.randn(b, d, generator=g) for m in MODS} for _ in range(3)]
+
+
+def _joint_reference(a, p, n, margin):
+    terms = []
+    for ma, mp, mn in itertools.product(MODS, repeat=3):
+        for i in range(len(a[ma])):
+            d_ap = float(np.linalg.norm(a[ma][i] - p[mp][i]))
+            d_an = float(np.linalg.norm(a[ma][i] - n[mn][i]))
+            terms.append(max(0.0, margin + d_ap - d_an))
+    assert len(terms) == 8 * len(a["radar"])
+    return float(np.mean(terms))
+
+
+@pytest.mark.parametrize("margin", [1.0, 0.3, 4.0])
+def test_joint_triplet_matches_loop_reference(margin):
+    a, p, n = _random_sets()
+    got = float(joint_triplet_loss(a, p, n, margin))
+    assert got == pytest.approx(_joint_reference(a, p, n, margin), rel=1e-5)
+
+
+def test_joint_triplet_pairs_rows_only():
+    """Reordering one tensor's rows must change the loss (rows are never mixed)."""
+    a, p, n = _random_sets(b=6, seed=1)
+    base = float(joint_triplet_loss(a, p, n, 2.0))
+    perm = torch.tensor([1, 2, 3, 4, 5, 0])
+    shuffled = {m: v[perm] for m, v in p.items()}
+    assert float(joint_triplet_loss(a, shuffled, n, 2.0)) != pytest.approx(base)
+    assert float(joint_triplet_loss(a, shuffled, n, 2.0)) == pytest.approx(
+        _joint_reference(a, shuffled, n, 2.0), rel=1e-5
+    )
+
+
+def test_joint_triplet_gradient_finite_at_zero_distance():
+    a, _, n = _random_sets()
+    a = {m: v.clone().requires_grad_(True) for m, v in a.items()}
+    p = {m: v.detach().clone() for m, v in a.items()}  # d(a, p) = 0 for matching modalities
+    joint_triplet_loss(a, p, n, 1.0).backward()
+    assert all(torch.isfinite(v.grad).all() for v in a.values())
+
+
+def test_transformation_loss():
+    r, li = torch.randn(4, 3), torch.randn(4, 3)
+    ref = np.mean([np.linalg.norm(r[i] - li[i]) for i in range(4)])
+    assert float(transformation_loss(r, li)) == pytest.approx(ref, rel=1e-6)
+
+
+def test_quadruplet_matches_loop_reference():
+    g = torch.Generator().manual_seed(3)
+    a, p, n, o = (torch.randn(6, 4, generator=g) * 0.4 for _ in range(4))
+    m1, m2 = 0.5, 0.2
+
+    def sq(u: torch.Tensor, v: torch.Tensor) -> float:
+        return float(((u - v) ** 2).sum())
+
+    first = [max(0.0, m1 + sq(a[i], p[i]) - sq(a[i], n[i])) for i in range(6)]
+    second = [max(0.0, m2 + sq(a[i], p[i]) - sq(o[i], n[i])) for i in range(6)]
+    ref = np.mean(first) + np.mean(second)
+    assert ref > 0
+    assert float(quadruplet_loss(a, p, n, o, (m1, m2))) == pytest.approx(ref, rel=1e-5)

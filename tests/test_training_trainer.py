@@ -1,0 +1,124 @@
+"""Training runs end to end for every method, resumes exactly, and refuses unsafe reuse."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from safetensors.torch import load_file
+from training_util import tiny_config, write_synthetic
+from typer.testing import CliRunner
+
+from radar2lidar.cli.main import app
+from radar2lidar.errors import ConfigError
+from radar2lidar.model.checkpoint import MODEL_FILE, latest_checkpoint
+from radar2lidar.training.embed import load_embedder
+from radar2lidar.training.trainer import train
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> list[Path]:
+    return write_synthetic(tmp_path_factory.mktemp("data"), frames_per_session=40)
+
+
+def _weights(run: Path) -> dict:
+    return load_file(str(latest_checkpoint(run) / MODEL_FILE))
+
+
+def test_resume_is_exact(data, tmp_path):
+    straight = train(tiny_config(), data, tmp_path / "a", progress=False)
+    train(tiny_config("joint", "training.epochs=1"), data, tmp_path / "b", progress=False)
+    resumed = train(tiny_config(), data, tmp_path / "b", resume=True, progress=False)
+    wa, wb = _weights(straight), _weights(resumed)
+    assert wa.keys() == wb.keys()
+    assert all((wa[k] == wb[k]).all() for k in wa)
+    state = json.loads((latest_checkpoint(resumed) / "state.json").read_text())
+    assert state["epoch"] == 2 and len(state["history"]) == 4
+    with open(resumed / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    with open(straight / "metrics.csv") as f:
+        ref = list(csv.DictReader(f))
+    assert [r["loss"] for r in rows] == [r["loss"] for r in ref]
+    assert (resumed / "loss_curve.png").stat().st_size > 1000
+
+
+def test_refuses_to_overwrite_and_checks_resume_config(data, tmp_path):
+    run = train(tiny_config("joint", "training.epochs=1"), data, tmp_path / "r", progress=False)
+    with pytest.raises(ConfigError, match="--resume"):
+        train(tiny_config(), data, run, progress=False)
+    with pytest.raises(ConfigError, match="margin"):
+        train(tiny_config("joint", "training.margin=2.0"), data, run, resume=True, progress=False)
+    with pytest.raises(ConfigError, match="different training data"):
+        other = write_synthetic(tmp_path, frames_per_session=40, seed=3)
+        (tmp_path / "x.npz").write_bytes(other[0].read_bytes())
+        train(tiny_config(), [data[0]], run, resume=True, progress=False)
+
+
+@pytest.mark.parametrize(
+    ("method", "variant"),
+    [("joint", "separate"), ("joint", "separate-transform"), ("disco-radar", "shared"),
+     ("disco-lidar", "shared")],
+)  # fmt: skip
+def test_methods_and_variants(data, tmp_path, method, variant):
+    cfg = tiny_config(method, "training.epochs=1", f"model.variant={variant}")
+    run = train(cfg, data, tmp_path / "run", progress=False)
+    emb = load_embedder(run)
+    assert emb.method == method
+    x = np.random.default_rng(0).random((3, 40, 120), dtype=np.float32)
+    r, li = emb.signatures(x, "radar"), emb.signatures(x, "lidar")
+    assert r.shape == li.shape == (3, 1024) and np.isfinite(r).all()
+    separate = method == "joint" and variant != "shared"
+    assert separate == (not np.array_equal(r, li))  # one net per sensor only if separate
+
+
+def test_cli_train_and_embed(data, tmp_path):
+    runner = CliRunner()
+    run = tmp_path / "run"
+    args = ["train", "--preset", "cpu", "--out", str(run), "--method", "disco-lidar",
+            "--no-progress", "--set", "model.base_channels=4", "--set", "training.epochs=1",
+            "--set", "training.triplets_per_epoch=8", "--set", "training.batch_size=4"]  # fmt: skip
+    for p in data:
+        args += ["--train", str(p)]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert (run / "config.yaml").is_file() and (run / "metrics.csv").is_file()
+    out = tmp_path / "sigs.npz"
+    r = runner.invoke(app, ["embed", "--checkpoint", str(run), "--prepared", str(data[1]),
+                            "--out", str(out), "--batch-size", "16"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    z = np.load(out)
+    assert z["radar"].shape == z["lidar"].shape == (40, 1024)
+    assert z["poses"].shape == (40, 3) and z["timestamps"].dtype == np.int64
+    assert str(z["method"]) == "disco-lidar"
+    r = runner.invoke(app, ["embed", "--checkpoint", str(tmp_path), "--prepared", str(data[1]),
+                            "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 2 and "no finished" in r.output
+    r = runner.invoke(app, args[:-2] + ["--method", "nope"])
+    assert r.exit_code != 0
+
+
+def test_joint_training_lowers_held_out_loss(data, tmp_path):
+    """Fresh tuples (a seed training never used) score a much lower loss after a short run."""
+    import torch
+
+    from radar2lidar.model.network import PlaceNetwork
+    from radar2lidar.training.sampling import TupleSampler
+    from radar2lidar.training.trainer import load_training_data, tuple_loss
+
+    cfg = tiny_config("joint", "model.base_channels=8", "training.batch_size=8",
+                      "training.triplets_per_epoch=96", "training.epochs=1")  # fmt: skip
+    frames = load_training_data(data, torch.device("cpu"))
+    held_out = TupleSampler(frames.poses, cfg.training).sample(64, np.random.default_rng(999))
+
+    def loss_of(net: PlaceNetwork) -> float:
+        with torch.no_grad():
+            return float(tuple_loss(net.eval(), frames, held_out, cfg))
+
+    torch.manual_seed(cfg.training.seed)
+    before = loss_of(PlaceNetwork(cfg.model))
+    after = loss_of(load_embedder(train(cfg, data, tmp_path / "run", progress=False)).network)
+    print(f"held-out joint loss: {before:.3f} untrained -> {after:.3f} after 12 steps")
+    assert after < 0.5 * before
