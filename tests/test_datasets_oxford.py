@@ -172,3 +172,46 @@ def test_lidar_outside_pose_span_left_out_and_counted(tmp_path: Path):
     assert seq.lidar_without_pose == 2
     assert np.isfinite(seq.lidar_poses).all() and seq.lidar_poses.shape == (1, 3)
     assert seq.summary()["lidar_without_pose_frames"] == 2
+
+
+def test_radar_and_lidar_walls_line_up(tmp_path: Path):
+    """A wall 10 m to the left, written in Oxford's own conventions for each sensor (radar:
+    encoder angle clockwise towards +y right; lidar: SDK extrinsics, x fwd / y right / z down),
+    reads back on the same line y = +10 m of our vehicle frame."""
+    from datasets_util import oxford_radar_png
+
+    from radar2lidar.cli.cmd_show import radar_to_cartesian
+    from radar2lidar.datasets.conventions import OXFORD_RADAR, transform_matrix
+
+    stamps = write_oxford(tmp_path, n=2, bins=600)
+    res = cv.OXFORD_RANGE_RESOLUTION_SDK
+    enc = np.round(np.arange(400) * 5600 / 400).astype(np.uint16)
+    theta = enc / 5600 * 2 * np.pi
+    wall_y_radar = -10.0 - OXFORD_RADAR[1]  # wall at y_oxford = -10 (left), radar at y = +0.12
+    power = np.full((400, 600), 5, np.uint8)
+    with np.errstate(divide="ignore"):
+        r = wall_y_radar / np.sin(theta)
+    hit = (np.sin(theta) < -0.3) & (r < 600 * res)
+    power[np.nonzero(hit)[0], (r[hit] / res).astype(int)] = 255
+    oxford_radar_png(tmp_path / "radar" / f"{stamps[0]}.png", power, stamps[0] + np.arange(400))
+
+    xs = np.linspace(-15, 15, 61)
+    wall_ox = np.column_stack(
+        [xs, np.full_like(xs, -10.0), np.full_like(xs, -0.5), np.ones_like(xs)]
+    )
+    velo = np.linalg.solve(transform_matrix(cv.OXFORD_VELODYNE_LEFT), wall_ox.T).T
+    velo[:, 3] = 50.0
+    velodyne_bin(tmp_path / "velodyne_left" / f"{stamps[0] + 500}.bin", velo)
+
+    seq = OxfordSequence(tmp_path, lidar="left")
+    cloud = seq.lidar(0)
+    np.testing.assert_allclose(cloud[:, 1], 10.0, atol=1e-4)
+    np.testing.assert_allclose(cloud[:, 2], 0.5, atol=1e-4)
+
+    cell = 0.05
+    img = radar_to_cartesian(seq.radar(0), seq.radar_mount, max_range=20.0, cell=cell)
+    rows, cols = np.nonzero(img > 0.9)
+    centres = 20.0 - (np.arange(img.shape[0]) + 0.5) * cell
+    assert len(rows) > 50
+    assert np.median(centres[cols]) == pytest.approx(10.0, abs=0.06)  # y: left, mount applied
+    assert centres[rows].min() < -5 and centres[rows].max() > 5  # a wall along x
