@@ -102,3 +102,35 @@ def test_lidar_outside_pose_span_left_out(tmp_path: Path):
     seq = MulRanSequence(tmp_path)
     assert len(seq.lidar_timestamps) == 2 and seq.lidar_without_pose == 1
     assert np.isfinite(seq.lidar_poses).all()
+
+
+def test_radar_and_lidar_walls_line_up(tmp_path: Path):
+    """A wall 10 m to the left: radar written as MulRan columns (clockwise from the radar's
+    forward, radar yawed 0.9 deg), lidar in the Ouster frame; both read back at y = +10 m."""
+    from radar2lidar.cli.cmd_show import radar_to_cartesian
+    from radar2lidar.datasets.conventions import MULRAN_OUSTER, MULRAN_RADAR, transform_matrix
+
+    ns = write_mulran(tmp_path, n=1, lidar=False)
+    ty, yaw = MULRAN_RADAR[1], MULRAN_RADAR[5]
+    phi = -2 * np.pi * np.arange(400) / 400  # CCW bearing of each column in the radar frame
+    s = np.sin(phi + yaw)
+    with np.errstate(divide="ignore"):
+        r = (10.0 - ty) / s
+    hit = (s > 0.3) & (r < 3360 * 0.0595)
+    img = np.full((3360, 400), 5, np.uint8)
+    img[(r[hit] / 0.0595).astype(int), np.nonzero(hit)[0]] = 255
+    mulran_polar_png(tmp_path / "sensor_data" / "radar" / "polar" / f"{ns[0]}.png", img)
+    xs = np.linspace(-15, 15, 31)
+    wall = np.column_stack([xs, np.full_like(xs, 10.0), np.full_like(xs, 1.0), np.ones_like(xs)])
+    ouster = np.linalg.solve(transform_matrix(MULRAN_OUSTER), wall.T).T
+    ouster_bin(tmp_path / "sensor_data" / "Ouster" / f"{ns[0] + 1000}.bin", ouster)
+
+    seq = MulRanSequence(tmp_path)
+    np.testing.assert_allclose(seq.lidar(0)[:, 1], 10.0, atol=1e-4)
+    cell = 0.05
+    cart = radar_to_cartesian(seq.radar(0), seq.radar_mount, max_range=20.0, cell=cell)
+    rows, cols = np.nonzero(cart > 0.9)
+    centres = 20.0 - (np.arange(cart.shape[0]) + 0.5) * cell
+    assert len(rows) > 50 and centres[cols].min() > 9.5
+    assert np.median(centres[cols]) == pytest.approx(10.0, abs=0.08)
+    assert centres[rows].min() < -5 and centres[rows].max() > 5
