@@ -34,6 +34,7 @@ DEFAULT_SPEC = {
     "start_us": 1_000_000,
     "bad_radar_frames": [],
     "pose_count": None,
+    "no_lidar": False,
 }
 
 
@@ -65,6 +66,8 @@ class SyntheticSequence(Sequence):
 
     @cached_property
     def lidar_timestamps(self) -> np.ndarray:
+        if self.spec["no_lidar"]:
+            return np.zeros(0, np.int64)
         t0, t1 = self.timestamps[0], self.timestamps[-1]
         dt = 1e6 / self.spec["lidar_hz"]
         return np.arange(t0 - 0.5 * dt, t1 + dt, dt).astype(np.int64)
@@ -87,8 +90,8 @@ class SyntheticSequence(Sequence):
         height = rng.uniform(1.0, 6.0, n)
         pts = []
         for c, ln, h, ht in zip(centre, length, heading, height, strict=True):
-            u = np.arange(-ln / 2, ln / 2, 0.25)
-            z = np.arange(0.1, ht, 0.3)
+            u = np.arange(-ln / 2, ln / 2, 0.4)
+            z = np.arange(0.1, ht, 0.5)
             uu, zz = np.meshgrid(u, z)
             xy = c + np.outer(uu.ravel(), [np.cos(h), np.sin(h)])
             pts.append(np.column_stack([xy, zz.ravel()]))

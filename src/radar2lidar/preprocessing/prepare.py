@@ -40,9 +40,9 @@ Log = Callable[[str], None]
 
 def open_dataset_default(path: Path) -> Sequence:
     """The readers' factory, imported late so preprocessing does not depend on every reader."""
-    from radar2lidar.datasets.factory import open_dataset
+    from radar2lidar.datasets.factory import open_sequence
 
-    return open_dataset(path)
+    return open_sequence(path)
 
 
 def validate_sequence(seq: Sequence) -> None:
