@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from radar2lidar.baselines.scan_context import (
     candidate_count,
     ring_key,
+    sc_distance_candidates,
     sc_distance_matrix,
     sc_distance_naive,
     sc_distance_pairs,
@@ -103,3 +104,12 @@ def test_rejects_wrong_shapes():
         sc_distance_matrix(np.zeros((3, 4)), np.zeros((3, 4, 5)))
     with pytest.raises(ValueError, match="differ"):
         sc_distance_pairs(np.zeros((2, 4, 5)), np.zeros((3, 4, 5)))
+
+
+def test_candidates_equal_matrix_entries():
+    rng = np.random.default_rng(5)
+    q, db = sparse_sc(rng, 12), sparse_sc(rng, 30)
+    cand = rng.integers(0, 30, size=(12, 4))
+    d, s = sc_distance_candidates(q, db, cand, budget_bytes=1e5)
+    np.testing.assert_allclose(d, np.take_along_axis(sc_distance_matrix(q, db), cand, 1), atol=1e-6)
+    assert s.shape == (12, 4) and s.min() >= 0 and s.max() < 120

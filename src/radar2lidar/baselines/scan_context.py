@@ -137,6 +137,42 @@ class ScanContextRetrieval:
         return self.candidates[:, 0]
 
 
+def sc_distance_candidates(
+    query: np.ndarray,
+    database: np.ndarray,
+    candidates: np.ndarray,
+    *,
+    device: str | torch.device | None = None,
+    budget_bytes: float = 256e6,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance and best shift of each query to its candidates [Q, C] -> ([Q, C], [Q, C]).
+
+    Each scan's spectrum is computed once, however many queries list it as a candidate.
+    """
+    query, database = _check(query, "query"), _check(database, "database")
+    candidates = np.asarray(candidates, np.int64).reshape(len(query), -1)
+    dev, sectors = _device(device), query.shape[2]
+    fq, mq = _spectra(query, dev)
+    fd, md = _spectra(database, dev)
+    cand = torch.as_tensor(candidates, device=dev)
+    per_query = candidates.shape[1] * fd.shape[1] * fd.shape[2] * 8 * 2
+    chunk = int(max(1, budget_bytes // max(per_query, 1)))
+    dist_out = np.empty(candidates.shape, np.float32)
+    shift_out = np.empty(candidates.shape, np.int64)
+    for s in range(0, len(query), chunk):
+        c = cand[s : s + chunk]
+        corr_f = torch.einsum("nrk,ncrk->nck", fq[s : s + chunk].conj(), fd[c])
+        count_f = mq[s : s + chunk].conj()[:, None, :] * md[c]
+        dist, shift = _best_over_shifts(
+            torch.fft.irfft(corr_f, n=sectors, dim=-1), torch.fft.irfft(count_f, n=sectors, dim=-1)
+        )
+        dist_out[s : s + len(c)], shift_out[s : s + len(c)] = (
+            dist.cpu().numpy(),
+            shift.cpu().numpy(),
+        )
+    return dist_out, shift_out
+
+
 def scan_context_retrieve(
     query: np.ndarray,
     database: np.ndarray,
@@ -149,9 +185,7 @@ def scan_context_retrieve(
     c = candidate_count(len(database), candidate_fraction)
     _, cand = cKDTree(ring_key(database)).query(ring_key(query), k=c)
     cand = np.asarray(cand, np.int64).reshape(len(query), c)
-    pairs_q = np.repeat(query, c, axis=0)
-    dist, shift = sc_distance_pairs(pairs_q, database[cand.ravel()], device=device)
-    dist, shift = dist.reshape(cand.shape), shift.reshape(cand.shape)
+    dist, shift = sc_distance_candidates(query, database, cand, device=device)
     order = np.argsort(dist, axis=1, kind="stable")
     take = lambda a: np.take_along_axis(a, order, axis=1)  # noqa: E731
     return ScanContextRetrieval(take(cand), take(dist), take(shift))
