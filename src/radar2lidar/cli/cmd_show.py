@@ -57,11 +57,15 @@ def draw_frame(
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 8), dpi=120)
-    vmax = max(float(np.percentile(radar_img[radar_img > 0], 99.5)), 1e-3) if radar_img.any() else 1
+    # noise floor black, the brightest 0.5 % saturated; fall back to the full range when flat
+    seen = radar_img[radar_img > 0]
+    vmin, vmax = (float(np.median(seen)), float(np.percentile(seen, 99.5))) if len(seen) else (0, 1)
+    if vmax <= vmin:
+        vmin, vmax = 0.0, max(float(radar_img.max()), 1e-3)
     extent = (max_range, -max_range, -max_range, max_range)  # left=+y, right=-y, bottom, top
-    ax.imshow(radar_img, cmap="gray", vmin=0.0, vmax=vmax, extent=extent, interpolation="nearest")
+    ax.imshow(radar_img, cmap="gray", vmin=vmin, vmax=vmax, extent=extent, interpolation="nearest")
     if lidar_xy is not None and len(lidar_xy):
-        ax.scatter(lidar_xy[:, 1], lidar_xy[:, 0], s=0.3, c="#ff3030", alpha=0.6, linewidths=0)
+        ax.scatter(lidar_xy[:, 1], lidar_xy[:, 0], s=2.0, c="#ff3030", alpha=0.7, linewidths=0)
     ax.plot([0], [0], marker="^", color="#30a0ff", markersize=8)
     ax.set_xlim(max_range, -max_range)
     ax.set_ylim(-max_range, max_range)
@@ -95,6 +99,12 @@ def register(app: typer.Typer) -> None:
         out: Annotated[Path, typer.Option("--out", help="PNG file to write.")],
         frame: Annotated[int, typer.Option("--frame", help="Radar frame index.")] = 0,
         max_range: Annotated[float, typer.Option(help="Half-width of the picture, m.")] = 80.0,
+        z_min: Annotated[
+            float, typer.Option(help="Lowest lidar point drawn, m relative to the radar plane.")
+        ] = -1.5,
+        z_max: Annotated[
+            float, typer.Option(help="Highest lidar point drawn, m relative to the radar plane.")
+        ] = 3.0,
         pose_source: Annotated[
             str, typer.Option(help="Oxford only: auto, ins or odometry (for the title).")
         ] = "auto",
@@ -127,7 +137,8 @@ def register(app: typer.Typer) -> None:
         if seq.has_lidar:
             k = seq.nearest_lidar(frame)
             pts = seq.lidar_scan(k)
-            keep = np.abs(pts[:, :2]).max(axis=1) <= max_range
+            dz = pts[:, 2] - seq.radar_mount.z  # drop the road surface: it hides the walls
+            keep = (np.abs(pts[:, :2]).max(axis=1) <= max_range) & (dz >= z_min) & (dz <= z_max)
             lidar_xy = pts[keep, :2]
             dt = (int(seq.lidar_timestamps[k]) - int(seq.timestamps[frame])) / 1e3
             note = f"lidar scan {k} ({dt:+.0f} ms, {len(lidar_xy)} pts)"
