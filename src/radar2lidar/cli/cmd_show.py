@@ -105,9 +105,6 @@ def register(app: typer.Typer) -> None:
         z_max: Annotated[
             float, typer.Option(help="Highest lidar point drawn, m relative to the radar plane.")
         ] = 3.0,
-        pose_source: Annotated[
-            str, typer.Option(help="Oxford only: auto, ins or odometry (for the title).")
-        ] = "auto",
     ) -> None:
         """Draw radar frame I in Cartesian (vehicle frame, x forward up, y left) with that
         frame's lidar points over it in red. If the conventions are right, walls line up.
@@ -120,14 +117,9 @@ def register(app: typer.Typer) -> None:
             _show_prepared(dataset_dir, frame, out)
             console.print(f"wrote {out}")
             return
-        from radar2lidar.cli.cmd_info import check_pose_source
-        from radar2lidar.datasets.factory import detect_layout, open_sequence
+        from radar2lidar.datasets.factory import open_sequence
 
-        check_pose_source(pose_source)
-
-        layout = detect_layout(dataset_dir)
-        options = {"pose_source": pose_source} if layout == "oxford" else {}
-        seq = open_sequence(dataset_dir, **options)
+        seq = open_sequence(dataset_dir)  # works without a pose file too
         if not 0 <= frame < len(seq):
             raise DatasetError(dataset_dir, f"frame {frame} out of range (0..{len(seq) - 1})")
         scan = seq.radar(frame)
