@@ -138,3 +138,28 @@ def test_resolution_comes_from_the_config():
     img = radar_scan_context(navtech_like(np.ones((400, 2000)), 0.05), cfg)
     assert img.shape == (10, 36)
     assert lidar_scan_context(np.array([[49.0, 0.0]] * 3), cfg)[9, 0] == 1
+
+
+@pytest.mark.parametrize(
+    ("rings", "max_range", "resolution", "n_bins"),
+    [(40, 80.0, 0.0438, 3768), (7, 13.3, 0.2, 50), (50, 5.0, 0.3, 40), (3, 80.0, 0.0595, 500)],
+)
+def test_ring_means_match_a_dense_overlap_reference(rings, max_range, resolution, n_bins):
+    """Rings wider or narrower than bins, scans shorter than max_range: overlap-weighted means."""
+    from radar2lidar.preprocessing.scan_context import _ring_means
+
+    grid = PolarGrid(rings, 8, max_range)
+    power = np.random.default_rng(rings).uniform(0, 1, (5, n_bins)).astype(np.float32)
+    n = min(n_bins, int(np.ceil(max_range / resolution)))
+    ref = np.zeros((5, rings))
+    for r in range(rings):
+        lo, hi = r * grid.ring_width, (r + 1) * grid.ring_width
+        w = np.clip(
+            np.minimum(hi, (np.arange(n) + 1) * resolution)
+            - np.maximum(lo, np.arange(n) * resolution),
+            0,
+            None,
+        )
+        if w.sum() > 0:
+            ref[:, r] = power[:, :n] @ w / w.sum()
+    np.testing.assert_allclose(_ring_means(power[:, :n], resolution, grid), ref, atol=1e-5)

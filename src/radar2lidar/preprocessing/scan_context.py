@@ -10,9 +10,8 @@ images (ego-vehicle clutter), so the two sensors always see the same cells.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
+from scipy import sparse
 
 from radar2lidar.config import RepresentationConfig
 from radar2lidar.datasets.base import RadarScan
@@ -26,15 +25,27 @@ def _overlap(lo: np.ndarray, hi: np.ndarray, edges_lo: np.ndarray, edges_hi: np.
     return np.clip(b - a, 0.0, None)
 
 
-@lru_cache(maxsize=32)
-def _range_weights(n_bins: int, resolution: float, grid: PolarGrid) -> np.ndarray:
-    """float32 [n_bins, rings]: mean-of-covered-bins weights (columns sum to 1, or 0 if empty)."""
-    b = np.arange(n_bins, dtype=np.float64)
-    r = np.arange(grid.rings, dtype=np.float64)
-    dr = grid.ring_width
-    w = _overlap(b * resolution, (b + 1) * resolution, r * dr, (r + 1) * dr)
-    total = w.sum(axis=0, keepdims=True)
-    return np.divide(w, total, out=np.zeros_like(w), where=total > 0).astype(np.float32)
+def _ring_means(power: np.ndarray, resolution: float, grid: PolarGrid) -> np.ndarray:
+    """float32 [azimuths, rings]: exact mean of the piecewise-constant range profile per ring.
+
+    Whole bins inside a ring are summed with one `np.add.reduceat` pass; the partial bins at the
+    ring edges are added or removed by their covered fraction. Area averaging at O(bins) cost.
+    """
+    a, nb = power.shape
+    edges = np.minimum(np.arange(grid.rings + 1) * grid.ring_width, nb * resolution)
+    f = edges / resolution  # ring edges in bins
+    i = np.minimum(np.floor(f).astype(np.int64), nb)
+    frac = np.where(i < nb, f - i, 0.0)
+    last, starts = int(i[-1]), i[:-1]
+    seg = np.zeros((a, grid.rings))
+    live = starts < last  # rings that start inside the scan (a non-decreasing prefix)
+    if live.any():
+        seg[:, live] = np.add.reduceat(power[:, :last], starts[live], axis=1, dtype=np.float64)
+        seg[:, starts >= i[1:]] = 0.0  # reduceat returns an element, not 0, for empty segments
+    corr = power[:, np.minimum(i, nb - 1)] * frac
+    bins = np.diff(f)
+    sums = seg - corr[:, :-1] + corr[:, 1:]
+    return np.divide(sums, bins, out=np.zeros_like(sums), where=bins > 0).astype(np.float32)
 
 
 def _azimuth_weights(bearings: np.ndarray, grid: PolarGrid) -> np.ndarray:
@@ -55,6 +66,21 @@ def _azimuth_weights(bearings: np.ndarray, grid: PolarGrid) -> np.ndarray:
     return np.divide(w, total, out=np.zeros_like(w), where=total > 0).T.astype(np.float32)
 
 
+_AZ_CACHE: dict[tuple[bytes, PolarGrid], sparse.csr_matrix] = {}
+
+
+def _cached_azimuth_weights(bearings: np.ndarray, grid: PolarGrid) -> sparse.csr_matrix:
+    """Sparse (each beam touches 2-3 sectors; a dense BLAS call this small is slower, and very
+    slow on a busy machine) and cached: scans of one radar usually repeat their encoder angles."""
+    key = (np.ascontiguousarray(bearings, np.float64).tobytes(), grid)
+    w = _AZ_CACHE.get(key)
+    if w is None:
+        if len(_AZ_CACHE) > 64:
+            _AZ_CACHE.clear()
+        w = _AZ_CACHE[key] = sparse.csr_matrix(_azimuth_weights(bearings, grid))
+    return w
+
+
 def radar_scan_context(scan: RadarScan, cfg: RepresentationConfig) -> np.ndarray:
     """float32 [rings, sectors] in [0, 1]: the area-averaged polar radar image.
 
@@ -66,8 +92,10 @@ def radar_scan_context(scan: RadarScan, cfg: RepresentationConfig) -> np.ndarray
     if power.ndim != 2 or power.shape[0] != len(scan.bearings):
         raise ValueError(f"radar power {power.shape} does not match {len(scan.bearings)} bearings")
     n_bins = min(power.shape[1], int(np.ceil(cfg.max_range / scan.range_resolution)))
-    ring_profile = power[:, :n_bins] @ _range_weights(n_bins, float(scan.range_resolution), grid)
-    img = (_azimuth_weights(scan.bearings, grid) @ ring_profile).T  # [rings, sectors]
+    if n_bins == 0 or len(scan.bearings) == 0:
+        return np.zeros(grid.shape, np.float32)
+    ring_profile = _ring_means(power[:, :n_bins], float(scan.range_resolution), grid)
+    img = np.asarray(_cached_azimuth_weights(scan.bearings, grid) @ ring_profile).T.copy()
     img[: cfg.blank_rings] = 0.0
     if cfg.radar_normalise == "minmax":
         lo, hi = float(img.min()), float(img.max())
