@@ -124,3 +124,16 @@ def test_radar_to_cartesian_geometry():
     # a mount 2 m ahead shifts the picture forward
     x2, y2 = centroid(radar_to_cartesian(scan, Mount(x=2.0), max_range=20.0, cell=0.5))
     assert abs(x2 - 2.0) < 0.3 and abs(y2 - 10.0) < 0.3
+
+
+def test_show_needs_no_pose_file(tmp_path: Path):
+    stamps = write_oxford(tmp_path, n=2)
+    (tmp_path / "gt" / "radar_odometry.csv").unlink()
+    velodyne_bin(tmp_path / "velodyne_left" / f"{stamps[1]}.bin", np.ones((3, 4), np.float32))
+    text = _ok(["show", str(tmp_path), "--frame", "1", "--out", str(tmp_path / "o.png")])
+    assert "lidar scan 0" in text and "3 pts" in text
+
+
+def test_show_on_map_folder_is_a_clear_error(real_maps: Path, tmp_path: Path):
+    r = runner.invoke(app, ["show", str(real_maps / "kaist"), "--out", str(tmp_path / "o.png")])
+    assert r.exit_code == 2 and "not a sensor recording" in " ".join(r.output.split())
