@@ -111,7 +111,9 @@ class EvaluationConfig(Section):
     full_matrix_max_pairs: int = Field(
         25_000_000, gt=0, description="above this many query-database pairs PR is streamed top-k"
     )
-    pr_top_k: int = Field(100, gt=0, description="neighbours kept per query by the streamed PR")
+    pr_top_k: int = Field(
+        1000, gt=0, description="pairs kept per query by the streamed PR (memory ~ queries x k)"
+    )
     sweep_distances: tuple[float, ...] = Field(
         (1, 2, 3, 4, 5, 6, 7, 8, 9, 10), description="metres, recall@1 against d (Fig. 4A)"
     )

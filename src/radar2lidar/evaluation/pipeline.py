@@ -10,6 +10,7 @@ top-1, as the paper runs it. Similarity is always minus the distance (higher = m
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -133,6 +134,8 @@ def task_metrics(
         return out
     out["pr"] = pr.summary()
     out["max_f1"], out["auc"] = pr.max_f1, pr.auc
+    # share of true pairs the scored pairs contain: 1 for the full form, < 1 when top-k truncates
+    out["pr_coverage"] = float(pr.recall[-1]) if len(pr.recall) else math.nan
     return out
 
 
