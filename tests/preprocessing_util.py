@@ -35,6 +35,7 @@ DEFAULT_SPEC = {
     "bad_radar_frames": [],
     "pose_count": None,
     "no_lidar": False,
+    "wall_spacing": 0.4,
 }
 
 
@@ -90,7 +91,7 @@ class SyntheticSequence(Sequence):
         height = rng.uniform(1.0, 6.0, n)
         pts = []
         for c, ln, h, ht in zip(centre, length, heading, height, strict=True):
-            u = np.arange(-ln / 2, ln / 2, 0.4)
+            u = np.arange(-ln / 2, ln / 2, self.spec["wall_spacing"])
             z = np.arange(0.1, ht, 0.5)
             uu, zz = np.meshgrid(u, z)
             xy = c + np.outer(uu.ravel(), [np.cos(h), np.sin(h)])
@@ -125,7 +126,7 @@ class SyntheticSequence(Sequence):
         local = self._local(pose, 100.0)
         a, b = self.spec["azimuths"], self.spec["range_bins"]
         bearings = -np.arange(a) * 2 * np.pi / a
-        az = np.floor(np.mod(-np.arctan2(local[:, 1], local[:, 0]), 2 * np.pi) / (2 * np.pi / a))
+        az = np.round(np.mod(-np.arctan2(local[:, 1], local[:, 0]), 2 * np.pi) / (2 * np.pi / a))
         rb = np.floor(np.hypot(local[:, 0], local[:, 1]) / self.spec["range_resolution"])
         ok = rb < b
         power = np.zeros((a, b), np.float32)
@@ -176,3 +177,47 @@ class PoseSequence(Sequence):
 
     def radar(self, i: int) -> RadarScan:
         raise NotImplementedError
+
+
+def write_mulran(root: Path, utm=(350_000.0, 4_020_000.0), **spec: object) -> SyntheticSequence:
+    """Write a synthetic drive in the MulRan layout (radar PNGs, Ouster .bin, global_pose.csv),
+    so the real reader, and its file-reading cost, sit in the loop. Returns the generator."""
+    from PIL import Image
+
+    from radar2lidar.datasets import conventions as cv
+    from radar2lidar.datasets.mulran import OUSTER_TO_BASE, MulRanSequence
+
+    m = MulRanSequence.radar_mount
+    spec = {
+        **spec,
+        "mount": [m.x, m.y, m.z, m.yaw],
+        "azimuths": cv.NAVTECH_AZIMUTHS,
+        "range_bins": cv.MULRAN_RANGE_BINS,
+        "range_resolution": cv.MULRAN_RANGE_RESOLUTION,
+    }
+    seq = SyntheticSequence(root, **spec)
+    radar_dir = root / "sensor_data" / "radar" / "polar"
+    lidar_dir = root / "sensor_data" / "Ouster"
+    radar_dir.mkdir(parents=True, exist_ok=True)
+    lidar_dir.mkdir(parents=True, exist_ok=True)
+    for i, t in enumerate(seq.timestamps):
+        img = np.round(seq.radar(i).power.T * 255).astype(np.uint8)
+        Image.fromarray(img).save(radar_dir / f"{int(t) * 1000}.png", compress_level=1)
+    to_sensor = np.linalg.inv(OUSTER_TO_BASE)
+    for k, t in enumerate(seq.lidar_timestamps):
+        pts = seq.lidar_scan(k).astype(np.float64)
+        xyz = pts[:, :3] @ to_sensor[:3, :3].T + to_sensor[:3, 3]
+        np.column_stack([xyz, pts[:, 3]]).astype(np.float32).tofile(
+            lidar_dir / f"{int(t) * 1000}.bin"
+        )
+    t0, t1 = seq.lidar_timestamps[0] - 100_000, seq.lidar_timestamps[-1] + 100_000
+    t = np.arange(t0, t1, 50_000)
+    p = seq._poses_at(t)
+    c, s_ = np.cos(p[:, 2]), np.sin(p[:, 2])
+    z, o = np.zeros_like(c), np.ones_like(c)
+    rows = np.column_stack(
+        [t * 1000, c, -s_, z, p[:, 0] + utm[0], s_, c, z, p[:, 1] + utm[1], z, z, o, z]
+    )
+    lines = [",".join([str(int(r[0]))] + [f"{v:.6f}" for v in r[1:]]) for r in rows]
+    (root / "global_pose.csv").write_text("\n".join(lines) + "\n")
+    return seq

@@ -192,3 +192,25 @@ def test_figure_with_and_without_the_source(tmp_path, monkeypatch):
     assert out.stat().st_size > 5_000
     with pytest.raises(DatasetError, match="out of range"):
         draw_prepared_frame(path, 99, tmp_path / "g.png")
+
+
+def test_end_to_end_through_the_mulran_reader(tmp_path):
+    """A drive written in the MulRan layout (PNG radar, Ouster .bin in the sensor frame, UTM
+    poses), read by the real reader: radar and lidar must still land in the same cells."""
+    from preprocessing_util import write_mulran
+
+    src = tmp_path / "KAIST_sim"
+    write_mulran(src, frames=10, lidar_hz=5.0)
+    path = prep.prepare_sequence(src, tmp_path / "out", CFG, progress=False)
+    p = load_prepared(path)
+    assert len(p) == 10 and p.name == "KAIST_sim"
+    radar, lidar = p.radar_sc > 120, p.lidar_sc > 0
+    hit = (radar & lidar).sum() / radar.sum()
+    assert hit > 0.6 and (np.roll(radar, 10, axis=2) & lidar).sum() / radar.sum() < hit / 3
+    assert (np.roll(radar, 2, axis=2) & lidar).sum() < (radar & lidar).sum()
+
+
+def test_real_oxford_sample_has_no_lidar(oxford_partial, tmp_path):
+    with pytest.raises(DatasetError, match="no lidar") as e:
+        prep.prepare_sequence(oxford_partial, tmp_path / "out", CFG, progress=False)
+    assert e.value.path == oxford_partial

@@ -163,3 +163,19 @@ def test_ring_means_match_a_dense_overlap_reference(rings, max_range, resolution
         if w.sum() > 0:
             ref[:, r] = power[:, :n] @ w / w.sum()
     np.testing.assert_allclose(_ring_means(power[:, :n], resolution, grid), ref, atol=1e-5)
+
+
+def test_real_oxford_scans_match_the_measured_statistics(oxford_partial):
+    """shared/real/README.md: the first 80 m resized to 40 x 120 has mean ~0.06, p99 ~0.26."""
+    from radar2lidar.datasets.factory import open_sequence
+
+    seq = open_sequence(oxford_partial)
+    cfg = CFG.model_copy(update={"radar_normalise": "none"})
+    imgs = np.stack([radar_scan_context(seq.radar(i), cfg) for i in range(len(seq))])
+    assert imgs.shape == (len(seq), 40, 120)
+    assert 0.05 < imgs.mean() < 0.075
+    assert 0.22 < np.percentile(imgs, 99) < 0.30
+    # Successive scans 2 m apart look alike; a scan and a mirrored copy (bearings flipped) less so.
+    a, b = imgs[0] - imgs[0].mean(), imgs[1] - imgs[1].mean()
+    mirrored = imgs[1][:, ::-1] - imgs[1].mean()
+    assert (a * b).sum() > 2 * (a * mirrored).sum()
