@@ -105,8 +105,11 @@ def plot_loops(
 
 
 def _square(sig: np.ndarray) -> np.ndarray:
-    side = int(round(np.sqrt(sig.size)))
-    return sig.reshape(side, side) if side * side == sig.size else sig.reshape(1, -1)
+    """A signature as a square image on a log scale (its DC term would hide everything else)."""
+    mag = np.abs(np.asarray(sig, np.float64))
+    mag = np.log1p(mag / (np.median(mag) + 1e-12))
+    side = int(round(np.sqrt(mag.size)))
+    return mag.reshape(side, side) if side * side == mag.size else mag.reshape(1, -1)
 
 
 def plot_case_study(path: Path, rows: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray]]):
@@ -114,7 +117,7 @@ def plot_case_study(path: Path, rows: Sequence[tuple[str, np.ndarray, np.ndarray
     fig, axes = plt.subplots(
         len(rows), 3, figsize=(11, 2.3 * len(rows)), squeeze=False, layout="constrained"
     )
-    names = ("scan context", "embedding", "signature")
+    names = ("scan context", "embedding", "signature (log magnitude)")
     for r, (label, sc, emb, sig) in enumerate(rows):
         for c, img in enumerate((sc, emb, _square(sig))):
             ax = axes[r, c]

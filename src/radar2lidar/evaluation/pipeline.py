@@ -65,15 +65,13 @@ def retrieve_descriptors(
 ) -> Retrieval:
     """Nearest signatures through the configured index, plus what the PR curve needs."""
     k = ranking_length(len(database), cfg)
-    dist, idx = knn_from_config(database, query, k, cfg)
-    r = Retrieval(idx, dist)
-    if not with_pr:
-        return r
-    if _fits(len(query), len(database), cfg):
+    streamed = with_pr and not _fits(len(query), len(database), cfg)
+    dist, idx = knn_from_config(database, query, max(k, cfg.pr_top_k) if streamed else k, cfg)
+    r = Retrieval(idx[:, :k], dist[:, :k])
+    if streamed:
+        r.top_similarity, r.top_index = -dist, idx
+    elif with_pr:
         r.similarity = -pairwise_distances(database, query)
-    else:
-        d, i = knn_from_config(database, query, cfg.pr_top_k, cfg)
-        r.top_similarity, r.top_index = -d, i
     return r
 
 
@@ -304,7 +302,7 @@ def _case_study(path: Path, r: Retrieval, bank: DescriptorBank, cfg: EvaluationC
         img = seq.images(mod)[j : j + 1]
         sig = bank.get("joint", "query" if seq is q_seq else "database", mod)[j]
         if mod == "lidar":
-            label += f"\nsignature dist. {np.linalg.norm(sig - sig_q):.2f}"
+            label += f"\nsignature dist. {np.linalg.norm(sig - sig_q):.3g}"
         rows.append((label, img[0], emb.embeddings(img, mod)[0], sig))
     return figures.plot_case_study(path, rows)
 

@@ -86,6 +86,15 @@ def markdown_tables(metrics: dict) -> str:
         lines.append("|---|" + "---:|" * len(tasks))
         lines += ["| " + " | ".join(r) + " |" for r in rows]
         lines.append("")
+    loops = [t for per in metrics.get("loop_closure", {}).values() for t in per.values()]
+    if loops:
+        n = loops[0].get("frames_with_loop", 0)
+        lines.append(
+            f"Loop closure: {n} query frames revisit a place seen more than "
+            f"{metrics.get('loop_exclusion_frames')} frames earlier"
+            + (" (none: no loop to find, so no F1)." if n == 0 else ".")
+        )
+        lines.append("")
     return "\n".join(lines)
 
 
