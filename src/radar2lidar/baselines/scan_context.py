@@ -74,14 +74,21 @@ def _matrix_chunks(query: np.ndarray, database: np.ndarray, device, budget_bytes
         raise ValueError(f"query {query.shape[1:]} and database {database.shape[1:]} differ")
     dev, sectors = _device(device), query.shape[2]
     fd, md = _spectra(database, dev)  # [M, R, K], [M, K]
-    fd_k = fd.permute(2, 1, 0).contiguous()  # [K, R, M]
+    # conj(a) * b summed over rings, as two real batched products per frequency (much faster
+    # than a complex bmm on CPU): Re = ar.br + ai.bi, Im = ar.bi - ai.br.
+    fd_k = fd.permute(2, 1, 0)  # [K, R, M]
+    d_re = torch.cat([fd_k.real, fd_k.imag], dim=1).contiguous()  # [K, 2R, M]
+    d_im = torch.cat([fd_k.imag, fd_k.real], dim=1).contiguous()
     md_k = md.t().contiguous()[:, None, :]  # [K, 1, M]
     n_db, n_freq = len(database), fd.shape[2]
     per_query = n_db * (n_freq * 16 + sectors * 12)  # complex products + real shifts
     chunk = int(max(1, min(len(query), budget_bytes // max(per_query, 1))))
     for s in range(0, len(query), chunk):
         fq, mq = _spectra(query[s : s + chunk], dev)
-        corr_f = torch.bmm(fq.conj().permute(2, 0, 1), fd_k)  # [K, c, M]
+        q = fq.permute(2, 0, 1)  # [K, c, R]
+        q_re = torch.cat([q.real, q.imag], dim=2)
+        q_im = torch.cat([q.real, -q.imag], dim=2)
+        corr_f = torch.complex(torch.bmm(q_re, d_re), torch.bmm(q_im, d_im))  # [K, c, M]
         count_f = torch.bmm(mq.conj().t()[:, :, None], md_k)  # [K, c, M]
         corr = torch.fft.irfft(corr_f.permute(1, 2, 0), n=sectors, dim=-1)
         count = torch.fft.irfft(count_f.permute(1, 2, 0), n=sectors, dim=-1)
