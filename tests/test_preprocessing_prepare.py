@@ -154,6 +154,9 @@ def test_cli_prepare_then_show(tmp_path, monkeypatch):
     runner = CliRunner()
     r = runner.invoke(app, ["prepare", str(tmp_path / "nope"), "--out", str(tmp_path / "o")])
     assert r.exit_code == 2 and "nope: does not exist" in " ".join(r.output.split())
+    twin = write_synthetic(tmp_path / "other" / "drive", frames=3)
+    r = runner.invoke(app, ["prepare", str(src), str(twin), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "two sequences named 'drive'" in " ".join(r.output.split())
     monkeypatch.setattr(prep, "open_dataset_default", open_synthetic)
     args = ["prepare", str(src), "--out", str(tmp_path / "out"), "--no-progress"]
     r = runner.invoke(app, [*args, "--set", "representation.submap_max_distance=30"])

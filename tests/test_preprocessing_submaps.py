@@ -173,7 +173,7 @@ def test_accumulated_submap_matches_brute_force_and_is_block_independent():
     cfg = RepresentationConfig(submap_max_distance=30.0)
     plan = plan_submaps(seq, cfg)
     block = SubmapAccumulator(seq, cfg, plan, np.arange(12))
-    for i in (0, 5, 11):
+    for i in (0, 5, 11, 2, 3, 11, 0):  # the window slides both ways and jumps
         got = block.submap(i)
         ref = _brute_submap(seq, cfg, plan, i)
         assert len(got) > 100

@@ -16,6 +16,7 @@ from radar2lidar.cli.common import (
     err_console,
     friendly_errors,
 )
+from radar2lidar.errors import ConfigError
 
 
 def register(app: typer.Typer) -> None:
@@ -58,6 +59,13 @@ def register(app: typer.Typer) -> None:
         from radar2lidar.preprocessing.prepare import prepare_sequence
 
         cfg = build_config(preset, config_file, overrides).representation
+        names = [d.resolve().name for d in dataset_dirs]
+        for d, name in zip(dataset_dirs, names, strict=True):
+            if names.count(name) > 1:
+                raise ConfigError(
+                    f"{d}: two sequences named {name!r} would both write {out / name}.npz; "
+                    "prepare them into different --out folders"
+                )
         for d in dataset_dirs:
             try:
                 path = prepare_sequence(

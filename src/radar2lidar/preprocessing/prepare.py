@@ -208,7 +208,9 @@ def prepare_sequence(
     if header == (digest, fingerprint):
         say(f"{out} is up to date (config {digest}); nothing to do")
         return out
-    if header is not None:
+    if header is None and out.exists():
+        say(f"{out} is unreadable or not a prepared file; recomputing it")
+    elif header is not None:
         what = "config" if header[0] != digest else "source data"
         say(f"{out} was prepared with a different {what} ({header[0]}); recomputing with {digest}")
 

@@ -164,18 +164,26 @@ def radar_pose(seq: Sequence, i: int) -> np.ndarray:
 
 
 class SubmapAccumulator:
-    """Submaps for a block of radar frames, loading and voxelising each keyframe exactly once."""
+    """Submaps for a block of radar frames, loading and voxelising each keyframe exactly once.
+
+    The union of the window's voxels is kept as a reference count per world voxel, and the
+    window slides from frame to frame: a new frame only adds and removes the keyframes that
+    differ from the previous window, instead of re-merging the whole window.
+    """
 
     def __init__(self, seq: Sequence, cfg: RepresentationConfig, plan: SubmapPlan, frames):
         self.seq, self.cfg, self.plan = seq, cfg, plan
         frames = np.asarray(frames, np.int64)
         lo, hi = plan.lo[frames], plan.hi[frames]
         has = hi > lo
+        self._base = 0
         self._pos = np.zeros(0, np.int64)
         self._offsets = np.zeros(1, np.int64)
         self._ids = np.zeros(0, np.int64)
         self._centres_xy = np.zeros((0, 2))
         self._centres_z = np.zeros(0, np.float32)
+        self._count = np.zeros(0, np.int32)
+        self._window = (0, 0)
         if not has.any():
             return
         base, top = int(lo[has].min()), int(hi[has].max())
@@ -186,10 +194,7 @@ class SubmapAccumulator:
         self._pos = np.full(top - base, -1, np.int64)
         self._pos[needed - base] = np.arange(len(needed))
         self._base = base
-        keys = [self._scan_keys(int(k)) for k in needed]
-        self._offsets = np.concatenate([[0], np.cumsum([len(k) for k in keys])]).astype(np.int64)
-        allkeys = np.concatenate(keys) if keys else np.zeros((0, 3), np.int64)
-        self._index_voxels(allkeys)
+        self._index_voxels([self._scan_keys(int(k)) for k in needed])
 
     def _scan_keys(self, key_index: int) -> np.ndarray:
         """World voxel keys (int64 [V, 3]) of one keyframe, after the height band."""
@@ -214,42 +219,62 @@ class SubmapAccumulator:
         )
         return np.floor(world / cfg.voxel_size).astype(np.int64)
 
-    def _index_voxels(self, allkeys: np.ndarray) -> None:
-        """Give every distinct world voxel of the block a dense id and a centre."""
-        if len(allkeys) == 0:
+    def _index_voxels(self, keys: list[np.ndarray]) -> None:
+        """Dense ids (unique within each keyframe) and centres for every world voxel."""
+        sizes = [len(k) for k in keys]
+        if sum(sizes) == 0:
+            self._offsets = np.zeros(len(keys) + 1, np.int64)
             return
+        allkeys = np.concatenate(keys)
         origin = allkeys.min(axis=0)
         rel = allkeys - origin
         if rel[:, 0].max() >= 1 << 24 or rel[:, 1].max() >= 1 << 24 or rel[:, 2].max() >= 1 << 15:
             raise DatasetError(self.seq.root, "lidar submap spans thousands of kilometres")
         packed = (rel[:, 0] << 39) | (rel[:, 1] << 15) | rel[:, 2]
         uniq, inv = np.unique(packed, return_inverse=True)
-        self._ids = inv.ravel().astype(np.int64)
+        bounds = np.concatenate([[0], np.cumsum(sizes)])
+        per_key = [np.unique(inv[a:b]) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        self._ids = np.concatenate(per_key).astype(np.int64)
+        self._offsets = np.concatenate([[0], np.cumsum([len(k) for k in per_key])]).astype(np.int64)
         ukeys = np.stack(
             [uniq >> 39, (uniq >> 15) & ((1 << 24) - 1), uniq & ((1 << 15) - 1)], axis=1
         )
         centres = (ukeys + origin + 0.5) * self.cfg.voxel_size
         self._centres_xy = centres[:, :2]
         self._centres_z = centres[:, 2].astype(np.float32)
-        self._owner = np.zeros(len(uniq), np.int64)
-        self._arange = np.arange(len(self._ids), dtype=np.int64)
+        self._count = np.zeros(len(uniq), np.int32)
+
+    def _apply(self, first: int, last: int, delta: int) -> None:
+        """Add (delta=1) or remove (delta=-1) keyframes [first, last) from the running union."""
+        for kk in range(first, last):
+            p = self._pos[kk - self._base] if 0 <= kk - self._base < len(self._pos) else -1
+            if p < 0:
+                raise ValueError(f"keyframe {kk} was not loaded by this accumulator's block")
+            self._count[self._ids[self._offsets[p] : self._offsets[p + 1]]] += delta
+
+    def _slide(self, lo: int, hi: int) -> None:
+        plo, phi = self._window
+        if phi <= plo:
+            plo = phi = lo
+        self._apply(plo, min(phi, lo), -1)
+        self._apply(max(plo, hi), phi, -1)
+        self._apply(lo, min(hi, plo), +1)
+        self._apply(max(lo, phi), hi, +1)
+        self._window = (lo, hi)
 
     def submap(self, i: int) -> np.ndarray:
         """float32 [P, 3] voxel centres of frame i's submap in its radar frame (z: above radar)."""
         lo, hi = int(self.plan.lo[i]), int(self.plan.hi[i])
         if hi <= lo:
             return np.zeros((0, 3), np.float32)
-        p0, p1 = self._pos[lo - self._base], self._pos[hi - 1 - self._base]
-        if p0 < 0 or p1 < 0:
-            raise ValueError(f"frame {i} was not part of this accumulator's block")
-        ids = self._ids[self._offsets[p0] : self._offsets[p1 + 1]]
-        n = len(ids)
-        self._owner[ids] = self._arange[:n]  # whichever duplicate wins, exactly one survives
-        uniq = ids[self._owner[ids] == self._arange[:n]]
+        self._slide(lo, hi)
+        members = np.flatnonzero(self._count > 0)
         rp = radar_pose(self.seq, i)
         c, s = np.cos(rp[2]), np.sin(rp[2])
-        dx = self._centres_xy[uniq, 0] - rp[0]
-        dy = self._centres_xy[uniq, 1] - rp[1]
-        return np.column_stack([c * dx + s * dy, -s * dx + c * dy, self._centres_z[uniq]]).astype(
-            np.float32
-        )
+        dx = self._centres_xy[members, 0] - rp[0]
+        dy = self._centres_xy[members, 1] - rp[1]
+        out = np.empty((len(members), 3), np.float32)
+        out[:, 0] = c * dx + s * dy
+        out[:, 1] = -s * dx + c * dy
+        out[:, 2] = self._centres_z[members]
+        return out
