@@ -45,9 +45,9 @@ def _spectra(sc: np.ndarray, device: torch.device) -> tuple[torch.Tensor, torch.
 
 
 def _best_over_shifts(corr: torch.Tensor, count: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    count = torch.round(count)
-    sim = torch.where(count > 0, corr / count.clamp_min(1.0), torch.zeros_like(corr))
-    best, shift = sim.max(dim=-1)
+    # Where no column is shared every product is zero, so corr is 0 up to FFT round-off and
+    # clamping the integer count at 0.5 gives similarity 0 there (as the loop does) without a mask.
+    best, shift = (corr / count.clamp_min(0.5)).max(dim=-1)
     return 1.0 - best, shift
 
 
