@@ -41,17 +41,20 @@ ValuesOption = Annotated[
 
 
 def _print(rows: list[dict], key: str) -> None:
-    table = Table(title=f"recall@1 (%) against {key}", title_justify="left")
-    for col in (key, "method", "task", "all queries", "with a match"):
-        table.add_column(col, justify="right" if col not in ("method", "task") else "left")
+    """Recall@1 (%) with methods and tasks as rows and the swept values as columns."""
+    from radar2lidar.evaluation.report import METHOD_NAMES
+
+    values = list(dict.fromkeys(r[key] for r in rows))
+    table = Table(title=f"recall@1 (%), all queries, against {key}", title_justify="left")
+    table.add_column("method / task", style="bold")
+    for v in values:
+        table.add_column(f"{v:g}" if isinstance(v, float) else str(v), justify="right")
+    cells: dict[str, dict] = {}
     for r in rows:
-        table.add_row(
-            f"{r[key]:g}" if isinstance(r[key], float) else str(r[key]),
-            r["method"],
-            r["task"],
-            f"{100 * r['recall_at_1']:.1f}",
-            f"{100 * r['recall_at_1_matched']:.1f}",
-        )
+        name = f"{METHOD_NAMES.get(r['method'], r['method'])} {r['task']}"
+        cells.setdefault(name, {})[r[key]] = f"{100 * r['recall_at_1']:.1f}"
+    for name, by_value in cells.items():
+        table.add_row(name, *(by_value.get(v, "–") for v in values))
     console.print(table)
 
 

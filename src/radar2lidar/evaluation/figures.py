@@ -130,6 +130,21 @@ def plot_case_study(path: Path, rows: Sequence[tuple[str, np.ndarray, np.ndarray
     return _save(fig, path)
 
 
+_METHOD_COLOURS = {"Scan Context": "#7f7f7f", "DiSCO": "#1f77b4", "Joint": "#d62728"}
+_TASK_LINES = {"R2L": "-", "L2L": "--", "R2R": ":", "L2R": "-."}
+
+
+def _style(name: str) -> dict:
+    """One colour per method and one line style per task, for series named 'Method TASK'."""
+    method, _, task = name.rpartition(" ")
+    style = {}
+    if method in _METHOD_COLOURS:
+        style["color"] = _METHOD_COLOURS[method]
+    if task in _TASK_LINES:
+        style["linestyle"] = _TASK_LINES[task]
+    return style
+
+
 def plot_sweep(
     path: Path, x: Sequence, series: Mapping[str, Sequence[float]], xlabel: str, title: str
 ) -> Path:
@@ -138,7 +153,7 @@ def plot_sweep(
     numeric = all(isinstance(v, (int, float)) for v in x)
     if numeric:
         for name, ys in series.items():
-            ax.plot(list(x), [100 * y for y in ys], marker="o", label=name)
+            ax.plot(list(x), [100 * y for y in ys], marker="o", label=name, **_style(name))
     else:
         width = 0.8 / max(1, len(series))
         for i, (name, ys) in enumerate(series.items()):
