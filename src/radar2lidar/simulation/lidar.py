@@ -1,0 +1,103 @@
+"""A spinning multi-beam lidar: first-surface returns with occlusion, ground hits, range noise,
+intensity and lidar-only weather (fog and rain shorten range, drop returns, add near clutter).
+
+One 2-D cast per column serves all beams: a beam at elevation e reaches height h + r tan(e) at
+horizontal range r and stops at the first surface whose height span contains that height.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from radar2lidar.simulation.raycast import cast
+from radar2lidar.simulation.world import World, material_table
+
+
+@dataclass(frozen=True)
+class LidarModel:
+    name: str
+    elevations_deg: tuple[float, ...]
+    columns: int
+    max_range: float
+    range_noise: float = 0.02  # metres, 1 sigma
+    min_range: float = 1.0
+    dropout: float = 0.01
+
+    def with_columns(self, columns: int | None) -> LidarModel:
+        if columns is None:
+            return self
+        return LidarModel(self.name, self.elevations_deg, int(columns), self.max_range,
+                          self.range_noise, self.min_range, self.dropout)
+
+
+LIDAR_PRESETS: dict[str, LidarModel] = {
+    # Velodyne HDL-32E: 32 beams -30.67..+10.67 deg; ~1800 firings per turn at 10 Hz.
+    "hdl32": LidarModel("hdl32", tuple(np.linspace(-30.67, 10.67, 32).tolist()), 1800, 100.0),
+    # Ouster OS1-64: 64 beams over +-16.6 deg, 1024 columns.
+    "os1-64": LidarModel("os1-64", tuple(np.linspace(-16.6, 16.6, 64).tolist()), 1024, 120.0,
+                         range_noise=0.015),
+}
+
+WEATHER = {  # visibility (m) drives dropouts; clutter = share of beams returning from droplets
+    "clear": {"visibility": np.inf, "clutter": 0.0, "noise": 0.0},
+    "rain": {"visibility": 90.0, "clutter": 0.01, "noise": 0.02},
+    "fog": {"visibility": 35.0, "clutter": 0.04, "noise": 0.03},
+}
+
+
+def simulate_lidar(
+    world: World,
+    xy: tuple[float, float],
+    yaw: float,
+    height: float,
+    model: LidarModel,
+    rng: np.random.Generator,
+    weather: str = "clear",
+) -> np.ndarray:
+    """One sweep as float32 [M, 4] (x, y, z, intensity 0-255) in a level frame at the sensor.
+
+    x is the sensor's forward axis (world angle `yaw`), z is up, `height` is above the ground.
+    """
+    c = model.columns
+    hits = cast(world, xy, yaw, c, model.max_range, max_hits=16)
+    az = np.arange(c) * (2 * np.pi / c)
+    elev = np.deg2rad(np.asarray(model.elevations_deg))
+    tan_e = np.tan(elev)[None, :, None]
+    seg = np.maximum(hits.segment, 0)
+    z0, z1 = world.z0[seg][:, None, :], world.z1[seg][:, None, :]
+    z = height + hits.range[:, None, :] * tan_e  # [C, B, H]
+    ok = (z >= z0) & (z <= z1) & hits.valid[:, None, :]
+    first = np.argmax(ok, axis=2)  # [C, B]
+    any_hit = ok.any(axis=2)
+    r_obj = np.where(any_hit, np.take_along_axis(hits.range, first, axis=1), np.inf)
+    seg_obj = np.take_along_axis(seg, first, axis=1)
+    cos_obj = np.take_along_axis(hits.cos_incidence, first, axis=1)
+    tan_b = np.tan(elev)[None, :]
+    r_ground = np.where(tan_b < 0, height / np.maximum(-tan_b, 1e-9), np.inf)
+    is_ground = r_ground < r_obj
+    r = np.minimum(r_obj, r_ground)  # horizontal range [C, B]
+    cos_b = np.cos(elev)[None, :]
+    slant = r / cos_b
+    wx = WEATHER[weather]
+    slant = slant + rng.normal(0, model.range_noise + wx["noise"], slant.shape)
+    refl = material_table("lidar_reflectivity")[world.material[seg_obj]]
+    inc = np.where(is_ground, np.abs(np.sin(elev))[None, :], cos_obj)
+    base = np.where(is_ground, 0.12, refl)
+    intensity = base * (0.35 + 0.65 * inc) * rng.lognormal(0, 0.15, r.shape)
+    keep = np.isfinite(slant) & (slant < model.max_range) & (slant > model.min_range)
+    keep &= rng.random(r.shape) > model.dropout
+    if np.isfinite(wx["visibility"]):  # Beer-Lambert two-way extinction, plus droplet echoes
+        keep &= rng.random(r.shape) < np.exp(-2 * 3.0 * slant / wx["visibility"] / 2)
+        echo = rng.random(r.shape) < wx["clutter"]
+        slant = np.where(echo, rng.uniform(0.8, 8.0, r.shape), slant)
+        intensity = np.where(echo, rng.uniform(0.01, 0.08, r.shape), intensity)
+        is_ground = is_ground & ~echo
+        keep |= echo
+    rh = slant * cos_b
+    sin_b = np.broadcast_to(np.sin(elev)[None, :], r.shape)
+    zz = np.where(is_ground, -height + rng.normal(0, 0.01, r.shape), slant * sin_b)
+    a = np.broadcast_to(az[:, None], r.shape)
+    pts = np.stack([rh * np.cos(a), rh * np.sin(a), zz, np.clip(intensity, 0, 1) * 255], axis=-1)
+    return pts[keep].astype(np.float32)

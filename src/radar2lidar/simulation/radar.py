@@ -1,0 +1,235 @@
+"""A Navtech CTS350-X-like FMCW radar: power in every range bin from every surface on the beam.
+
+Signal chain per sweep (all in linear power, then quantised like the real sensor):
+1. sub-rays (several per azimuth) cast against the world; every surface along a ray returns
+   power, weakened by the two-way transmission of the surfaces in front of it, so radar sees
+   through vegetation and fences and returns from behind first surfaces;
+2. a Gaussian azimuth beam (~1.8 deg) plus sidelobes spreads each return over its neighbours;
+3. range blur and volume-scattering tails (long for vegetation), range attenuation r^-alpha;
+4. multipath ghosts behind strong reflectors, ground/diffuse clutter, near-range leakage,
+   occasional saturation streaks across a whole azimuth;
+5. speckle (exponential), receiver noise, then value = round(20 log10 floor(amplitude)), uint8,
+   which reproduces the real scans' sparse low codes (0, 6, 9, 12, 14 ...).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+from scipy.special import ndtri
+
+from radar2lidar.simulation.raycast import cast
+from radar2lidar.simulation.world import World, material_table
+
+
+@dataclass(frozen=True)
+class RadarModel:
+    azimuths: int = 400
+    range_resolution: float = 0.0595
+    bins: int = 3360
+    sub_rays: int = 5
+    beam_fwhm_deg: float = 1.8
+    elevation_deg: tuple[float, float] = (-4.0, 4.0)  # vertical fan below/above the horizon
+    sidelobe_db: float = -85.0  # near sidelobes, relative to the main lobe
+    far_sidelobe_db: float = -110.0  # a floor over +-far_sidelobe_deg
+    far_sidelobe_deg: float = 20.0
+    gain_db: float = 128.0  # overall receiver gain, calibrated against real scans
+    range_exponent: float = 2.5  # power ~ r^-alpha
+    noise_amplitude: float = 2.0  # receiver noise, Rayleigh scale in amplitude units
+    psf_bins: float = 2.5  # range point-spread, Gaussian sigma in bins
+    tail_db: float = -90.0  # weak trailing returns behind every surface
+    tail_m: float = 1.5
+    vegetation_tail_m: float = 2.0  # volume scattering depth of canopies and hedges
+    saturation_db: float = 136.0  # the real sensor's codes stop near here
+    clutter_db: float = 3.0  # diffuse ground clutter level at clutter_range
+    clutter_range: float = 15.0
+    clutter_exponent: float = 1.0
+    clutter_sigma_db: float = 8.0  # log-normal clutter texture spread
+    ghost_db: float = -22.0
+    facet_sigma_db: float = 8.0  # spread of radar cross-section between facets (corners, windows)
+    streak_probability: float = 0.2  # chance of a random interference streak per sweep
+    streak_margin_db: float = 6.0  # echoes this close to saturation start a streak
+    streak_db: float = 62.0  # streak level at its weakest
+    max_hits: int = 32
+
+    @property
+    def max_range(self) -> float:
+        return self.bins * self.range_resolution
+
+
+OXFORD_RADAR_MODEL = RadarModel(range_resolution=0.0438, bins=3768)
+MULRAN_RADAR_MODEL = RadarModel()
+
+
+def facet_brightness(world: World, sigma_db: float) -> np.ndarray:
+    """A fixed log-normal RCS factor per segment, hashed from its position.
+
+    Real scenes mix corner reflectors and dull facets; keying the factor to the segment's place
+    (not to a random draw) keeps a facet equally bright in every frame and every session.
+    """
+    mid = np.round((world.a + world.b) * 2.0)  # half-metre grid, both endpoints summed
+    h = np.sin(mid[:, 0] * 12.9898 + mid[:, 1] * 78.233) * 43758.5453
+    u = np.clip(h - np.floor(h), 1e-6, 1 - 1e-6)
+    return (10 ** (ndtri(u) * sigma_db / 10)).astype(np.float32)
+
+
+class RadarSimulator:
+    """Holds noise pools and lookup tables so each sweep costs only its own geometry."""
+
+    def __init__(self, model: RadarModel, seed: int) -> None:
+        self.m = model
+        self.rng = np.random.default_rng([seed, 7200])
+        shape = (model.azimuths, model.bins)
+        self._speckle = self.rng.standard_exponential(shape, dtype=np.float32)
+        self._noise = self.rng.standard_exponential(shape, dtype=np.float32)
+        tex = gaussian_filter1d(self.rng.normal(0.0, 1.0, shape), 2.0, axis=1)
+        tex = np.exp(tex / tex.std() * model.clutter_sigma_db * np.log(10) / 10)
+        self._texture = tex.astype(np.float32)
+        r = (np.arange(model.bins, dtype=np.float64) + 0.5) * model.range_resolution
+        self.r = r
+        ramp = np.clip((r - 3.0) / 6.0, 0, 1)  # the fan beam reaches the ground beyond ~5 m
+        clutter = 10 ** (model.clutter_db / 10) * (np.maximum(r, 1.0) / model.clutter_range) ** (
+            -model.clutter_exponent
+        )
+        self._clutter = (clutter * ramp).astype(np.float32)
+        leak = 10 ** (4.0 - 2.0 * r)  # the antenna's own leakage in the first metres
+        self._leak = leak.astype(np.float32)
+        self._refl = material_table("radar_reflectivity")
+        self._trans = material_table("radar_transmission")
+        self._spec = material_table("radar_specular")
+        self._spec_gain = material_table("radar_specular_gain")
+        self._vol = material_table("radar_volume")
+        self._far_width = int(round(model.far_sidelobe_deg / (360.0 / model.azimuths)))
+        self._offsets = np.arange(-6, 7)
+        half = int(np.ceil(3 * model.psf_bins))
+        psf = np.exp(-0.5 * (np.arange(-half, half + 1) / model.psf_bins) ** 2)
+        self._psf = (psf / psf.sum()).astype(np.float32)
+        self._streak_profile = ((1 + r / 30.0) ** -1.5).astype(np.float32)
+
+    def sweep(self, world: World, xy: tuple[float, float], yaw: float, height: float) -> np.ndarray:
+        """One sweep as uint8 [azimuths, bins]; row j is azimuth j of a clockwise turn from +x."""
+        m, rng = self.m, self.rng
+        n_az, k = m.azimuths, m.sub_rays
+        n_rays = n_az * k
+        hits = cast(world, xy, yaw, n_rays, m.max_range, max_hits=m.max_hits, thin=True)
+        valid = hits.valid
+        seg = np.maximum(hits.segment, 0)
+        mat = world.material[seg]
+        r = np.where(valid, hits.range, 1.0).astype(np.float64)
+        lo = height + r * np.tan(np.deg2rad(m.elevation_deg[0]))
+        hi = height + r * np.tan(np.deg2rad(m.elevation_deg[1]))
+        overlap = np.minimum(world.z1[seg], hi) - np.maximum(world.z0[seg], lo)
+        vis = np.clip(overlap / (hi - lo), 0, 1) * valid * hits.cover
+        t_one = 1 - vis * (1 - self._trans[mat])
+        t_before = np.cumprod(np.concatenate([np.ones((n_rays, 1)), t_one[:, :-1]], axis=1), axis=1)
+        # Lambertian roughness plus a specular lobe: flat walls flare face-on, go dark edge-on.
+        ci = hits.cos_incidence.astype(np.float64)
+        inc = self._refl[mat] * ci + self._spec_gain[mat] * ci ** self._spec[mat]
+        bright = facet_brightness(world, m.facet_sigma_db)[seg]
+        p = bright * inc * np.sqrt(vis) * t_before**2 * r ** (-m.range_exponent)
+        p = np.where(vis > 0, p, 0.0)
+        p *= rng.lognormal(0.0, 0.5, p.shape)  # aspect-dependent RCS fluctuation
+        volume = self._vol[mat] > 1.0
+        # Multipath ghosts: the strongest returns come back again, later, along the same beam.
+        strong = p > np.quantile(p[p > 0], 0.97) if (p > 0).any() else p > 0
+        ghost_r = r * np.where(rng.random(p.shape) < 0.5, 2.0, 1.0) + rng.uniform(2, 12, p.shape)
+        ghost_p = p * 10 ** (m.ghost_db / 10) * rng.uniform(0.3, 1.0, p.shape)
+        ray_idx = np.broadcast_to(np.arange(n_rays)[:, None], p.shape)
+        sel = p > 0
+        gsel = strong & (ghost_r < m.max_range)
+        rays = np.concatenate([ray_idx[sel], ray_idx[gsel]])
+        rr = np.concatenate([r[sel], ghost_r[gsel]])
+        pp = np.concatenate([p[sel], ghost_p[gsel]])
+        vv = np.concatenate([volume[sel], np.zeros(int(gsel.sum()), bool)])
+        profile = self._beam_deposit(rays, rr, pp, vv)
+        # Far sidelobes: a weak floor from everything within +-far_width azimuths.
+        total = profile[0] + profile[1]
+        w = self._far_width
+        padded = np.concatenate([total[-w - 1 :], total, total[:w]], axis=0)
+        c = np.cumsum(padded, axis=0)
+        far = (c[2 * w + 1 :] - c[: -2 * w - 1]) * 10 ** (m.far_sidelobe_db / 10)
+        az_gain = np.exp(gaussian_filter1d(rng.normal(0, 0.6, n_az), 4, mode="wrap"))
+        offs = rng.integers(0, 1 << 30, 6)
+        # Saturation streaks: a very strong echo overdrives the receiver for its whole azimuth
+        # (and its neighbours); rarer random streaks stand in for interference.
+        peak_db = 10 * np.log10(total.max(axis=1) * 10 ** (m.gain_db / 10) * self._psf.max() + 1e-30)
+        over = np.clip(peak_db - m.saturation_db + m.streak_margin_db, 0, None)
+        streak = np.convolve(np.concatenate([over[-2:], over, over[:2]]), [0.3, 0.7, 1, 0.7, 0.3], "valid")
+        streak = np.where(streak > 0, 10 ** ((m.streak_db + 2 * streak) / 10), 0.0)
+        if rng.random() < m.streak_probability:
+            streak[rng.integers(0, n_az, rng.integers(1, 3))] += 10 ** rng.uniform(5.0, 7.0)
+        out = _compose(
+            profile[0] + far, profile[1], np.float32(10 ** (m.gain_db / 10)),
+            np.float32(10 ** (m.tail_db / 10)), np.float32(np.exp(-m.range_resolution / m.tail_m)),
+            np.float32(np.exp(-m.range_resolution / m.vegetation_tail_m)),
+            self._psf, self._texture, self._clutter, az_gain.astype(np.float32), self._leak,
+            streak.astype(np.float32), self._streak_profile, self._speckle, self._noise,
+            offs, np.float32(2 * m.noise_amplitude**2),
+        )
+        return np.minimum(out, np.uint8(min(m.saturation_db, 255)))
+
+    def _beam_deposit(self, rays: np.ndarray, r: np.ndarray, p: np.ndarray,
+                      volume: np.ndarray) -> np.ndarray:
+        """Spread sub-ray returns over azimuths by the beam pattern into [2, azimuths, bins]."""
+        m = self.m
+        n_az, k = m.azimuths, m.sub_rays
+        phi = rays * (2 * np.pi / (n_az * k))  # CCW angle of each sub-ray
+        # azimuth j (clockwise) points at CCW angle -2 pi j / n_az
+        jc = np.round(-phi / (2 * np.pi / n_az)).astype(np.int64)
+        j = jc[:, None] + self._offsets[None, :]
+        d = (phi[:, None] + j * (2 * np.pi / n_az) + np.pi) % (2 * np.pi) - np.pi
+        w = np.exp(-4 * np.log(2) * (d / np.deg2rad(m.beam_fwhm_deg)) ** 2)
+        w = np.maximum(w, 10 ** (m.sidelobe_db / 10) * np.exp(-np.abs(d) / np.deg2rad(3.0)))
+        w /= self._norm()
+        b = np.minimum((r / m.range_resolution).astype(np.int64), m.bins - 1)
+        idx = (volume.astype(np.int64)[:, None] * n_az + j % n_az) * m.bins + b[:, None]
+        out = np.bincount(idx.ravel(), weights=(w * p[:, None]).ravel(), minlength=2 * n_az * m.bins)
+        return out.reshape(2, n_az, m.bins)
+
+    def _norm(self) -> float:
+        m = self.m
+        d = (np.arange(-10 * m.sub_rays, 10 * m.sub_rays + 1) * 2 * np.pi / (m.azimuths * m.sub_rays))
+        return float(np.exp(-4 * np.log(2) * (d / np.deg2rad(m.beam_fwhm_deg)) ** 2).sum())
+
+
+@numba.njit(cache=True, nogil=True)
+def _compose(surface, volume, gain, tail_gain, a_tail, a_veg, psf, texture, clutter, az_gain, leak,
+             streak, streak_profile, speckle, noise, offs, noise_power):  # pragma: no cover
+    """Range blur and tails, clutter, leakage, streaks, speckle, noise and quantisation, fused."""
+    n_az, n_bins = surface.shape
+    pa, pb = texture.shape
+    out = np.empty((n_az, n_bins), np.uint8)
+    row = np.empty(n_bins, np.float32)
+    tail = np.empty(n_bins, np.float32)
+    half = psf.shape[0] // 2
+    for j in range(n_az):
+        yt = 0.0
+        yv = 0.0
+        for b in range(n_bins):
+            yt = a_tail * yt + (1 - a_tail) * surface[j, b]
+            yv = a_veg * yv + (1 - a_veg) * volume[j, b]
+            row[b] = surface[j, b] + yv
+            tail[b] = yt
+        jt = (j + offs[0]) % pa
+        js = (j + offs[2]) % pa
+        jn = (j + offs[4]) % pa
+        for b in range(n_bins):
+            acc = 0.0
+            for t in range(-half, half + 1):
+                bb = b + t
+                if 0 <= bb < n_bins:
+                    acc += psf[t + half] * row[bb]
+            p = (acc + tail_gain * tail[b]) * gain
+            p += texture[jt, (b + offs[1]) % pb] * clutter[b] * az_gain[j] + leak[b]
+            p += streak[j] * streak_profile[b]
+            p = p * speckle[js, (b + offs[3]) % pb] + noise[jn, (b + offs[5]) % pb] * noise_power
+            amp = np.floor(np.sqrt(p))
+            if amp <= 1.0:
+                out[j, b] = 0
+            else:
+                v = np.round(20.0 * np.log10(amp))
+                out[j, b] = 255 if v > 255 else np.uint8(v)
+    return out

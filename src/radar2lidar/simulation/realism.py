@@ -1,0 +1,116 @@
+"""How close simulated radar is to real radar: intensity statistics and a side-by-side figure.
+
+The statistics are the ones the issue fixes bands for (inside 80 m, intensity / 255): median,
+90th and 99th percentiles and the share of bins above 0.2.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from radar2lidar.errors import DatasetError
+
+REAL_BANDS = {  # the real Oxford scans' figures, from the issue
+    "median": (0.035, 0.055),
+    "p90": (0.145, 0.17),
+    "p99": (0.32, 0.345),
+    "share_above_0.2": (0.05, 0.06),
+}
+
+
+def widened(band: tuple[float, float]) -> tuple[float, float]:
+    """A band widened by half its width on both sides (the acceptance rule)."""
+    lo, hi = band
+    half = (hi - lo) / 2
+    return lo - half, hi + half
+
+
+def intensity_stats(scans: np.ndarray, range_resolution: float, max_range: float = 80.0) -> dict:
+    """Statistics of uint8 polar scans [..., azimuths, bins] inside `max_range` metres."""
+    bins = int(max_range / range_resolution)
+    p = np.asarray(scans)[..., :bins].astype(np.float64).ravel() / 255.0
+    return {
+        "median": float(np.median(p)),
+        "p90": float(np.percentile(p, 90)),
+        "p99": float(np.percentile(p, 99)),
+        "share_above_0.2": float((p > 0.2).mean()),
+    }
+
+
+def load_oxford_polar(path: Path) -> np.ndarray:
+    """The range bins of one Oxford radar PNG, uint8 [400, bins]."""
+    try:
+        img = np.asarray(Image.open(path))
+    except (OSError, UnidentifiedImageError) as e:
+        raise DatasetError(path, f"not a readable radar image ({e})") from e
+    if img.ndim != 2 or img.shape[1] <= 11:
+        raise DatasetError(path, f"expected a 2-D Oxford radar image, got shape {img.shape}")
+    return img[:, 11:]
+
+
+def real_oxford_scans(directory: Path) -> np.ndarray:
+    """All scans under `directory` (an Oxford sequence or its radar/ folder), uint8 [N, 400, B]."""
+    directory = Path(directory)
+    radar = directory / "radar" if (directory / "radar").is_dir() else directory
+    files = sorted(radar.glob("*.png"))
+    if not files:
+        raise DatasetError(radar, "no radar .png scans found")
+    scans = [load_oxford_polar(f) for f in files]
+    width = min(s.shape[1] for s in scans)
+    return np.stack([s[:, :width] for s in scans])
+
+
+def polar_to_cartesian(scan: np.ndarray, range_resolution: float, max_range: float, size: int = 400) -> np.ndarray:
+    """Bird's-eye image (forward up, left left) of a clockwise polar scan [azimuths, bins]."""
+    n_az, n_bins = scan.shape
+    c = (np.arange(size) + 0.5) / size * 2 * max_range - max_range
+    x = -c[:, None] * np.ones(size)[None, :]  # rows: forward is up
+    y = -np.ones(size)[:, None] * c[None, :]  # cols: left is left
+    r = np.hypot(x, y)
+    cw = (-np.arctan2(y, x)) % (2 * np.pi)  # clockwise angle from forward
+    j = np.round(cw / (2 * np.pi) * n_az).astype(int) % n_az
+    b = np.minimum((r / range_resolution).astype(int), n_bins - 1)
+    out = scan[j, b]
+    out[r >= min(max_range, n_bins * range_resolution)] = 0
+    return out
+
+
+def compare_figure(sim: np.ndarray, sim_res: float, real: np.ndarray, real_res: float, out: Path,
+                   max_range: float = 80.0) -> dict:
+    """Write a PNG with one simulated and one real scan (polar, Cartesian) and histograms."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from radar2lidar.io_utils import atomic_path
+
+    s_stats = intensity_stats(sim, sim_res, max_range)
+    r_stats = intensity_stats(real, real_res, max_range)
+    fig, ax = plt.subplots(2, 3, figsize=(15, 9.5))
+    for row, (name, scans, res, st) in enumerate(
+        [("simulated", sim, sim_res, s_stats), ("real Oxford", real, real_res, r_stats)]
+    ):
+        scan = scans[len(scans) // 2]
+        bins = int(max_range / res)
+        ax[row, 0].imshow(scan[:, :bins].T, aspect="auto", cmap="inferno", origin="lower",
+                          extent=[0, scan.shape[0], 0, bins * res], vmin=0, vmax=160)
+        ax[row, 0].set(title=f"{name}: polar", xlabel="azimuth (clockwise)", ylabel="range (m)")
+        ax[row, 1].imshow(polar_to_cartesian(scan, res, max_range), cmap="inferno", vmin=0, vmax=160,
+                          extent=[max_range, -max_range, -max_range, max_range])
+        ax[row, 1].set(title=f"{name}: bird's eye (forward up)", xlabel="y (m, left +)", ylabel="x (m)")
+        p = scans[..., :bins].ravel() / 255.0
+        ax[row, 2].hist(p, bins=np.linspace(0, 0.6, 61), density=True, color="C0" if row == 0 else "C1")
+        ax[row, 2].set_yscale("log")
+        txt = "\n".join(f"{k}: {v:.3f}" for k, v in st.items())
+        ax[row, 2].text(0.55, 0.95, txt, transform=ax[row, 2].transAxes, va="top", family="monospace")
+        ax[row, 2].set(title=f"{name}: intensity/255 within {max_range:.0f} m", xlabel="intensity/255")
+    fig.tight_layout()
+    out = Path(out)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png", dpi=80)
+    plt.close(fig)
+    return {"simulated": s_stats, "real": r_stats}

@@ -1,0 +1,139 @@
+"""The 2.5-D world: extruded polygons with heights and a material, stored as one segment soup.
+
+Both sensors cast 2-D rays against the same segments, so radar and lidar are geometrically
+consistent by construction; they differ only in how each material answers them (radar partly
+penetrates vegetation and fences and sees behind first surfaces, lidar stops at the first one).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+
+
+class Material(IntEnum):
+    BUILDING = 0
+    WALL = 1  # walls and fences
+    POLE = 2  # poles, sign posts, tree trunks
+    VEGETATION = 3  # canopies and hedges: solid to lidar, partly transparent to radar
+    CAR = 4
+    PERSON = 5
+
+
+@dataclass(frozen=True)
+class MaterialProps:
+    """How one material answers each sensor."""
+
+    radar_reflectivity: float  # diffuse (Lambertian) backscatter, relative
+    radar_transmission: float  # one-way power fraction passing through a face
+    radar_specular_gain: float  # extra mirror-like return at normal incidence (flat faces)
+    radar_specular: float  # exponent on cos(incidence): width of the specular lobe
+    radar_volume: float  # metres of volume scattering trailing behind the face (> 1: volume)
+    lidar_reflectivity: float  # lidar intensity in [0, 1]
+
+
+MATERIALS: dict[Material, MaterialProps] = {
+    Material.BUILDING: MaterialProps(1.0, 0.01, 20000.0, 40.0, 0.6, 0.35),
+    Material.WALL: MaterialProps(0.6, 0.35, 1000.0, 20.0, 0.2, 0.45),
+    Material.POLE: MaterialProps(1.0, 0.7, 0.0, 1.0, 0.0, 0.6),
+    Material.VEGETATION: MaterialProps(0.0012, 0.7, 0.0, 1.0, 2.5, 0.25),
+    Material.CAR: MaterialProps(2.0, 0.15, 3000.0, 20.0, 0.3, 0.5),
+    Material.PERSON: MaterialProps(0.08, 0.6, 0.0, 1.0, 0.0, 0.3),
+}
+
+
+def material_table(column: str) -> np.ndarray:
+    """One property of every material as a float32 lookup array indexed by Material."""
+    return np.array([getattr(MATERIALS[Material(i)], column) for i in range(len(Material))], np.float32)
+
+
+def rectangle(cx: float, cy: float, length: float, width: float, yaw: float = 0.0) -> np.ndarray:
+    """Corners [4, 2] of a rectangle centred at (cx, cy), its length along `yaw`."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    half = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], np.float64) * [length / 2, width / 2]
+    rot = np.array([[c, -s], [s, c]])
+    return half @ rot.T + [cx, cy]
+
+
+def circle(cx: float, cy: float, radius: float, sides: int = 8) -> np.ndarray:
+    a = np.arange(sides) * (2 * np.pi / sides)
+    return np.column_stack([cx + radius * np.cos(a), cy + radius * np.sin(a)])
+
+
+@dataclass
+class World:
+    """Segments with per-segment height span and material; `obj` groups a polygon's faces."""
+
+    a: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # float64 [S, 2]
+    b: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # float64 [S, 2]
+    z0: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    z1: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    material: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
+    obj: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+
+    def __len__(self) -> int:
+        return len(self.a)
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        pts = np.concatenate([self.a, self.b])
+        return pts.min(axis=0), pts.max(axis=0)
+
+    @staticmethod
+    def concat(worlds: list[World]) -> World:
+        worlds = [w for w in worlds if len(w)]
+        if not worlds:
+            return World()
+        offsets = np.cumsum([0] + [int(w.obj.max()) + 1 for w in worlds[:-1]])
+        return World(
+            np.concatenate([w.a for w in worlds]),
+            np.concatenate([w.b for w in worlds]),
+            np.concatenate([w.z0 for w in worlds]),
+            np.concatenate([w.z1 for w in worlds]),
+            np.concatenate([w.material for w in worlds]),
+            np.concatenate([w.obj + o for w, o in zip(worlds, offsets, strict=True)]),
+        )
+
+
+class WorldBuilder:
+    """Accumulates closed polygons and open segments, then packs them into a World."""
+
+    def __init__(self) -> None:
+        self._a: list[np.ndarray] = []
+        self._b: list[np.ndarray] = []
+        self._attr: list[tuple[int, float, float, int]] = []
+        self._n_obj = 0
+
+    def polygon(self, corners: np.ndarray, z0: float, z1: float, material: Material) -> None:
+        corners = np.asarray(corners, np.float64)
+        self._a.append(corners)
+        self._b.append(np.roll(corners, -1, axis=0))
+        self._attr.append((len(corners), z0, z1, int(material)))
+        self._n_obj += 1
+
+    def segments(
+        self, a: np.ndarray, b: np.ndarray, z0: np.ndarray, z1: np.ndarray, material: np.ndarray,
+        obj: np.ndarray,
+    ) -> World:
+        """Pack raw segment arrays (used by the occupancy-map world) without per-polygon calls."""
+        return World(
+            np.asarray(a, np.float64), np.asarray(b, np.float64),
+            np.asarray(z0, np.float32), np.asarray(z1, np.float32),
+            np.asarray(material, np.int8), np.asarray(obj, np.int32),
+        )
+
+    def build(self) -> World:
+        if not self._a:
+            return World()
+        n = np.array([t[0] for t in self._attr])
+        rep = lambda col, dt: np.repeat(np.array([t[col] for t in self._attr], dt), n)  # noqa: E731
+        return World(
+            np.concatenate(self._a),
+            np.concatenate(self._b),
+            rep(1, np.float32),
+            rep(2, np.float32),
+            rep(3, np.int8),
+            np.repeat(np.arange(len(n), dtype=np.int32), n),
+        )
