@@ -3,7 +3,7 @@
 Both compute the same distances (checked here, and proven in tests/test_scan_context.py). The
 ratio is measured in one run on the same scans, so machine noise affects both alike.
 
-    python benchmarks/bench_scan_context.py [--queries 20 --database 50 --big 600]
+    python benchmarks/bench_scan_context.py [--queries 10 --database 30 --big 600]
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ def best_of(fn, repeats: int = 3) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--queries", type=int, default=20)
-    ap.add_argument("--database", type=int, default=50)
+    ap.add_argument("--queries", type=int, default=10)
+    ap.add_argument("--database", type=int, default=30)
     ap.add_argument("--big", type=int, default=600, help="side of the all-pairs timing")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
@@ -61,9 +61,13 @@ def main() -> None:
     )
 
     big = scans(rng, args.big)
-    t_big = best_of(lambda: sc_distance_matrix(big, big), repeats=1)
-    print(f"all pairs {args.big}x{args.big}: {t_big:.2f} s ({args.big**2 / t_big:,.0f} pairs/s)")
-    t_ret = best_of(lambda: scan_context_retrieve(big, big, 0.01), repeats=1)
+    t_big = best_of(lambda: sc_distance_matrix(big, big), repeats=3)
+    rate = args.big**2 / t_big
+    print(
+        f"all pairs {args.big}x{args.big}: {t_big:.2f} s ({rate:,.0f} pairs/s): "
+        f"throughput x{rate / (pairs / t_naive):.0f} the naive loop's"
+    )
+    t_ret = best_of(lambda: scan_context_retrieve(big, big, 0.01), repeats=3)
     print(f"ring-key retrieval, 1 % candidates, {args.big} queries: {t_ret:.3f} s")
 
 

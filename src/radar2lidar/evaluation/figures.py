@@ -56,7 +56,7 @@ def plot_similarity(path: Path, gt: np.ndarray, similarity: np.ndarray, title: s
     axes[0].set_title("ground truth (within d)")
     im = axes[1].imshow(_thin(similarity), cmap="viridis", aspect="auto")
     axes[1].set_title(f"{title} similarity")
-    fig.colorbar(im, ax=axes[1], fraction=0.046)
+    fig.colorbar(im, ax=axes[1], fraction=0.046, label="similarity = -distance")
     for ax in axes:
         ax.set(xlabel="database frame", ylabel="query frame")
     return _save(fig, path)
