@@ -94,6 +94,7 @@ def evaluate_command(
         loop_closure=loop_closure,
         figures=figures,
     )
+    cfg.save(out / "config.yaml")  # the full settings this evaluation ran with
     for table in rich_tables(metrics):
         console.print(table)
     console.print(f"[green]wrote[/] {out / 'metrics.json'}, {out / 'results.md'}")

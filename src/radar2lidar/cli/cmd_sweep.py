@@ -97,6 +97,7 @@ def distance_command(
         distances=dists,
         progress=progress,
     )
+    cfg.save(out / "config.yaml")
     _print(rows, "distance_m")
 
 
@@ -113,6 +114,7 @@ def _training_sweep(
     rows = sweep_training(
         parameter, cfg, train, database, query, out, values=parsed, progress=progress
     )
+    cfg.save(out / "config.yaml")
     _print(rows, parameter)
 
 

@@ -176,8 +176,13 @@ def load_embedders(
 class DescriptorBank:
     """Each method's descriptors per (session, modality), computed once and reused."""
 
-    def __init__(self, sessions: Mapping[str, PreparedSequence], embedders: Mapping[str, Any]):
-        self.sessions, self.embedders = sessions, embedders
+    def __init__(
+        self,
+        sessions: Mapping[str, PreparedSequence],
+        embedders: Mapping[str, Any],
+        log: Callable[[str], None] = lambda s: None,
+    ):
+        self.sessions, self.embedders, self.log = sessions, embedders, log
         self._cache: dict[tuple[str, str, str], np.ndarray] = {}
 
     def embedder(self, method: str, modality: str) -> Any | None:
@@ -201,6 +206,7 @@ class DescriptorBank:
                 self._cache[key] = sc.astype(np.float32)
             else:
                 emb = self.embedder(method, modality)
+                self.log(f"{METHODS[method]} signatures of the {session} {modality} frames")
                 self._cache[key] = emb.signatures(seq.images(modality), modality)
         return self._cache[key]
 
@@ -267,7 +273,7 @@ def make_logger(progress: bool) -> Callable[[str], None]:
         return lambda s: None
     from rich.console import Console
 
-    console = Console(stderr=True)
+    console = Console(stderr=True, log_path=False)
     return lambda s: console.log(s)
 
 
@@ -391,7 +397,7 @@ def evaluate(
     log = make_logger(progress)
     db_seq, q_seq = load_sessions(database, query)
     embedders = load_embedders(joint, disco_radar, disco_lidar)
-    bank = DescriptorBank({"database": db_seq, "query": q_seq}, embedders)
+    bank = DescriptorBank({"database": db_seq, "query": q_seq}, embedders, log)
     t0 = time.perf_counter()
     retrievals = run_tasks(bank, cfg, log=log)
     metrics: dict[str, Any] = {
@@ -415,6 +421,11 @@ def evaluate(
         },
     }
     loops = run_loop_closure(bank, cfg, "query", log) if loop_closure else {}
+    if loop_closure and not loops:
+        metrics["loop_closure_skipped"] = (
+            f"{len(q_seq)}^2 self-pairs exceed evaluation.full_matrix_max_pairs "
+            f"({cfg.full_matrix_max_pairs}); raise it to run loop closure on this session"
+        )
     if loops:
         metrics["loop_closure"] = {
             m: {t: r.summary() for t, r in per.items()} for m, per in loops.items()

@@ -86,6 +86,8 @@ def markdown_tables(metrics: dict) -> str:
         lines.append("|---|" + "---:|" * len(tasks))
         lines += ["| " + " | ".join(r) + " |" for r in rows]
         lines.append("")
+    if metrics.get("loop_closure_skipped"):
+        lines += [f"Loop closure skipped: {metrics['loop_closure_skipped']}.", ""]
     loops = [t for per in metrics.get("loop_closure", {}).values() for t in per.values()]
     if loops:
         n = loops[0].get("frames_with_loop", 0)
