@@ -113,3 +113,28 @@ def test_candidates_equal_matrix_entries():
     d, s = sc_distance_candidates(q, db, cand, budget_bytes=1e5)
     np.testing.assert_allclose(d, np.take_along_axis(sc_distance_matrix(q, db), cand, 1), atol=1e-6)
     assert s.shape == (12, 4) and s.min() >= 0 and s.max() < 120
+
+
+@pytest.fixture
+def real_radar_sc(oxford_partial):
+    """The 11 real Oxford scans (about 2 m apart) as radar scan contexts."""
+    from radar2lidar.config import RepresentationConfig
+    from radar2lidar.datasets.factory import open_sequence
+    from radar2lidar.preprocessing.scan_context import radar_scan_context
+
+    seq = open_sequence(oxford_partial)
+    cfg = RepresentationConfig()
+    return np.stack([radar_scan_context(seq.radar(i), cfg) for i in range(len(seq.timestamps))])
+
+
+def test_real_radar_scans(real_radar_sc):
+    sc = real_radar_sc
+    d = sc_distance_matrix(sc, sc)
+    np.testing.assert_allclose(d[2, 5], sc_distance_naive(sc[2], sc[5])[0], atol=1e-5)
+    np.testing.assert_allclose(np.diag(d), 0.0, atol=1e-5)
+    off = d + np.eye(len(sc)) * 9
+    assert np.all(np.abs(np.argmin(off, axis=1) - np.arange(len(sc))) == 1)  # a neighbour
+    assert d[0, 1] < d[0, 5] < d[0, 10]  # farther apart, less alike
+    rotated = np.roll(sc[4], 37, axis=1)  # the vehicle turned by 37 sectors (111 degrees)
+    dist, shift = sc_distance_pairs(sc[4:5], rotated[None])
+    assert dist[0] == pytest.approx(0.0, abs=1e-5) and shift[0] == 37
