@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from evaluation_util import FakeEmbedder, write_pair
+from evaluation_util import FakeEmbedder, landmarks, loop_poses, make_session, write_pair
 from typer.testing import CliRunner
 
 import radar2lidar.training.embed as embed_mod
@@ -51,9 +51,18 @@ def test_session_against_itself_is_perfect(pair, fake_runs, tmp_path):
     assert "disco" not in m["results"]
 
 
-def test_evaluate_writes_everything(pair, fake_runs, tmp_path):
-    db, q = pair
-    cfg = EvaluationConfig(loop_exclusion_frames=5)
+@pytest.fixture(scope="module")
+def two_laps(tmp_path_factory) -> Path:
+    """A query session driving the loop twice, so it holds loops to close."""
+    poses = loop_poses(120, laps=2, jitter=0.7, seed=2)
+    path = tmp_path_factory.mktemp("laps") / "laps.npz"
+    save_prepared(path, make_session(poses, landmarks(0), "two_laps", seed=5))
+    return path
+
+
+def test_evaluate_writes_everything(pair, two_laps, fake_runs, tmp_path):
+    db, q = pair[0], two_laps
+    cfg = EvaluationConfig(loop_exclusion_frames=10, distance_threshold=5)
     m = evaluate(
         db,
         q,
@@ -74,6 +83,9 @@ def test_evaluate_writes_everything(pair, fake_runs, tmp_path):
             assert r["pr_mode"] == "full" and 0 <= r["max_f1"] <= 1
             assert len(r["recall@n"]) == cfg.max_n
     assert set(on_disk["loop_closure"]["joint"]) == {"L2L", "R2R", "R2L", "L2R"}
+    sc_loops = on_disk["loop_closure"]["scan_context"]["L2L"]
+    assert sc_loops["frames_with_loop"] == 60  # the whole second lap
+    assert sc_loops["detector"]["max_f1"] > 0.6 and sc_loops["detected_correct"] > 30
     for name in m["figures"]:
         assert (tmp_path / name).stat().st_size > 1000, name
     for name in (
