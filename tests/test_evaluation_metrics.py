@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from radar2lidar.evaluation.loop_closure import loop_closure
 from radar2lidar.evaluation.metrics import one_percent_n, recall_at_n
@@ -110,3 +112,22 @@ def test_loop_closure_out_and_back():
     assert lc.pairs.positives == int(
         (ground_truth_matrix(poses, poses, 0.5) & exclusion_mask(20, 3)).sum()
     )
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    scores=st.lists(st.integers(0, 6), min_size=1, max_size=30),
+    seed=st.integers(0, 1000),
+)
+def test_pr_curve_equals_brute_force_thresholds(scores, seed):
+    labels = np.random.default_rng(seed).random(len(scores)) < 0.5
+    s = np.asarray(scores, float)
+    pr = pr_curve(s, labels)
+    if labels.sum() == 0:
+        assert math.isnan(pr.max_f1)
+        return
+    for thr, p, r in zip(pr.thresholds, pr.precision, pr.recall, strict=True):
+        accepted = s >= thr
+        tp = (accepted & labels).sum()
+        assert p == pytest.approx(tp / accepted.sum()) and r == pytest.approx(tp / labels.sum())
+    np.testing.assert_array_equal(pr.thresholds, np.unique(s)[::-1])

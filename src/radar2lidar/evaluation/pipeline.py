@@ -93,8 +93,6 @@ def retrieve_scan_context(
     device: str | None = None,
 ) -> Retrieval:
     """Scan Context: ring-key candidates re-ranked for top-1, all pairs for recall@N and PR."""
-    query = np.asarray(query, np.float32)
-    database = np.asarray(database, np.float32)
     sc = scan_context_retrieve(query, database, cfg.sc_candidate_fraction, device=device)
     if not with_pr:
         return Retrieval(sc.candidates, sc.distances)
@@ -202,8 +200,8 @@ class DescriptorBank:
         if key not in self._cache:
             seq = self.sessions[session]
             if method == "scan_context":
-                sc = seq.radar_sc if modality == "radar" else seq.lidar_sc
-                self._cache[key] = sc.astype(np.float32)
+                # uint8 as stored: the cosine ignores scale, and chunks convert as they go
+                self._cache[key] = seq.radar_sc if modality == "radar" else seq.lidar_sc
             else:
                 emb = self.embedder(method, modality)
                 self.log(f"{METHODS[method]} signatures of the {session} {modality} frames")
@@ -244,7 +242,11 @@ def _self_similarity(method: str, q: np.ndarray, db: np.ndarray) -> np.ndarray:
 def run_loop_closure(
     bank: DescriptorBank, cfg: EvaluationConfig, session: str, log=lambda s: None
 ) -> dict[str, dict[str, LoopClosureResult]]:
-    """Single-session loop closure of every runnable method on every task, one session."""
+    """Single-session loop closure of every runnable method on every task, one session.
+
+    Scan Context ranks by its full distance here (no ring-key stage): the detector must see
+    every earlier frame, and the matrix is needed for the pair-wise PR anyway.
+    """
     poses = bank.sessions[session].poses
     out: dict[str, dict[str, LoopClosureResult]] = {}
     if len(poses) ** 2 > cfg.full_matrix_max_pairs:
