@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -44,6 +45,14 @@ def timed(fn, *args, **kwargs) -> tuple[float, object]:
     t = time.perf_counter()
     out = fn(*args, **kwargs)
     return time.perf_counter() - t, out
+
+
+def cpu_timed(fn, *args, **kwargs) -> tuple[float, float]:
+    """(wall, CPU) seconds of an in-process call; CPU time is what a busy shared machine
+    distorts least, so the ratios below are given on both."""
+    w, c = time.perf_counter(), time.process_time()
+    fn(*args, **kwargs)
+    return time.perf_counter() - w, time.process_time() - c
 
 
 def read_everything(root: Path) -> int:
@@ -79,15 +88,20 @@ def naive_submap(seq, cfg, plan, i) -> np.ndarray:
 def bench_mulran(work: Path, frames: int, cfg: RepresentationConfig) -> dict:
     root = work / "KAIST_sim"
     t_write, _ = timed(write_mulran, root, frames=frames, **SCENE)
-    t_read, n = timed(read_everything, root)
+    n = len(open_sequence(root))
+    t_read, c_read = cpu_timed(read_everything, root)
     res = {"frames": n, "write_s": round(t_write, 1), "read_s": round(t_read, 2)}
-    for w in (1, 2):
-        out = work / f"out_w{w}"
-        t, _ = timed(prepare_sequence, root, out, cfg, workers=w, progress=False)
-        res[f"prepare_w{w}_s"] = round(t, 2)
-        res[f"frames_per_s_w{w}"] = round(n / t, 1)
-    res["prepare_over_read_w1"] = round(res["prepare_w1_s"] / t_read, 2)
-    res["prepare_over_read_w2"] = round(res["prepare_w2_s"] / t_read, 2)
+    res["read_cpu_s"] = round(c_read, 2)
+    t1, c1 = cpu_timed(prepare_sequence, root, work / "out_w1", cfg, workers=1, progress=False)
+    res["prepare_w1_s"], res["prepare_w1_cpu_s"] = round(t1, 2), round(c1, 2)
+    t2, _ = timed(prepare_sequence, root, work / "out_w2", cfg, workers=2, progress=False)
+    res["prepare_w2_s"] = round(t2, 2)
+    res["frames_per_s_w1"] = round(n / t1, 1)
+    res["frames_per_s_w2"] = round(n / t2, 1)
+    res["prepare_over_read_w1_wall"] = round(t1 / t_read, 2)
+    res["prepare_over_read_w1_cpu"] = round(c1 / c_read, 2)
+    res["prepare_over_read_w2_wall"] = round(t2 / t_read, 2)
+    res["load_average_1min"] = round(os.getloadavg()[0], 1)
     # Submaps + lidar images alone: per-keyframe reuse vs the naive window rebuild.
     seq = open_sequence(root)
     plan = plan_submaps(seq, cfg)
@@ -114,10 +128,18 @@ def bench_scaling(work: Path, sizes: list[int], cfg: RepresentationConfig) -> li
     rows = []
     for n in sizes:
         src = write_synthetic(work / f"syn_{n}", frames=n, lidar_hz=4.0)
-        t, _ = timed(
+        t, c = cpu_timed(
             prepare_sequence, src, work / f"syn_out_{n}", cfg, opener=open_synthetic, progress=False
         )
-        rows.append({"frames": n, "prepare_s": round(t, 2), "ms_per_frame": round(1e3 * t / n, 2)})
+        rows.append(
+            {
+                "frames": n,
+                "prepare_s": round(t, 2),
+                "cpu_s": round(c, 2),
+                "cpu_ms_per_frame": round(1e3 * c / n, 2),
+                "load_average_1min": round(os.getloadavg()[0], 1),
+            }
+        )
     return rows
 
 
@@ -136,8 +158,8 @@ def main() -> None:
         if sizes:
             rows = bench_scaling(work, sizes, cfg)
             results["scaling"] = rows
-            results["scaling_ratio_last_over_first"] = round(
-                rows[-1]["prepare_s"] / rows[0]["prepare_s"], 2
+            results["scaling_cpu_ratio_last_over_first"] = round(
+                rows[-1]["cpu_s"] / rows[0]["cpu_s"], 2
             )
             results["size_ratio_last_over_first"] = round(sizes[-1] / sizes[0], 2)
         print(json.dumps(results, indent=1))

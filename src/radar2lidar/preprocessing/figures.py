@@ -48,8 +48,8 @@ def prepared_frame_figure(
     fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 4.6), dpi=110)
     extent = (0, 360, cfg.max_range, 0)  # x: clockwise degrees from forward, y: range
     for ax, img, label in (
-        (axes[0], prepared.radar_images()[row], "radar scan context"),
-        (axes[1], prepared.lidar_images()[row], "lidar scan context"),
+        (axes[0], prepared.radar_sc[row] / 255.0, "radar scan context"),
+        (axes[1], prepared.lidar_sc[row].astype(np.float32), "lidar scan context"),
     ):
         ax.imshow(img, cmap="magma", vmin=0, vmax=1, extent=extent, aspect="auto")
         ax.set_title(f"{label} ({cfg.rings} x {cfg.sectors})", fontsize=9)

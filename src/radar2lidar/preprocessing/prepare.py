@@ -214,6 +214,7 @@ def prepare_sequence(
         what = "config" if header[0] != digest else "source data"
         say(f"{out} was prepared with a different {what} ({header[0]}); recomputing with {digest}")
 
+    plan = plan_submaps(seq, cfg)  # cheap; fails early on missing or inconsistent lidar
     chunk_root = out_dir / f".{name}.chunks"
     chunk_dir = chunk_root / f"{digest}-{fingerprint}-c{chunk_frames}"
     if chunk_root.is_dir():
@@ -235,7 +236,9 @@ def prepare_sequence(
         disable=not progress,
     )
     try:
-        _run_chunks(opener, dataset_dir, seq, cfg, todo, chunk_dir, skip_bad_frames, workers, bar)
+        _run_chunks(
+            opener, dataset_dir, seq, plan, cfg, todo, chunk_dir, skip_bad_frames, workers, bar
+        )
     finally:
         bar.close()
 
@@ -279,6 +282,7 @@ def _run_chunks(
     opener: Opener,
     path: Path,
     seq: Sequence,
+    plan: SubmapPlan,
     cfg: RepresentationConfig,
     todo: list[tuple[int, int]],
     chunk_dir: Path,
@@ -289,7 +293,6 @@ def _run_chunks(
     if not todo:
         return
     if workers <= 1 or len(todo) == 1:
-        plan = plan_submaps(seq, cfg)
         for s, e in todo:
             data = compute_chunk(seq, plan, cfg, s, e, skip_bad_frames, on_frame=bar.update)
             savez_atomic(chunk_dir / _chunk_name(s, e), **data)
