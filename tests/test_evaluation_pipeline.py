@@ -175,6 +175,26 @@ def test_cli_evaluate_and_friendly_error(pair, tmp_path):
     assert r.exit_code == 0, r.output
     assert "Scan Context" in r.output and "d = 5 m" in r.output
     assert (tmp_path / "res" / "results.md").is_file()
+    assert (tmp_path / "res" / "config.yaml").is_file()
+    r = runner.invoke(
+        app,
+        [
+            "evaluate",
+            "--database",
+            str(db),
+            "--query",
+            str(q),
+            "--out",
+            str(tmp_path / "r2l"),
+            "--no-progress",
+            "--no-figures",
+            "--set",
+            "evaluation.tasks=[R2L]",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    only = json.loads((tmp_path / "r2l" / "metrics.json").read_text())["results"]
+    assert {t for per in only.values() for t in per} == {"R2L"}
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
     r = runner.invoke(

@@ -91,7 +91,7 @@ class TrainingConfig(Section):
     seed: int = 0
     num_threads: int | None = Field(None, description="torch CPU threads; None = all cores")
     bn_recalibration_batches: int = Field(
-        32, ge=0, description="batches re-estimating BatchNorm statistics after each epoch"
+        16, ge=0, description="batches re-estimating BatchNorm statistics after each epoch"
     )
 
 
@@ -101,6 +101,9 @@ class EvaluationConfig(Section):
     max_n: int = Field(25, gt=0, description="recall@N for N = 1..max_n")
     loop_exclusion_frames: int = Field(50, ge=0, description="recent frames ignored in loops")
     sc_candidate_fraction: float = Field(0.01, gt=0, le=1, description="ring-key candidates")
+    tasks: tuple[Literal["L2L", "R2R", "R2L", "L2R"], ...] = Field(
+        ("L2L", "R2R", "R2L", "L2R"), min_length=1, description="query->database tasks to run"
+    )
     backend: Literal["faiss", "kdtree", "numpy"] = Field(
         "faiss", description="nearest-neighbour search: FAISS, scipy KD-tree, or numpy brute force"
     )

@@ -223,7 +223,7 @@ def run_tasks(
     out: dict[str, dict[str, Retrieval]] = {}
     for method in methods:
         for task, (q_mod, db_mod) in TASKS.items():
-            if not bank.can_run(method, task):
+            if task not in cfg.tasks or not bank.can_run(method, task):
                 continue
             log(f"{METHODS[method]} {task}")
             q = bank.get(method, query_session, q_mod)
@@ -254,7 +254,7 @@ def run_loop_closure(
         return out
     for method in METHODS:
         for task, (q_mod, db_mod) in TASKS.items():
-            if not bank.can_run(method, task):
+            if task not in cfg.tasks or not bank.can_run(method, task):
                 continue
             log(f"loop closure {METHODS[method]} {task}")
             sim = _self_similarity(
