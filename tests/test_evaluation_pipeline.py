@@ -139,12 +139,30 @@ def test_disco_runs_only_where_its_models_are_given(pair, fake_runs, tmp_path):
     assert "–" in markdown_tables(m)  # DiSCO's missing tasks are dashes
 
 
-def test_wrong_run_role_and_bad_inputs_are_clear(pair, fake_runs, tmp_path):
+def test_wrong_run_role_and_bad_inputs_are_clear(pair, fake_runs, tmp_path, monkeypatch):
     db, q = pair
     with pytest.raises(DatasetError, match="given as the disco-radar model"):
         evaluate(
             db, q, tmp_path, EvaluationConfig(), disco_radar=fake_runs["joint"], progress=False
         )
+    small = FakeEmbedder("joint")
+    small.shape = (20, 120)
+    monkeypatch.setattr(embed_mod, "load_embedder", lambda p, device=None: small)
+    with pytest.raises(DatasetError, match=r"trained on \(20, 120\) polar images"):
+        evaluate(db, q, tmp_path, EvaluationConfig(), joint=fake_runs["joint"], progress=False)
+    seq = load_prepared(q)
+    seq.config = seq.config.model_copy(update={"blank_rings": 2})
+    save_prepared(tmp_path / "blank.npz", seq)
+    m = evaluate(
+        db,
+        tmp_path / "blank.npz",
+        tmp_path / "w",
+        EvaluationConfig(),
+        progress=False,
+        figures=False,
+    )
+    assert m["warnings"] == ["representation.blank_rings differs: database 0, query 2"]
+    assert "Warning: representation.blank_rings" in (tmp_path / "w" / "results.md").read_text()
     seq = load_prepared(q)
     seq.radar_sc, seq.lidar_sc = seq.radar_sc[:, :20], seq.lidar_sc[:, :20]
     seq.config = seq.config.model_copy(update={"rings": 20})

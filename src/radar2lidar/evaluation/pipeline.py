@@ -153,10 +153,22 @@ def load_sessions(database: Path, query: Path) -> tuple[PreparedSequence, Prepar
     return db, q
 
 
+def settings_warnings(db: PreparedSequence, q: PreparedSequence) -> list[str]:
+    """Representation settings that differ between the sessions (allowed, rarely intended)."""
+    a, b = db.config.model_dump(), q.config.model_dump()
+    return [
+        f"representation.{k} differs: database {a[k]!r}, query {b[k]!r}" for k in a if a[k] != b[k]
+    ]
+
+
 def load_embedders(
-    joint: Path | None, disco_radar: Path | None, disco_lidar: Path | None
+    joint: Path | None,
+    disco_radar: Path | None,
+    disco_lidar: Path | None,
+    grid: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
-    """Trained runs by role, each checked to be of the method its flag says."""
+    """Trained runs by role, each checked to be of the method its flag says and, when `grid`
+    (rings, sectors) is given, to have been trained on images of that size."""
     wanted = {"joint": joint, "disco-radar": disco_radar, "disco-lidar": disco_lidar}
     out = {}
     for role, run in wanted.items():
@@ -167,6 +179,11 @@ def load_embedders(
         emb = load_embedder(Path(run))
         if emb.method != role:
             raise DatasetError(run, f"is a {emb.method!r} run, but was given as the {role} model")
+        shape = tuple(getattr(emb, "shape", ()) or ())
+        if grid is not None and shape and shape != tuple(grid):
+            raise DatasetError(
+                run, f"was trained on {shape} polar images, the sessions hold {tuple(grid)}"
+            )
         out[role] = emb
     return out
 
@@ -398,7 +415,10 @@ def evaluate(
     database, query, out = Path(database), Path(query), Path(out)
     log = make_logger(progress)
     db_seq, q_seq = load_sessions(database, query)
-    embedders = load_embedders(joint, disco_radar, disco_lidar)
+    embedders = load_embedders(joint, disco_radar, disco_lidar, db_seq.radar_sc.shape[1:])
+    warnings = settings_warnings(db_seq, q_seq)
+    for w in warnings:
+        log(f"[yellow]warning[/]: {w}")
     bank = DescriptorBank({"database": db_seq, "query": q_seq}, embedders, log)
     t0 = time.perf_counter()
     retrievals = run_tasks(bank, cfg, log=log)
@@ -417,6 +437,7 @@ def evaluate(
             if v is not None
         },
         "evaluation": cfg.model_dump(mode="json"),
+        "warnings": warnings,
         "results": {
             m: {t: task_metrics(r, q_seq.poses, db_seq.poses, cfg) for t, r in per.items()}
             for m, per in retrievals.items()

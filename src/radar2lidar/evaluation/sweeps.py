@@ -91,9 +91,8 @@ def sweep_distance(
     out = Path(out)
     distances = list(cfg.sweep_distances if distances is None else distances)
     db, q = load_sessions(Path(database), Path(query))
-    bank = DescriptorBank(
-        {"database": db, "query": q}, load_embedders(joint, disco_radar, disco_lidar)
-    )
+    embedders = load_embedders(joint, disco_radar, disco_lidar, db.radar_sc.shape[1:])
+    bank = DescriptorBank({"database": db, "query": q}, embedders)
     rows = _score(bank, cfg, distances, tuple(METHODS), make_logger(progress))
     write_rows_csv(out / "sweep_distance.csv", rows)
     plot_sweep(
@@ -145,7 +144,9 @@ def sweep_training(
         run_dir = out / "runs" / f"{parameter}_{value}"
         log(f"training {parameter} = {value} -> {run_dir}")
         run = train(run_cfg, list(train_paths), run_dir, resume=True, progress=progress)
-        bank = DescriptorBank({"database": db, "query": q}, load_embedders(run, None, None))
+        bank = DescriptorBank(
+            {"database": db, "query": q}, load_embedders(run, None, None, db.radar_sc.shape[1:])
+        )
         d = cfg.evaluation.distance_threshold
         for r in _score(bank, cfg.evaluation, [d], ("joint",), log):
             rows.append({parameter: value, **r, "run": str(run)})
