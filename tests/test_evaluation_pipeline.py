@@ -48,6 +48,7 @@ def test_session_against_itself_is_perfect(pair, fake_runs, tmp_path):
         for task in ("L2L", "R2R"):
             r = m["results"][method][task]
             assert r["recall@1"] == 1.0 and r["recall@1_matched"] == 1.0, (method, task)
+            assert r["top1_max_f1"] == 1.0  # every top-1 right: one threshold accepts them all
     assert "disco" not in m["results"]
 
 

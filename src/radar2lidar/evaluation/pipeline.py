@@ -28,8 +28,18 @@ from radar2lidar.baselines.scan_context import (
 from radar2lidar.config import EvaluationConfig
 from radar2lidar.errors import DatasetError
 from radar2lidar.evaluation.loop_closure import LoopClosureResult, loop_closure
-from radar2lidar.evaluation.metrics import one_percent_n, recall_at_n, top1_correct
-from radar2lidar.evaluation.precision_recall import ground_truth_matrix, pr_full, pr_topk
+from radar2lidar.evaluation.metrics import (
+    nearest_database_distance,
+    one_percent_n,
+    recall_at_n,
+    top1_correct,
+)
+from radar2lidar.evaluation.precision_recall import (
+    ground_truth_matrix,
+    pr_full,
+    pr_top1,
+    pr_topk,
+)
 from radar2lidar.evaluation.retrieval import knn_from_config, pairwise_distances
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
 
@@ -120,6 +130,11 @@ def task_metrics(
     """Recall@N under both denominators and, when similarities were kept, PR / max F1 / AUC."""
     d = cfg.distance_threshold if distance is None else distance
     out = recall_at_n(r.ranking, query_poses, db_poses, d, cfg.max_n)
+    # the per-query form many place-recognition papers plot: accept each top-1 above a threshold
+    matchable = nearest_database_distance(query_poses, db_poses) <= d
+    top1 = pr_top1(-r.distances[:, 0], top1_correct(r.ranking, query_poses, db_poses, d), matchable)
+    out["top1_pr"] = top1.summary()
+    out["top1_max_f1"] = top1.max_f1
     if r.similarity is not None:
         pr = pr_full(r.similarity, ground_truth_matrix(query_poses, db_poses, d))
         out["pr_mode"] = "full"

@@ -53,7 +53,8 @@ def _tables(metrics: dict) -> list[tuple[str, str, bool, str]]:
     out = [
         (f"Recall@1 (%), d = {d:g} m, all queries (paper)", "recall@1", True, "results"),
         (f"Recall@1 (%), d = {d:g} m, queries with a match", "recall@1_matched", True, "results"),
-        (f"Max F1, d = {d:g} m", "max_f1", False, "results"),
+        (f"Max F1 over all query-database pairs, d = {d:g} m", "max_f1", False, "results"),
+        (f"Max F1 of top-1 decisions, d = {d:g} m", "top1_max_f1", False, "results"),
     ]
     if metrics.get("loop_closure"):
         w = metrics.get("loop_exclusion_frames")
