@@ -114,7 +114,9 @@ def test_bad_frames_fail_clearly_or_are_skipped(tmp_path):
     p = load_prepared(path)
     assert len(p) == 11 and 4 not in p.frame_index.tolist()
     assert any("skipped 1 bad frames" in m for m in msgs)
-    # The same chunks without --skip-bad-frames must not silently drop the frame.
+    # Without --skip-bad-frames, neither that file nor its chunks may silently drop the frame.
+    with pytest.raises(DatasetError, match="truncated image"):
+        run(src, tmp_path / "out")
     path.unlink()
     with pytest.raises(DatasetError, match="truncated image"):
         run(src, tmp_path / "out")

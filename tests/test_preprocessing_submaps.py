@@ -219,3 +219,22 @@ def test_submap_is_in_the_radar_frame():
     expected = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
     assert len(sub) >= 1
     assert np.all(np.linalg.norm(sub[:, :2] - expected, axis=1) <= cfg.voxel_size)
+
+
+def test_keyframe_cache_carries_over_between_blocks(monkeypatch):
+    seq = SyntheticSequence("/tmp/syn-cache", frames=16, walls=60)
+    cfg = RepresentationConfig(submap_max_distance=20.0)
+    plan = plan_submaps(seq, cfg)
+    cache: dict = {}
+    SubmapAccumulator(seq, cfg, plan, np.arange(0, 8), cache)
+    first = set(cache)
+    loaded: list[int] = []
+    real = SubmapAccumulator._scan_keys
+    monkeypatch.setattr(
+        SubmapAccumulator, "_scan_keys", lambda self, k: loaded.append(k) or real(self, k)
+    )
+    second = SubmapAccumulator(seq, cfg, plan, np.arange(8, 16), cache)
+    assert first & set(cache) and not first & set(loaded)  # the overlap was not reloaded
+    fresh = SubmapAccumulator(seq, cfg, plan, np.arange(8, 16))
+    for i in (8, 12, 15):
+        np.testing.assert_array_equal(_rows(second.submap(i)), _rows(fresh.submap(i)))

@@ -81,12 +81,14 @@ def sequence_fingerprint(seq: Sequence) -> str:
 # One opened dataset per worker process, so a worker that runs many chunks opens it once
 # (the main process always opens afresh, so an edited dataset is never served from here).
 _OPENED: dict[tuple[str, str], tuple[Sequence, SubmapPlan]] = {}
+_KEY_CACHE: dict[int, np.ndarray] = {}  # the worker's last chunk's keyframe voxels
 
 
 def _opened(opener: Opener, path: Path, cfg: RepresentationConfig) -> tuple[Sequence, SubmapPlan]:
     key = (f"{opener.__module__}.{opener.__qualname__}:{path}", cfg.digest())
     if key not in _OPENED:
         _OPENED.clear()
+        _KEY_CACHE.clear()
         seq = opener(path)
         validate_sequence(seq)
         _OPENED[key] = (seq, plan_submaps(seq, cfg))
@@ -101,15 +103,19 @@ def compute_chunk(
     end: int,
     skip_bad_frames: bool,
     on_frame: Callable[[int], object] | None = None,
+    key_cache: dict[int, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
-    """Scan contexts of radar frames [start, end); bad frames raise unless skipped."""
+    """Scan contexts of radar frames [start, end); bad frames raise unless skipped.
+
+    Pass the same `key_cache` to consecutive chunks to voxelise their shared keyframes once.
+    """
     n = end - start
     radar_sc = np.zeros((n, cfg.rings, cfg.sectors), np.uint8)
     lidar_sc = np.zeros((n, cfg.rings, cfg.sectors), np.uint8)
     valid = np.ones(n, bool)
     problems: list[str] = []
     frames = np.arange(start, end)
-    acc = SubmapAccumulator(seq, cfg, plan, frames)
+    acc = SubmapAccumulator(seq, cfg, plan, frames, key_cache)
     for j, i in enumerate(frames):
         try:
             if plan.window_size(int(i)) == 0:
@@ -147,7 +153,8 @@ def _chunk_task(
     """Worker entry point; returns (path, problem) of a DatasetError (it does not pickle)."""
     try:
         seq, plan = _opened(opener, path, cfg)
-        savez_atomic(chunk_path, **compute_chunk(seq, plan, cfg, start, end, skip_bad_frames))
+        data = compute_chunk(seq, plan, cfg, start, end, skip_bad_frames, key_cache=_KEY_CACHE)
+        savez_atomic(chunk_path, **data)
     except DatasetError as e:
         return (str(e.path), e.problem)
     return None
@@ -169,11 +176,12 @@ def _load_chunk(path: Path, n: int, cfg: RepresentationConfig) -> dict[str, np.n
     return data
 
 
-def _stored_header(path: Path) -> tuple[str, str] | None:
+def _stored_header(path: Path) -> tuple[str, str, int] | None:
+    """(config hash, source fingerprint, frame count) of an existing prepared file."""
     try:
         with np.load(path, allow_pickle=False) as z:
             digest = str(z["source_digest"]) if "source_digest" in z.files else ""
-            return str(z["config_hash"]), digest
+            return str(z["config_hash"]), digest, len(z["timestamps"])
     except (OSError, ValueError, KeyError, EOFError):
         return None
 
@@ -205,10 +213,12 @@ def prepare_sequence(
     digest, fingerprint = cfg.digest(), sequence_fingerprint(seq)
 
     header = _stored_header(out) if out.exists() else None
-    if header == (digest, fingerprint):
-        say(f"{out} is up to date (config {digest}); nothing to do")
-        return out
-    if header is None and out.exists():
+    if header is not None and header[:2] == (digest, fingerprint):
+        if skip_bad_frames or header[2] == n:
+            say(f"{out} is up to date (config {digest}); nothing to do")
+            return out
+        say(f"{out} lacks {n - header[2]} skipped bad frames; recomputing without skipping")
+    elif header is None and out.exists():
         say(f"{out} is unreadable or not a prepared file; recomputing it")
     elif header is not None:
         what = "config" if header[0] != digest else "source data"
@@ -278,6 +288,14 @@ def _config_yaml(cfg: RepresentationConfig) -> str:
     return yaml.safe_dump({"representation": cfg.model_dump(mode="json")}, sort_keys=False)
 
 
+def _interleaved(todo: list[tuple[int, int]], groups: int) -> list[tuple[int, int]]:
+    """Submission order that tends to hand each worker a run of consecutive chunks (the pool
+    is FIFO), so its keyframe cache carries over: [0, m, 1, m + 1, ...] for two workers."""
+    bounds = np.linspace(0, len(todo), groups + 1).round().astype(int)
+    runs = [todo[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    return [run[i] for i in range(max(map(len, runs))) for run in runs if i < len(run)]
+
+
 def _run_chunks(
     opener: Opener,
     path: Path,
@@ -293,17 +311,21 @@ def _run_chunks(
     if not todo:
         return
     if workers <= 1 or len(todo) == 1:
+        cache: dict[int, np.ndarray] = {}
         for s, e in todo:
-            data = compute_chunk(seq, plan, cfg, s, e, skip_bad_frames, on_frame=bar.update)
+            data = compute_chunk(
+                seq, plan, cfg, s, e, skip_bad_frames, on_frame=bar.update, key_cache=cache
+            )
             savez_atomic(chunk_dir / _chunk_name(s, e), **data)
         return
+    workers = min(workers, len(todo))
     ctx = mp.get_context("spawn")  # fork is unsafe once torch or BLAS threads exist
-    with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futures = {
             pool.submit(
                 _chunk_task, opener, path, cfg, s, e, skip_bad_frames, chunk_dir / _chunk_name(s, e)
             ): (s, e)
-            for s, e in todo
+            for s, e in _interleaved(todo, workers)
         }
         try:
             for fut in cf.as_completed(futures):

@@ -171,7 +171,17 @@ class SubmapAccumulator:
     differ from the previous window, instead of re-merging the whole window.
     """
 
-    def __init__(self, seq: Sequence, cfg: RepresentationConfig, plan: SubmapPlan, frames):
+    def __init__(
+        self,
+        seq: Sequence,
+        cfg: RepresentationConfig,
+        plan: SubmapPlan,
+        frames,
+        key_cache: dict[int, np.ndarray] | None = None,
+    ):
+        """`key_cache` (keyframe -> world voxel keys) carries the keyframes shared with the
+        previous block, so consecutive blocks do not voxelise their overlap twice; it is
+        updated in place to hold exactly this block's keyframes."""
         self.seq, self.cfg, self.plan = seq, cfg, plan
         frames = np.asarray(frames, np.int64)
         lo, hi = plan.lo[frames], plan.hi[frames]
@@ -194,7 +204,11 @@ class SubmapAccumulator:
         self._pos = np.full(top - base, -1, np.int64)
         self._pos[needed - base] = np.arange(len(needed))
         self._base = base
-        self._index_voxels([self._scan_keys(int(k)) for k in needed])
+        cache = {} if key_cache is None else key_cache
+        keys = [cache[int(k)] if int(k) in cache else self._scan_keys(int(k)) for k in needed]
+        cache.clear()
+        cache.update(zip(needed.tolist(), keys, strict=True))
+        self._index_voxels(keys)
 
     def _scan_keys(self, key_index: int) -> np.ndarray:
         """World voxel keys (int64 [V, 3]) of one keyframe, after the height band."""
