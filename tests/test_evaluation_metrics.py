@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from radar2lidar.evaluation.loop_closure import loop_closure
+from radar2lidar.evaluation.loop_closure import loop_closure, loop_closure_streamed
 from radar2lidar.evaluation.metrics import one_percent_n, recall_at_n
 from radar2lidar.evaluation.precision_recall import (
     count_true_pairs,
@@ -131,3 +131,23 @@ def test_pr_curve_equals_brute_force_thresholds(scores, seed):
         tp = (accepted & labels).sum()
         assert p == pytest.approx(tp / accepted.sum()) and r == pytest.approx(tp / labels.sum())
     np.testing.assert_array_equal(pr.thresholds, np.unique(s)[::-1])
+
+
+def test_streamed_loop_closure_equals_full():
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 4 * np.pi, 90)  # two laps of a 20 m circle
+    poses = np.column_stack([20 * np.cos(t), 20 * np.sin(t), t]) + rng.normal(0, 0.3, (90, 3))
+    gt = ground_truth_matrix(poses, poses, 3.0)
+    sim = gt * 1.0 + rng.normal(0, 0.5, gt.shape)
+    full = loop_closure(sim, poses, 3.0, window=10)
+    blocks = ((s, sim[s : s + 17]) for s in range(0, 90, 17))
+    streamed = loop_closure_streamed(blocks, poses, 3.0, window=10, top_k=90)
+    np.testing.assert_array_equal(streamed.top1, full.top1)
+    np.testing.assert_array_equal(streamed.matchable, full.matchable)
+    np.testing.assert_array_equal(streamed.detected, full.detected)
+    assert streamed.pairs.positives == full.pairs.positives
+    assert streamed.pairs.max_f1 == pytest.approx(full.pairs.max_f1)
+    assert streamed.detector.max_f1 == pytest.approx(full.detector.max_f1)
+    cut = loop_closure_streamed(((0, sim),), poses, 3.0, window=10, top_k=3)
+    assert cut.pairs.positives == full.pairs.positives and cut.pairs.auc <= full.pairs.auc
+    np.testing.assert_array_equal(cut.top1, full.top1)  # the detector view stays exact

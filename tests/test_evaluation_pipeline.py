@@ -273,3 +273,19 @@ def test_margin_and_variant_sweeps_smoke(pair, tmp_path):
         "variant", cfg, [db, q], db, q, tmp_path, values=["separate"], progress=False
     )  # a finished run is reused, not retrained
     assert [r["recall_at_1"] for r in again] == [r["recall_at_1"] for r in rows]
+
+
+def test_long_sessions_stream_loop_closure(pair, two_laps, tmp_path):
+    cfg = EvaluationConfig(loop_exclusion_frames=10, distance_threshold=5, tasks=("R2L",))
+    big = cfg.model_copy(update={"full_matrix_max_pairs": 1000})
+    a, b = (
+        evaluate(
+            pair[0], two_laps, tmp_path / n, c, progress=False, figures=False, loop_closure=True
+        )
+        for n, c in (("a", cfg), ("b", big))
+    )
+    assert a["loop_closure_pr_mode"] == "full" and b["loop_closure_pr_mode"] == "top-1000"
+    la, lb = a["loop_closure"]["scan_context"]["R2L"], b["loop_closure"]["scan_context"]["R2L"]
+    assert la["detector"]["max_f1"] > 0.6
+    assert lb["detector"]["max_f1"] == pytest.approx(la["detector"]["max_f1"])
+    assert lb["pairs"]["max_f1"] == pytest.approx(la["pairs"]["max_f1"])

@@ -110,6 +110,18 @@ def sc_distance_matrix(
     return out
 
 
+def sc_distance_rows(
+    query: np.ndarray,
+    database: np.ndarray,
+    *,
+    device: str | torch.device | None = None,
+    budget_bytes: float = 256e6,
+):
+    """Yield (start, distances [c, M] float32) over query chunks: the matrix without holding it."""
+    for s, dist, _ in _matrix_chunks(query, database, device, budget_bytes):
+        yield s, dist.cpu().numpy()
+
+
 def sc_distance_topk(
     query: np.ndarray,
     database: np.ndarray,

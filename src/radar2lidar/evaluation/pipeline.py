@@ -22,12 +22,17 @@ import numpy as np
 from radar2lidar.baselines.scan_context import (
     candidate_count,
     sc_distance_matrix,
+    sc_distance_rows,
     sc_distance_topk,
     scan_context_retrieve,
 )
 from radar2lidar.config import EvaluationConfig
 from radar2lidar.errors import DatasetError
-from radar2lidar.evaluation.loop_closure import LoopClosureResult, loop_closure
+from radar2lidar.evaluation.loop_closure import (
+    LoopClosureResult,
+    loop_closure,
+    loop_closure_streamed,
+)
 from radar2lidar.evaluation.metrics import (
     nearest_database_distance,
     one_percent_n,
@@ -265,10 +270,14 @@ def run_tasks(
     return out
 
 
-def _self_similarity(method: str, q: np.ndarray, db: np.ndarray) -> np.ndarray:
+def _self_similarity_rows(method: str, q: np.ndarray, db: np.ndarray, chunk: int = 512):
+    """Yield (start, similarity rows) of one session against itself, chunk by chunk."""
     if method == "scan_context":
-        return -sc_distance_matrix(q, db)
-    return -pairwise_distances(db, q)
+        for s, dist in sc_distance_rows(q, db):
+            yield s, -dist
+        return
+    for s in range(0, len(q), chunk):
+        yield s, -pairwise_distances(db, q[s : s + chunk])
 
 
 def run_loop_closure(
@@ -277,24 +286,26 @@ def run_loop_closure(
     """Single-session loop closure of every runnable method on every task, one session.
 
     Scan Context ranks by its full distance here (no ring-key stage): the detector must see
-    every earlier frame, and the matrix is needed for the pair-wise PR anyway.
+    every earlier frame, and the matrix is needed for the pair-wise PR anyway. Sessions whose
+    self-pairs exceed evaluation.full_matrix_max_pairs are streamed in row blocks.
     """
     poses = bank.sessions[session].poses
+    full = len(poses) ** 2 <= cfg.full_matrix_max_pairs
+    d, w = cfg.distance_threshold, cfg.loop_exclusion_frames
     out: dict[str, dict[str, LoopClosureResult]] = {}
-    if len(poses) ** 2 > cfg.full_matrix_max_pairs:
-        log(f"loop closure skipped: {len(poses)}^2 pairs exceed evaluation.full_matrix_max_pairs")
-        return out
     for method in METHODS:
         for task, (q_mod, db_mod) in TASKS.items():
             if task not in cfg.tasks or not bank.can_run(method, task):
                 continue
             log(f"loop closure {METHODS[method]} {task}")
-            sim = _self_similarity(
-                method, bank.get(method, session, q_mod), bank.get(method, session, db_mod)
-            )
-            out.setdefault(method, {})[task] = loop_closure(
-                sim, poses, cfg.distance_threshold, cfg.loop_exclusion_frames
-            )
+            q = bank.get(method, session, q_mod)
+            rows = _self_similarity_rows(method, q, bank.get(method, session, db_mod))
+            if full:
+                sim = np.concatenate([block for _, block in rows])
+                result = loop_closure(sim, poses, d, w)
+            else:
+                result = loop_closure_streamed(rows, poses, d, w, cfg.pr_top_k)
+            out.setdefault(method, {})[task] = result
     return out
 
 
@@ -459,11 +470,9 @@ def evaluate(
         },
     }
     loops = run_loop_closure(bank, cfg, "query", log) if loop_closure else {}
-    if loop_closure and not loops:
-        metrics["loop_closure_skipped"] = (
-            f"{len(q_seq)}^2 self-pairs exceed evaluation.full_matrix_max_pairs "
-            f"({cfg.full_matrix_max_pairs}); raise it to run loop closure on this session"
-        )
+    if loops:
+        big = len(q_seq) ** 2 > cfg.full_matrix_max_pairs
+        metrics["loop_closure_pr_mode"] = f"top-{cfg.pr_top_k}" if big else "full"
     if loops:
         metrics["loop_closure"] = {
             m: {t: r.summary() for t, r in per.items()} for m, per in loops.items()

@@ -89,8 +89,6 @@ def markdown_tables(metrics: dict) -> str:
         lines.append("")
     for w in metrics.get("warnings", []):
         lines += [f"Warning: {w}.", ""]
-    if metrics.get("loop_closure_skipped"):
-        lines += [f"Loop closure skipped: {metrics['loop_closure_skipped']}.", ""]
     loops = [t for per in metrics.get("loop_closure", {}).values() for t in per.values()]
     if loops:
         n = loops[0].get("frames_with_loop", 0)
