@@ -1,16 +1,147 @@
-"""radar2lidar simulate: multi-session simulated drives."""
+"""radar2lidar simulate: multi-session radar and lidar drives in the real datasets' layouts."""
 
 from __future__ import annotations
 
-import typer
+import inspect
+from pathlib import Path
+from typing import Annotated
 
-from radar2lidar.cli.common import coming
+import typer
+from rich.table import Table
+
+from radar2lidar.cli.common import (
+    ConfigFileOption,
+    PresetOption,
+    SetOption,
+    build_config,
+    console,
+    friendly_errors,
+)
+from radar2lidar.errors import ConfigError
+
+
+def _reflow(doc: str | None) -> str:
+    paragraphs = inspect.cleandoc(doc or "").split("\n\n")
+    out = []
+    for para in paragraphs:
+        lines = para.splitlines()
+        out.append("\n".join(lines) if lines and lines[0].startswith(" ") else " ".join(lines))
+    return "\n\n".join(out)
+
+
+@friendly_errors
+def simulate_command(
+    out: Annotated[Path, typer.Option("--out", help="Output folder (or PNG with --compare-real).")],
+    world: Annotated[
+        str | None, typer.Option("--world", help="'town' (procedural) or 'map' (needs --map).")
+    ] = None,
+    sessions: Annotated[
+        int | None, typer.Option("--sessions", help="Number of town sessions (days).", min=1)
+    ] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Random seed (deterministic).")] = None,
+    layout: Annotated[
+        str | None, typer.Option("--layout", help="On-disk layout: 'mulran' (default) or 'oxford'.")
+    ] = None,
+    map_yaml: Annotated[
+        Path | None,
+        typer.Option("--map", help="Occupancy map.yaml to drive in (world 'map').", exists=True),
+    ] = None,
+    poses: Annotated[
+        list[Path] | None,
+        typer.Option("--poses", help="Pose files ('x y yaw' per line), one session each.",
+                     exists=True),
+    ] = None,
+    more_poses: Annotated[
+        list[Path] | None,
+        typer.Argument(help="More pose files (so '--poses A.txt B.txt' works).", exists=True,
+                       show_default=False),
+    ] = None,
+    max_frames: Annotated[
+        int | None, typer.Option("--max-frames", help="Radar frames per session at most.", min=1)
+    ] = None,
+    stride: Annotated[
+        int | None, typer.Option("--stride", help="Use every k-th pose of a pose file.", min=1)
+    ] = None,
+    compare_real: Annotated[
+        Path | None,
+        typer.Option("--compare-real", help="Real Oxford folder: draw simulated vs real scans.",
+                     exists=True, file_okay=False),
+    ] = None,
+    progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
+    preset: PresetOption = "paper",
+    config: ConfigFileOption = None,
+    overrides: SetOption = None,
+) -> None:
+    """Simulate multi-session drives with a Navtech-like radar and a spinning lidar.
+
+    Each session is written atomically in the MulRan layout (or Oxford with --layout oxford),
+    so the dataset readers read it unchanged; out/world.json and out/config.yaml record how to
+    reproduce it. With --compare-real, simulated and real radar scans are drawn side by side.
+
+    Examples:
+
+        radar2lidar simulate --world town --sessions 2 --seed 0 --out sim/town
+
+        radar2lidar simulate --preset cpu --world town --out sim/demo --layout oxford
+
+        radar2lidar simulate --map ../shared/real/maps/kaist/map.yaml --poses A.txt B.txt --max-frames 400 --stride 2 --out sim/kaist
+
+        radar2lidar simulate --compare-real ../shared/real/oxford-radar-partial --out docs/simulated_vs_real.png
+    """
+    sets = list(overrides or [])
+    for name, value in (("world", world), ("sessions", sessions), ("seed", seed),
+                        ("layout", layout), ("max_frames", max_frames), ("stride", stride)):
+        if value is not None:
+            sets.append(f"simulation.{name}={value}")
+    if map_yaml is not None and world is None:
+        sets.append("simulation.world=map")
+    cfg = build_config(preset, config, sets)
+    sim = cfg.simulation
+    if compare_real is not None:
+        _compare(compare_real, out, sim.seed, sim.radar_sub_rays)
+        return
+    pose_files = list(poses or []) + list(more_poses or [])
+    if sim.world == "map" and map_yaml is None:
+        raise ConfigError("--world map needs --map path/to/map.yaml and --poses")
+    if pose_files and map_yaml is None:
+        raise ConfigError("--poses needs --map (the world the poses are driven in)")
+    from radar2lidar.simulation import simulate
+
+    out.mkdir(parents=True, exist_ok=True)
+    cfg.save(out / "config.yaml")
+    paths = simulate(sim, out, map_yaml=map_yaml, pose_files=pose_files, progress=progress)
+    table = Table(title=f"simulated {sim.layout} sessions")
+    table.add_column("session", style="bold cyan")
+    table.add_column("path")
+    for p in paths:
+        table.add_row(p.name, str(p))
+    console.print(table)
+
+
+def _compare(real_dir: Path, out: Path, seed: int, sub_rays: int) -> None:
+    from radar2lidar.simulation.realism import (
+        REAL_BANDS,
+        compare_figure,
+        real_oxford_scans,
+        sample_town_scans,
+        widened,
+    )
+
+    real = real_oxford_scans(real_dir)
+    sim, res = sample_town_scans(seed, n=10, sub_rays=sub_rays)
+    from radar2lidar.datasets.conventions import OXFORD_RANGE_RESOLUTION_SDK
+
+    stats = compare_figure(sim, res, real, OXFORD_RANGE_RESOLUTION_SDK, out)
+    table = Table(title="radar intensity / 255 within 80 m")
+    for col in ("statistic", "simulated", "real", "accepted band"):
+        table.add_column(col)
+    for key, band in REAL_BANDS.items():
+        lo, hi = widened(band)
+        table.add_row(key, f"{stats['simulated'][key]:.3f}", f"{stats['real'][key]:.3f}",
+                      f"{lo:.4f} - {hi:.4f}")
+    console.print(table)
+    console.print(f"wrote {out}")
 
 
 def register(app: typer.Typer) -> None:
-    app.command("simulate")(
-        coming(
-            "simulate",
-            "simulate multi-session radar and lidar drives in the real datasets' layouts.",
-        )
-    )
+    app.command("simulate", help=_reflow(simulate_command.__doc__))(simulate_command)

@@ -1,1 +1,5 @@
 """Multi-session radar and lidar simulation written in the real datasets' layouts."""
+
+from radar2lidar.simulation.api import simulate
+
+__all__ = ["simulate"]

@@ -95,9 +95,11 @@ def simulate_lidar(
         intensity = np.where(echo, rng.uniform(0.01, 0.08, r.shape), intensity)
         is_ground = is_ground & ~echo
         keep |= echo
-    rh = slant * cos_b
-    sin_b = np.broadcast_to(np.sin(elev)[None, :], r.shape)
-    zz = np.where(is_ground, -height + rng.normal(0, 0.01, r.shape), slant * sin_b)
-    a = np.broadcast_to(az[:, None], r.shape)
+    ground_z = -height + rng.normal(0, 0.01, r.shape)
+    slant, ground_z, intensity, is_ground = slant[keep], ground_z[keep], intensity[keep], is_ground[keep]
+    sin_b = np.broadcast_to(np.sin(elev)[None, :], r.shape)[keep]
+    rh = slant * np.broadcast_to(cos_b, r.shape)[keep]
+    a = np.broadcast_to(az[:, None], r.shape)[keep]
+    zz = np.where(is_ground, ground_z, slant * sin_b)
     pts = np.stack([rh * np.cos(a), rh * np.sin(a), zz, np.clip(intensity, 0, 1) * 255], axis=-1)
-    return pts[keep].astype(np.float32)
+    return pts.astype(np.float32)

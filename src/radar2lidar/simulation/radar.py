@@ -4,7 +4,7 @@ Signal chain per sweep (all in linear power, then quantised like the real sensor
 1. sub-rays (several per azimuth) cast against the world; every surface along a ray returns
    power, weakened by the two-way transmission of the surfaces in front of it, so radar sees
    through vegetation and fences and returns from behind first surfaces;
-2. a Gaussian azimuth beam (~1.8 deg) plus sidelobes spreads each return over its neighbours;
+2. a Gaussian azimuth beam (~1.8 deg) plus near sidelobes spreads each return over its\n   neighbouring azimuths;
 3. range blur and volume-scattering tails (long for vegetation), range attenuation r^-alpha;
 4. multipath ghosts behind strong reflectors, ground/diffuse clutter, near-range leakage,
    occasional saturation streaks across a whole azimuth;
@@ -32,14 +32,15 @@ class RadarModel:
     bins: int = 3360
     sub_rays: int = 5
     beam_fwhm_deg: float = 1.8
-    elevation_deg: tuple[float, float] = (-4.0, 4.0)  # vertical fan below/above the horizon
+    elevation_deg: tuple[float, float] = (-6.0, 4.0)  # vertical fan below/above the horizon
     sidelobe_db: float = -85.0  # near sidelobes, relative to the main lobe
-    far_sidelobe_db: float = -110.0  # a floor over +-far_sidelobe_deg
-    far_sidelobe_deg: float = 20.0
-    gain_db: float = 128.0  # overall receiver gain, calibrated against real scans
-    range_exponent: float = 2.5  # power ~ r^-alpha
+    gain_db: float = 112.0  # overall receiver gain, calibrated against real scans
+    range_exponent: float = 3.8  # power ~ r^-alpha
     noise_amplitude: float = 2.0  # receiver noise, Rayleigh scale in amplitude units
     psf_bins: float = 2.5  # range point-spread, Gaussian sigma in bins
+    shoulder_db: float = -20.0
+    diffuse_exponent: float = 3.0  # rough-surface backscatter ~ cos^k of the incidence angle
+    shoulder_bins: float = 7.0
     tail_db: float = -90.0  # weak trailing returns behind every surface
     tail_m: float = 1.5
     vegetation_tail_m: float = 2.0  # volume scattering depth of canopies and hedges
@@ -48,7 +49,7 @@ class RadarModel:
     clutter_range: float = 15.0
     clutter_exponent: float = 1.0
     clutter_sigma_db: float = 8.0  # log-normal clutter texture spread
-    ghost_db: float = -22.0
+    ghost_db: float = -35.0
     facet_sigma_db: float = 8.0  # spread of radar cross-section between facets (corners, windows)
     streak_probability: float = 0.2  # chance of a random interference streak per sweep
     streak_margin_db: float = 6.0  # echoes this close to saturation start a streak
@@ -102,11 +103,14 @@ class RadarSimulator:
         self._spec = material_table("radar_specular")
         self._spec_gain = material_table("radar_specular_gain")
         self._vol = material_table("radar_volume")
-        self._far_width = int(round(model.far_sidelobe_deg / (360.0 / model.azimuths)))
-        self._offsets = np.arange(-6, 7)
-        half = int(np.ceil(3 * model.psf_bins))
-        psf = np.exp(-0.5 * (np.arange(-half, half + 1) / model.psf_bins) ** 2)
-        self._psf = (psf / psf.sum()).astype(np.float32)
+        self._offsets = np.arange(-5, 6)
+        # Range response: a sharp core plus broad shoulders (window leakage), so strong echoes
+        # stay bright over tens of centimetres, as the real scans' peaks do.
+        half = int(np.ceil(3 * max(model.psf_bins, model.shoulder_bins)))
+        x = np.arange(-half, half + 1)
+        psf = np.exp(-0.5 * (x / model.psf_bins) ** 2)
+        psf += 10 ** (model.shoulder_db / 10) * np.exp(-0.5 * (x / model.shoulder_bins) ** 2)
+        self._psf = (psf / np.exp(-0.5 * (x / model.psf_bins) ** 2).sum()).astype(np.float32)
         self._streak_profile = ((1 + r / 30.0) ** -1.5).astype(np.float32)
 
     def sweep(self, world: World, xy: tuple[float, float], yaw: float, height: float) -> np.ndarray:
@@ -127,14 +131,14 @@ class RadarSimulator:
         t_before = np.cumprod(np.concatenate([np.ones((n_rays, 1)), t_one[:, :-1]], axis=1), axis=1)
         # Lambertian roughness plus a specular lobe: flat walls flare face-on, go dark edge-on.
         ci = hits.cos_incidence.astype(np.float64)
-        inc = self._refl[mat] * ci + self._spec_gain[mat] * ci ** self._spec[mat]
+        inc = self._refl[mat] * ci**m.diffuse_exponent + self._spec_gain[mat] * ci ** self._spec[mat]
         bright = facet_brightness(world, m.facet_sigma_db)[seg]
         p = bright * inc * np.sqrt(vis) * t_before**2 * r ** (-m.range_exponent)
         p = np.where(vis > 0, p, 0.0)
         p *= rng.lognormal(0.0, 0.5, p.shape)  # aspect-dependent RCS fluctuation
         volume = self._vol[mat] > 1.0
         # Multipath ghosts: the strongest returns come back again, later, along the same beam.
-        strong = p > np.quantile(p[p > 0], 0.97) if (p > 0).any() else p > 0
+        strong = p > np.quantile(p[p > 0], 0.99) if (p > 0).any() else p > 0
         ghost_r = r * np.where(rng.random(p.shape) < 0.5, 2.0, 1.0) + rng.uniform(2, 12, p.shape)
         ghost_p = p * 10 ** (m.ghost_db / 10) * rng.uniform(0.3, 1.0, p.shape)
         ray_idx = np.broadcast_to(np.arange(n_rays)[:, None], p.shape)
@@ -145,12 +149,7 @@ class RadarSimulator:
         pp = np.concatenate([p[sel], ghost_p[gsel]])
         vv = np.concatenate([volume[sel], np.zeros(int(gsel.sum()), bool)])
         profile = self._beam_deposit(rays, rr, pp, vv)
-        # Far sidelobes: a weak floor from everything within +-far_width azimuths.
         total = profile[0] + profile[1]
-        w = self._far_width
-        padded = np.concatenate([total[-w - 1 :], total, total[:w]], axis=0)
-        c = np.cumsum(padded, axis=0)
-        far = (c[2 * w + 1 :] - c[: -2 * w - 1]) * 10 ** (m.far_sidelobe_db / 10)
         az_gain = np.exp(gaussian_filter1d(rng.normal(0, 0.6, n_az), 4, mode="wrap"))
         offs = rng.integers(0, 1 << 30, 6)
         # Saturation streaks: a very strong echo overdrives the receiver for its whole azimuth
@@ -162,7 +161,7 @@ class RadarSimulator:
         if rng.random() < m.streak_probability:
             streak[rng.integers(0, n_az, rng.integers(1, 3))] += 10 ** rng.uniform(5.0, 7.0)
         out = _compose(
-            profile[0] + far, profile[1], np.float32(10 ** (m.gain_db / 10)),
+            profile[0], profile[1], np.float32(10 ** (m.gain_db / 10)),
             np.float32(10 ** (m.tail_db / 10)), np.float32(np.exp(-m.range_resolution / m.tail_m)),
             np.float32(np.exp(-m.range_resolution / m.vegetation_tail_m)),
             self._psf, self._texture, self._clutter, az_gain.astype(np.float32), self._leak,
@@ -175,19 +174,11 @@ class RadarSimulator:
                       volume: np.ndarray) -> np.ndarray:
         """Spread sub-ray returns over azimuths by the beam pattern into [2, azimuths, bins]."""
         m = self.m
-        n_az, k = m.azimuths, m.sub_rays
-        phi = rays * (2 * np.pi / (n_az * k))  # CCW angle of each sub-ray
-        # azimuth j (clockwise) points at CCW angle -2 pi j / n_az
-        jc = np.round(-phi / (2 * np.pi / n_az)).astype(np.int64)
-        j = jc[:, None] + self._offsets[None, :]
-        d = (phi[:, None] + j * (2 * np.pi / n_az) + np.pi) % (2 * np.pi) - np.pi
-        w = np.exp(-4 * np.log(2) * (d / np.deg2rad(m.beam_fwhm_deg)) ** 2)
-        w = np.maximum(w, 10 ** (m.sidelobe_db / 10) * np.exp(-np.abs(d) / np.deg2rad(3.0)))
-        w /= self._norm()
-        b = np.minimum((r / m.range_resolution).astype(np.int64), m.bins - 1)
-        idx = (volume.astype(np.int64)[:, None] * n_az + j % n_az) * m.bins + b[:, None]
-        out = np.bincount(idx.ravel(), weights=(w * p[:, None]).ravel(), minlength=2 * n_az * m.bins)
-        return out.reshape(2, n_az, m.bins)
+        return _deposit(
+            rays.astype(np.int64), r, p, volume, m.azimuths, m.sub_rays, m.bins,
+            m.range_resolution, np.deg2rad(m.beam_fwhm_deg), 10 ** (m.sidelobe_db / 10),
+            1.0 / self._norm(), len(self._offsets) // 2,
+        )
 
     def _norm(self) -> float:
         m = self.m
@@ -196,40 +187,84 @@ class RadarSimulator:
 
 
 @numba.njit(cache=True, nogil=True)
+def _deposit(rays, r, p, volume, n_az, k, n_bins, res, fwhm, side, norm, half):  # pragma: no cover
+    out = np.zeros((2, n_az, n_bins), np.float32)
+    step = 2.0 * np.pi / n_az
+    c = 4.0 * np.log(2.0) / (fwhm * fwhm)
+    side_scale = np.deg2rad(3.0)
+    for h in range(rays.shape[0]):
+        phi = rays[h] * (2.0 * np.pi / (n_az * k))  # CCW angle of the sub-ray
+        b = int(r[h] / res)
+        if b >= n_bins:
+            continue
+        ch = 1 if volume[h] else 0
+        jc = int(np.floor(-phi / step + 0.5))  # azimuth j (clockwise) points at -2 pi j / n_az
+        d0 = phi + jc * step  # within half an azimuth step of 0 by the choice of jc
+        for o in range(-half, half + 1):
+            d = d0 + o * step
+            if -2 <= o <= 2:
+                w = max(np.exp(-c * d * d), side * np.exp(-abs(d) / side_scale))
+            else:
+                w = side * np.exp(-abs(d) / side_scale)
+            out[ch, (jc + o) % n_az, b] += w * norm * p[h]
+    return out
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
 def _compose(surface, volume, gain, tail_gain, a_tail, a_veg, psf, texture, clutter, az_gain, leak,
              streak, streak_profile, speckle, noise, offs, noise_power):  # pragma: no cover
-    """Range blur and tails, clutter, leakage, streaks, speckle, noise and quantisation, fused."""
+    """Range blur and tails, clutter, leakage, streaks, speckle, noise and quantisation, fused.
+
+    The point-spread is scattered from the few non-empty bins instead of gathered everywhere.
+    """
     n_az, n_bins = surface.shape
-    pa, pb = texture.shape
+    pa = texture.shape[0]
     out = np.empty((n_az, n_bins), np.uint8)
-    row = np.empty(n_bins, np.float32)
-    tail = np.empty(n_bins, np.float32)
     half = psf.shape[0] // 2
-    for j in range(n_az):
+    floor = 0.25 / gain
+    lut = np.empty(4096, np.uint8)  # round(20 log10 n) for small integer amplitudes
+    lut[0] = 0
+    for n in range(1, 4096):
+        lut[n] = np.uint8(np.round(20.0 * np.log10(n)))
+    for j in numba.prange(n_az):
+        row = np.empty(n_bins, np.float64)
         yt = 0.0
         yv = 0.0
         for b in range(n_bins):
-            yt = a_tail * yt + (1 - a_tail) * surface[j, b]
+            x = surface[j, b]
+            yt = a_tail * yt + (1 - a_tail) * x
             yv = a_veg * yv + (1 - a_veg) * volume[j, b]
-            row[b] = surface[j, b] + yv
-            tail[b] = yt
+            row[b] = yv + tail_gain * yt
+        for b in range(n_bins):
+            x = surface[j, b]
+            if x > floor:  # deposits too weak to reach one amplitude unit are skipped
+                lo = max(0, b - half)
+                hi = min(n_bins, b + half + 1)
+                for bb in range(lo, hi):
+                    row[bb] += psf[bb - b + half] * x
         jt = (j + offs[0]) % pa
         js = (j + offs[2]) % pa
         jn = (j + offs[4]) % pa
+        ot = offs[1] % n_bins
+        osp = offs[3] % n_bins
+        on = offs[5] % n_bins
+        azg = az_gain[j]
+        st = streak[j]
         for b in range(n_bins):
-            acc = 0.0
-            for t in range(-half, half + 1):
-                bb = b + t
-                if 0 <= bb < n_bins:
-                    acc += psf[t + half] * row[bb]
-            p = (acc + tail_gain * tail[b]) * gain
-            p += texture[jt, (b + offs[1]) % pb] * clutter[b] * az_gain[j] + leak[b]
-            p += streak[j] * streak_profile[b]
-            p = p * speckle[js, (b + offs[3]) % pb] + noise[jn, (b + offs[5]) % pb] * noise_power
-            amp = np.floor(np.sqrt(p))
-            if amp <= 1.0:
-                out[j, b] = 0
+            bt = b + ot
+            if bt >= n_bins:
+                bt -= n_bins
+            bs = b + osp
+            if bs >= n_bins:
+                bs -= n_bins
+            bn = b + on
+            if bn >= n_bins:
+                bn -= n_bins
+            p = row[b] * gain + texture[jt, bt] * clutter[b] * azg + leak[b] + st * streak_profile[b]
+            p = p * speckle[js, bs] + noise[jn, bn] * noise_power
+            if p < 16_000_000.0:
+                out[j, b] = lut[int(np.sqrt(p))]
             else:
-                v = np.round(20.0 * np.log10(amp))
+                v = np.round(20.0 * np.log10(np.floor(np.sqrt(p))))
                 out[j, b] = 255 if v > 255 else np.uint8(v)
     return out

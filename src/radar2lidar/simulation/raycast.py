@@ -24,6 +24,8 @@ def _cast(sx, sy, angle0, n_rays, ax, ay, bx, by, max_range, max_hits, thin):  #
     cosi = np.zeros((n_rays, max_hits), np.float32)
     cover = np.zeros((n_rays, max_hits), np.float32)
     count = np.zeros(n_rays, np.int32)
+    far = np.full(n_rays, np.inf, np.float32)
+    far_slot = np.zeros(n_rays, np.int32)
     dth = 2.0 * np.pi / n_rays
     r2max = max_range * max_range
     for s in range(ax.shape[0]):
@@ -81,17 +83,21 @@ def _cast(sx, sy, angle0, n_rays, ax, ay, bx, by, max_range, max_hits, thin):  #
             if c < max_hits:
                 slot = c
                 count[k] = c + 1
-            else:  # keep the nearest max_hits surfaces
-                slot = 0
-                for h in range(1, max_hits):
-                    if rng[k, h] > rng[k, slot]:
-                        slot = h
-                if rng[k, slot] <= r:
+            else:  # keep the nearest max_hits surfaces; far[k] is the farthest kept
+                if r >= far[k]:
                     continue
+                slot = far_slot[k]
             rng[k, slot] = r
             seg[k, slot] = s
             cosi[k, slot] = ci
             cover[k, slot] = frac
+            if c >= max_hits - 1:  # the list is full: find its farthest entry again
+                best = 0
+                for h in range(1, max_hits):
+                    if rng[k, h] > rng[k, best]:
+                        best = h
+                far[k] = rng[k, best]
+                far_slot[k] = best
     return rng, seg, cosi, cover, count
 
 

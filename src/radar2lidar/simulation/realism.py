@@ -114,3 +114,37 @@ def compare_figure(sim: np.ndarray, sim_res: float, real: np.ndarray, real_res: 
         fig.savefig(tmp, format="png", dpi=80)
     plt.close(fig)
     return {"simulated": s_stats, "real": r_stats}
+
+
+def sample_town_scans(seed: int = 0, n: int = 10, route_length: float = 2000.0,
+                      sub_rays: int = 5) -> tuple[np.ndarray, float]:
+    """`n` Oxford-preset radar sweeps spread along a town route (no files written)."""
+    from dataclasses import replace
+
+    from radar2lidar.simulation.radar import OXFORD_RADAR_MODEL, RadarSimulator
+    from radar2lidar.simulation.sessions import session_specs, session_world, town_actors
+    from radar2lidar.simulation.town import TownParams, generate_town, random_route
+    from radar2lidar.simulation.trajectory import route_drive
+    from radar2lidar.simulation.world import World
+    from radar2lidar.simulation.writers import OxfordWriter
+
+    town = generate_town(seed, route_length)
+    spec = session_specs(1, seed, 10.0, "clear", 1)[0]
+    world = session_world(town, spec, TownParams().parking_density)
+    actors = town_actors(town, spec)
+    route = random_route(town, route_length, seed)
+    drive = route_drive(route, lane_offset=spec.lane_offset, speed=spec.speed, seed=spec.seed,
+                        start_us=0)
+    t, poses = drive.sample(4.0)
+    model = replace(OXFORD_RADAR_MODEL, sub_rays=sub_rays)
+    sim = RadarSimulator(model, seed)
+    mount = OxfordWriter.radar_mount_static()
+    height = OxfordWriter.base_height + mount.z
+    scans = []
+    for k in np.linspace(0, len(poses) - 1, n).astype(int):
+        x, y, yaw = poses[k]
+        c, s = np.cos(yaw), np.sin(yaw)
+        sx, sy = x + c * mount.x - s * mount.y, y + s * mount.x + c * mount.y
+        scene = World.concat([world, actors.world_at(t[k] / 1e6)])
+        scans.append(sim.sweep(scene, (sx, sy), yaw + mount.yaw, height))
+    return np.stack(scans), model.range_resolution

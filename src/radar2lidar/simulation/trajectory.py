@@ -8,12 +8,9 @@ speed slowly, as a driver does; sensors then sample the path at their own rates.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
-
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import interpolate_poses, wrap_angle
 
 SIM_EPOCH_US = 1_600_000_000_000_000  # 2020-09-13: keeps timestamps realistic (16 digits)
@@ -75,20 +72,6 @@ def route_drive(
     t = np.concatenate([[0.0], np.cumsum(step / v[:-1])])
     times = start_us + np.round(t * 1e6).astype(np.int64)
     return Drive(times, np.column_stack([xy, wrap_angle(yaw)]))
-
-
-def load_pose_file(path: Path) -> np.ndarray:
-    """`x y yaw` per line (radar frames) -> float64 [N, 3]; names the file on any defect."""
-    path = Path(path)
-    try:
-        data = np.loadtxt(path, dtype=np.float64, ndmin=2)
-    except (OSError, ValueError) as e:
-        raise DatasetError(path, f"cannot read poses as 'x y yaw' lines ({e})") from e
-    if data.shape[1] != 3 or len(data) < 2:
-        raise DatasetError(path, f"expected at least 2 lines of 'x y yaw', got shape {data.shape}")
-    if not np.isfinite(data).all():
-        raise DatasetError(path, "poses contain NaN or infinity")
-    return data
 
 
 def pose_drive(poses: np.ndarray, rate_hz: float, start_us: int) -> Drive:

@@ -1,0 +1,77 @@
+"""A 2.5-D world from a bird's-eye occupancy map: occupied regions become extruded obstacles.
+
+Only the boundary between occupied and free cells matters to a ray, so the world is the set of
+cell edges on that boundary, merged into straight runs. Each connected occupied region gets one
+height (drawn from a log-normal, the map being 2-D) and one material: small regions become poles,
+a share of the rest vegetation, the others buildings.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from radar2lidar.datasets.occupancy_map import OccupancyMap
+from radar2lidar.simulation.world import Material, World
+
+
+def _runs(
+    labels_a: np.ndarray, labels_b: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Boundary runs between two aligned label grids along axis 1.
+
+    Returns (line index, start, stop) of maximal runs where exactly one side is occupied and the
+    occupied side's label is constant.
+    """
+    boundary = (labels_a > 0) != (labels_b > 0)
+    lab = np.where(boundary, np.maximum(labels_a, labels_b), 0)
+    pad = np.pad(lab, ((0, 0), (1, 1)))
+    change = pad[:, 1:] != pad[:, :-1]
+    line, pos = np.nonzero(change)
+    val_after = pad[line, pos + 1]
+    is_start = val_after != 0
+    # every run [s, e) of constant non-zero label starts at a change whose next value is non-zero
+    # and stops at the next change point on the same line
+    nxt_same_line = np.r_[line[1:] == line[:-1], False]
+    sel = is_start & nxt_same_line
+    idx = np.nonzero(sel)[0]
+    starts_l, starts_p, stops_p = line[idx], pos[idx], pos[idx + 1]
+    run_lab = val_after[idx]
+    return starts_l, starts_p, stops_p, run_lab
+
+
+def map_world(
+    occ: OccupancyMap,
+    seed: int,
+    height_median: float = 6.0,
+    height_sigma: float = 0.6,
+    vegetation_share: float = 0.3,
+    pole_cells: int = 6,
+) -> World:
+    """Obstacles from `occ`; deterministic for `seed`."""
+    rng = np.random.default_rng([seed, 7400])
+    labels, n = ndimage.label(occ.occupied)
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    height = np.clip(rng.lognormal(np.log(height_median), height_sigma, n + 1), 1.0, 40.0)
+    material = np.where(rng.random(n + 1) < vegetation_share, Material.VEGETATION, Material.BUILDING)
+    material = np.where(sizes <= pole_cells, Material.POLE, material).astype(np.int8)
+    lab = np.pad(labels, 1)
+    segs = []
+    # Vertical cell edges (between columns c-1 and c), runs along rows.
+    l, s, e, k = _runs(lab[:, :-1].T, lab[:, 1:].T)  # line = column boundary, positions = rows
+    segs.append((np.column_stack([l + 1, s]), np.column_stack([l + 1, e]), k))
+    # Horizontal cell edges (between rows r-1 and r), runs along columns.
+    l, s, e, k = _runs(lab[:-1, :], lab[1:, :])
+    segs.append((np.column_stack([s, l + 1]), np.column_stack([e, l + 1]), k))
+    a_pix = np.concatenate([x[0] for x in segs]).astype(np.float64) - 1.0  # undo the padding
+    b_pix = np.concatenate([x[1] for x in segs]).astype(np.float64) - 1.0
+    comp = np.concatenate([x[2] for x in segs])
+    m = occ.pixel_from_world
+    inv = np.linalg.inv(m[:, :2])
+    a = (a_pix - m[:, 2]) @ inv.T  # pixel corner (col, row) -> world (x, y)
+    b = (b_pix - m[:, 2]) @ inv.T
+    return World(
+        a, b,
+        np.zeros(len(a), np.float32), height[comp].astype(np.float32),
+        material[comp], comp.astype(np.int32),
+    )
