@@ -63,6 +63,13 @@ class SimulationConfig(Section):
     lidar_model: Literal["hdl32", "os1-64"] = "hdl32"
     lidar_columns: int | None = Field(None, description="override the lidar preset's columns")
     weather: Literal["clear", "fog", "rain"] = "clear"
+    weather_from_session: int = Field(1, ge=0, description="sessions from this index get weather")
+    radar_sub_rays: int = Field(5, ge=1, description="rays cast per radar azimuth")
+    max_frames: int | None = Field(None, gt=0, description="cap radar frames per session")
+    stride: int = Field(1, ge=1, description="use every k-th pose of a pose file")
+    map_height_median: float = Field(6.0, gt=0, description="obstacle height, metres (map world)")
+    map_height_sigma: float = Field(0.6, ge=0, description="log-normal spread of map heights")
+    map_vegetation_share: float = Field(0.3, ge=0, le=1, description="map regions that are trees")
 
 
 class ModelConfig(Section):
