@@ -20,6 +20,15 @@ from torch import nn
 POOL_STRIDE = 8  # three 2x2 poolings
 
 
+def wrap_sectors(x: torch.Tensor, n: int = 1) -> torch.Tensor:
+    """Circular padding of the sector axis by n columns each side.
+
+    torch.cat rather than F.pad(mode="circular"): same values, but its backward is a cheap
+    slice; measured 2.4x faster forward+backward on [96, 16, 40, 120] (docs/bench_model.md).
+    """
+    return torch.cat([x[..., -n:], x, x[..., :n]], dim=-1)
+
+
 class CircularConv3x3(nn.Conv2d):
     """3x3 conv padding the sector axis circularly (or with zeros) and the ring axis with zeros."""
 
@@ -29,7 +38,7 @@ class CircularConv3x3(nn.Conv2d):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.circular:
-            x = F.pad(x, (1, 1, 0, 0), mode="circular")
+            x = wrap_sectors(x)
         return super().forward(x)
 
 
@@ -51,8 +60,7 @@ def upsample2x(x: torch.Tensor, circular: bool) -> torch.Tensor:
     if not circular:
         return F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=True)
     # Pad one sector each side, interpolate with half-pixel centres (shift-equivariant), crop.
-    x = F.pad(x, (1, 1, 0, 0), mode="circular")
-    x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
+    x = F.interpolate(wrap_sectors(x), scale_factor=2, mode="bilinear", align_corners=False)
     return x[..., 2:-2]
 
 
