@@ -63,10 +63,11 @@ def simulate_session(
     radar = RadarSimulator(radar_model, spec.seed)
     lidar_model: LidarModel = LIDAR_PRESETS[cfg.lidar_model].with_columns(cfg.lidar_columns)
     lidar_rng = np.random.default_rng([spec.seed, 7300])
-    radar_ts, radar_poses = drive.sample(cfg.radar_rate_hz)
+    radar_rate = drive.frame_rate_hz or cfg.radar_rate_hz
+    radar_ts, radar_poses = drive.sample(radar_rate)
     if cfg.max_frames is not None:
         radar_ts, radar_poses = radar_ts[: cfg.max_frames], radar_poses[: cfg.max_frames]
-    end = radar_ts[-1] + int(1e6 / cfg.radar_rate_hz)
+    end = radar_ts[-1] + int(1e6 / radar_rate)
     lidar_ts, lidar_poses = drive.sample(cfg.lidar_rate_hz, LIDAR_PHASE_S)
     keep = lidar_ts <= end
     lidar_ts, lidar_poses = lidar_ts[keep], lidar_poses[keep]
@@ -94,7 +95,10 @@ def simulate_session(
         bar.update()
     bar.close()
     dense = (drive.times_us >= radar_ts[0] - 1_000_000) & (drive.times_us <= end + 1_000_000)
-    dense_ts, dense_poses = drive.times_us[dense][::8], drive.poses[dense][::8]
+    idx = np.nonzero(dense)[0]
+    step = max(1, int(50_000 / max(1.0, float(np.median(np.diff(drive.times_us))))))  # ~20 Hz
+    idx = np.unique(np.concatenate([idx[::step], idx[-1:]]))
+    dense_ts, dense_poses = drive.times_us[idx], drive.poses[idx]
     writer.finish(radar_ts, radar_poses, lidar_ts, dense_ts, dense_poses)
     np.savetxt(root / "ground_truth_radar_poses.txt", np.column_stack([radar_ts, radar_poses]),
                fmt=["%d", "%.6f", "%.6f", "%.9f"], header="timestamp_us x y yaw (world frame)")
@@ -139,7 +143,7 @@ def simulate(
             poses = load_pose_file(pf)[:: cfg.stride]
             if cfg.max_frames is not None:
                 poses = poses[: cfg.max_frames + 1]
-            drive = pose_drive(poses, cfg.radar_rate_hz / cfg.stride * cfg.stride,
+            drive = pose_drive(poses, cfg.radar_rate_hz / cfg.stride,
                                SIM_EPOCH_US + spec.index * DAY_US)
             jobs.append((spec, world, None, drive))
         description["world"] = {"kind": "map", "map": str(map_yaml), "segments": len(world),

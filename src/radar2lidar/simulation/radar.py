@@ -8,8 +8,9 @@ Signal chain per sweep (all in linear power, then quantised like the real sensor
 3. range blur and volume-scattering tails (long for vegetation), range attenuation r^-alpha;
 4. multipath ghosts behind strong reflectors, ground/diffuse clutter, near-range leakage,
    occasional saturation streaks across a whole azimuth;
-5. speckle (exponential), receiver noise, then value = round(20 log10 floor(amplitude)), uint8,
-   which reproduces the real scans' sparse low codes (0, 6, 9, 12, 14 ...).
+5. speckle (exponential), receiver noise, then code = floor(20 log10 n + 0.3) of the integer
+   amplitude n, uint8: exactly the sparse low codes of the real scans (0, 6, 9, 12, 14, 15, 17;
+   never 1-5, 7, 8, 10, 11, 13, 16).
 """
 
 from __future__ import annotations
@@ -23,6 +24,9 @@ from scipy.special import ndtri
 
 from radar2lidar.simulation.raycast import cast
 from radar2lidar.simulation.world import World, material_table
+
+
+CODE_OFFSET = 0.3  # reproduces which low codes real Navtech scans use and which they skip
 
 
 @dataclass(frozen=True)
@@ -222,10 +226,10 @@ def _compose(surface, volume, gain, tail_gain, a_tail, a_veg, psf, texture, clut
     out = np.empty((n_az, n_bins), np.uint8)
     half = psf.shape[0] // 2
     floor = 0.25 / gain
-    lut = np.empty(4096, np.uint8)  # round(20 log10 n) for small integer amplitudes
+    lut = np.empty(4096, np.uint8)  # codes of small integer amplitudes
     lut[0] = 0
     for n in range(1, 4096):
-        lut[n] = np.uint8(np.round(20.0 * np.log10(n)))
+        lut[n] = np.uint8(np.floor(20.0 * np.log10(n) + CODE_OFFSET))
     for j in numba.prange(n_az):
         row = np.empty(n_bins, np.float64)
         yt = 0.0
@@ -265,6 +269,6 @@ def _compose(surface, volume, gain, tail_gain, a_tail, a_veg, psf, texture, clut
             if p < 16_000_000.0:
                 out[j, b] = lut[int(np.sqrt(p))]
             else:
-                v = np.round(20.0 * np.log10(np.floor(np.sqrt(p))))
+                v = np.floor(20.0 * np.log10(np.floor(np.sqrt(p))) + CODE_OFFSET)
                 out[j, b] = 255 if v > 255 else np.uint8(v)
     return out

@@ -23,6 +23,7 @@ class Drive:
 
     times_us: np.ndarray  # int64 [M]
     poses: np.ndarray  # float64 [M, 3]
+    frame_rate_hz: float | None = None  # radar rate that reproduces given poses exactly
 
     def sample(self, rate_hz: float, phase_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Timestamps (int64 us) and poses at `rate_hz`, from the drive's start plus `phase_s`."""
@@ -75,7 +76,8 @@ def route_drive(
 
 
 def pose_drive(poses: np.ndarray, rate_hz: float, start_us: int) -> Drive:
-    """Treat given poses as radar frames at `rate_hz`; stationary duplicates are kept as stops."""
+    """Treat given poses as radar frames at `rate_hz` (the real drive's radar rate divided by
+    any stride, so the timing stays real); stationary duplicates are kept as stops."""
     period = int(round(1e6 / rate_hz))
     times = start_us + np.arange(len(poses), dtype=np.int64) * period
-    return Drive(times, poses.copy())
+    return Drive(times, poses.copy(), frame_rate_hz=1e6 / period)

@@ -1,0 +1,167 @@
+"""Simulated drives read back through the real readers: frames, poses and sensor agreement."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from PIL import Image
+from scipy.spatial import cKDTree
+
+from radar2lidar.config import load_config
+from radar2lidar.datasets.factory import open_sequence
+from radar2lidar.simulation import simulate
+from radar2lidar.simulation.writers import WRITERS
+
+
+def tiny_cfg(layout: str, sessions: int = 2, **extra):
+    sets = [f"simulation.layout={layout}", f"simulation.sessions={sessions}",
+            "simulation.route_length=100", "simulation.max_frames=4",
+            "simulation.lidar_columns=900"]
+    sets += [f"simulation.{k}={v}" for k, v in extra.items()]
+    return load_config("cpu", overrides=sets).simulation
+
+
+@pytest.fixture(scope="module", params=["mulran", "oxford"])
+def drive(request, tmp_path_factory) -> tuple[str, Path, list[Path]]:
+    out = tmp_path_factory.mktemp(f"sim_{request.param}")
+    return request.param, out, simulate(tiny_cfg(request.param), out, progress=False)
+
+
+def test_layout_files(drive):
+    layout, out, paths = drive
+    assert [p.name for p in paths] == ["session_00", "session_01"]
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no partial folders left
+    world = json.loads((out / "world.json").read_text())
+    assert world["layout"] == layout and len(world["sessions"]) == 2
+    s = paths[0]
+    if layout == "mulran":
+        png = sorted((s / "sensor_data" / "radar" / "polar").glob("*.png"))[0]
+        img = np.asarray(Image.open(png))
+        assert img.shape == (3360, 400) and img.dtype == np.uint8
+        assert len(png.stem) == 19  # nanoseconds
+        assert (s / "global_pose.csv").read_text().split(",")[4].startswith("35")  # UTM-like
+    else:
+        png = sorted((s / "radar").glob("*.png"))[0]
+        img = np.asarray(Image.open(png))
+        assert img.shape == (400, 11 + 3768)
+        enc = np.ascontiguousarray(img[:, 8:10]).view("<u2").ravel()
+        np.testing.assert_array_equal(enc, np.arange(400) * 14)
+        stamps = np.ascontiguousarray(img[:, :8]).view("<i8").ravel()
+        assert stamps[0] == int(png.stem) and (np.diff(stamps) > 0).all()
+        head = (s / "gt" / "radar_odometry.csv").read_text().splitlines()[0]
+        real = "source_timestamp,destination_timestamp,x,y,z,roll,pitch,yaw,"
+        assert head.startswith(real) and (s / "gps" / "ins.csv").is_file()
+
+
+def test_reader_recovers_ground_truth_poses(drive):
+    layout, _, paths = drive
+    writer = WRITERS[layout]
+    for p in paths:
+        seq = open_sequence(p, utm_origin=writer.utm_origin)
+        gt = np.loadtxt(p / "ground_truth_radar_poses.txt")
+        np.testing.assert_array_equal(seq.timestamps, gt[:, 0].astype(np.int64))
+        np.testing.assert_allclose(seq.poses[:, :2], gt[:, 1:3], atol=1e-3)
+        dyaw = (seq.poses[:, 2] - gt[:, 3] + np.pi) % (2 * np.pi) - np.pi
+        assert np.abs(dyaw).max() < 1e-3
+        assert seq.has_lidar and len(seq.lidar_timestamps) >= len(seq)
+        # with the readers' default origin the frame is shifted by the documented offset
+        default = open_sequence(p)
+        np.testing.assert_allclose(default.poses[:, :2] - seq.poses[:, :2],
+                                   np.broadcast_to(writer.reader_offset, seq.poses[:, :2].shape),
+                                   atol=1e-3)
+
+
+def test_sessions_share_the_world_frame(drive):
+    layout, _, paths = drive
+    a, b = (open_sequence(p, utm_origin=WRITERS[layout].utm_origin) for p in paths)
+    assert np.linalg.norm(a.poses[0, :2] - b.poses[0, :2]) < 3.0  # same start, other lane
+    assert a.timestamps[0] != b.timestamps[0]  # another day
+
+
+def test_radar_strong_returns_lie_on_lidar_surfaces(drive):
+    layout, _, paths = drive
+    seq = open_sequence(paths[0], utm_origin=WRITERS[layout].utm_origin)
+    base = WRITERS[layout].base_height
+    i = 2
+    scan, cloud = seq.radar(i), seq.lidar(i)
+    assert scan.power.shape[0] == 400
+    walls = cloud[(cloud[:, 2] > 0.5 - base) & (cloud[:, 2] < 3.0 - base)]
+    ground = cloud[np.abs(cloud[:, 2] + base) < 0.1]
+    assert len(ground) > 0.2 * len(cloud)  # the lidar frame's ground sits at -base_height
+    j, b = np.nonzero(scan.power > 100 / 255)
+    r = (b + 0.5) * scan.range_resolution
+    keep = r < 60
+    m = seq.radar_mount
+    tree = cKDTree(walls[:, :2])
+
+    def distances(bearings: np.ndarray) -> np.ndarray:
+        x, y = r[keep] * np.cos(bearings), r[keep] * np.sin(bearings)
+        c, s = np.cos(m.yaw), np.sin(m.yaw)
+        return tree.query(np.column_stack([m.x + c * x - s * y, m.y + s * x + c * y]))[0]
+
+    assert keep.sum() > 50
+    good = distances(scan.bearings[j[keep]])
+    mirrored = distances(-scan.bearings[j[keep]])  # a wrong spin direction would look like this
+    assert np.median(good) < 0.3
+    assert np.median(mirrored) > 3 * np.median(good)
+
+
+def test_deterministic_for_a_seed(tmp_path):
+    cfg = tiny_cfg("mulran", sessions=1, max_frames=2)
+    a = simulate(cfg, tmp_path / "a", progress=False)[0]
+    b = simulate(cfg, tmp_path / "b", progress=False)[0]
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    for f in files:
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+    c = simulate(tiny_cfg("mulran", sessions=1, max_frames=2, seed=1), tmp_path / "c",
+                 progress=False)[0]
+    assert (c / "global_pose.csv").read_bytes() != (a / "global_pose.csv").read_bytes()
+
+
+def test_interrupted_session_leaves_nothing_complete(tmp_path, monkeypatch):
+    import radar2lidar.simulation.api as api
+
+    calls = {"n": 0}
+    real = api.simulate_lidar
+
+    def failing(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] > 3:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(api, "simulate_lidar", failing)
+    with pytest.raises(KeyboardInterrupt):
+        simulate(tiny_cfg("mulran", sessions=1), tmp_path, progress=False)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_map_world_with_pose_files(tmp_path):
+    occ = np.zeros((200, 200), np.uint8)
+    occ[40:60, 20:180] = 255  # a long building left of the path (x up the image, y left)
+    occ[150:152, 90:92] = 255  # a pole
+    Image.fromarray(occ).save(tmp_path / "map.png")
+    meta = {"image": "map.png", "resolution": 0.25, "occupied_value": 255,
+            "pixel_from_world": [[0.0, -4.0, 100.0], [-4.0, 0.0, 100.0]]}
+    (tmp_path / "map.yaml").write_text(yaml.safe_dump(meta))
+    poses = np.column_stack([np.linspace(-10, 10, 12), np.zeros(12), np.zeros(12)])
+    for name in ("a", "b"):
+        np.savetxt(tmp_path / f"poses_{name}.txt", poses + (0, 0.5 * (name == "b"), 0))
+    cfg = tiny_cfg("mulran", sessions=1, world="map", max_frames=3, stride=2)
+    paths = simulate(cfg, tmp_path / "out", map_yaml=tmp_path / "map.yaml",
+                     pose_files=[tmp_path / "poses_a.txt", tmp_path / "poses_b.txt"],
+                     progress=False)
+    assert len(paths) == 2
+    seq = open_sequence(paths[1], utm_origin=WRITERS["mulran"].utm_origin)
+    assert len(seq) == 3
+    np.testing.assert_allclose(seq.poses[:, :2], (poses[::2] + (0, 0.5, 0))[:3, :2], atol=1e-3)
+    # the building spans x = 10..15 m (rows 40-60), a wall across the path ahead
+    cloud = seq.lidar(0)
+    ahead = cloud[(np.abs(cloud[:, 1]) < 1) & (cloud[:, 2] > 0.3)]
+    x0 = seq.poses[0, 0]
+    assert abs(ahead[:, 0].min() + x0 - 10.0) < 0.3
