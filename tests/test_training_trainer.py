@@ -52,8 +52,6 @@ def test_refuses_to_overwrite_and_checks_resume_config(data, tmp_path):
     with pytest.raises(ConfigError, match="margin"):
         train(tiny_config("joint", "training.margin=2.0"), data, run, resume=True, progress=False)
     with pytest.raises(ConfigError, match="different training data"):
-        other = write_synthetic(tmp_path, frames_per_session=40, seed=3)
-        (tmp_path / "x.npz").write_bytes(other[0].read_bytes())
         train(tiny_config(), [data[0]], run, resume=True, progress=False)
 
 

@@ -8,6 +8,7 @@ continues a run exactly where its last finished epoch left it.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import time
@@ -32,7 +33,7 @@ from radar2lidar.model.checkpoint import (
 )
 from radar2lidar.model.losses import joint_triplet_loss, quadruplet_loss, transformation_loss
 from radar2lidar.model.network import PlaceNetwork
-from radar2lidar.preprocessing.store import load_prepared
+from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
 from radar2lidar.training.device import setup
 from radar2lidar.training.sampling import TupleSampler
 
@@ -55,6 +56,14 @@ class TrainingData:
         return self.lidar[i].float()
 
 
+def _content_digest(seq: PreparedSequence) -> str:
+    """Cheap identity of a sequence (settings, poses, timestamps): no resuming on other data."""
+    h = hashlib.sha256(seq.config.digest().encode())
+    h.update(np.ascontiguousarray(seq.poses).tobytes())
+    h.update(np.ascontiguousarray(seq.timestamps).tobytes())
+    return h.hexdigest()[:16]
+
+
 def load_training_data(paths: Sequence[Path], device: torch.device) -> TrainingData:
     """Load prepared sequences; they must share one representation config."""
     if not paths:
@@ -69,7 +78,12 @@ def load_training_data(paths: Sequence[Path], device: torch.device) -> TrainingD
         lidar=torch.from_numpy(np.concatenate([s.lidar_sc for s in seqs])).to(device),
         poses=[s.poses for s in seqs],
         sources=[
-            {"path": str(p), "frames": len(s), "config_hash": s.config.digest()}
+            {
+                "path": str(p),
+                "frames": len(s),
+                "config_hash": s.config.digest(),
+                "content": _content_digest(s),
+            }
             for p, s in zip(paths, seqs, strict=True)
         ],
     )
@@ -126,18 +140,19 @@ def recalibrate_batchnorm(
 def _check_resumable(out: Path, cfg: Radar2LidarConfig, sources: list[dict[str, Any]]) -> None:
     saved = read_run_config(out)
     for section in ("model", "training"):
-        old = getattr(saved, section).model_dump(exclude={"epochs"})
-        new = getattr(cfg, section).model_dump(exclude={"epochs"})
+        free = {"epochs", "num_threads"}  # neither changes the result of finished epochs
+        old = getattr(saved, section).model_dump(exclude=free)
+        new = getattr(cfg, section).model_dump(exclude=free)
         diff = sorted(k for k in new if old.get(k) != new[k])
         if diff:
             raise ConfigError(
                 f"{out / CONFIG_NAME}: cannot resume with changed {section} settings {diff}; "
-                "only training.epochs may change"
+                "only training.epochs and training.num_threads may change"
             )
     info_path = out / RUN_INFO
     if info_path.is_file():
         old_sources = json.loads(info_path.read_text()).get("sources", [])
-        if [s["config_hash"] for s in old_sources] != [s["config_hash"] for s in sources]:
+        if [s.get("content") for s in old_sources] != [s["content"] for s in sources]:
             raise ConfigError(f"{info_path}: cannot resume on different training data")
 
 
