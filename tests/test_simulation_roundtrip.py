@@ -18,9 +18,13 @@ from radar2lidar.simulation.writers import WRITERS
 
 
 def tiny_cfg(layout: str, sessions: int = 2, **extra):
-    sets = [f"simulation.layout={layout}", f"simulation.sessions={sessions}",
-            "simulation.route_length=100", "simulation.max_frames=4",
-            "simulation.lidar_columns=900"]
+    sets = [
+        f"simulation.layout={layout}",
+        f"simulation.sessions={sessions}",
+        "simulation.route_length=100",
+        "simulation.max_frames=4",
+        "simulation.lidar_columns=900",
+    ]
     sets += [f"simulation.{k}={v}" for k, v in extra.items()]
     return load_config("cpu", overrides=sets).simulation
 
@@ -70,9 +74,11 @@ def test_reader_recovers_ground_truth_poses(drive):
         assert seq.has_lidar and len(seq.lidar_timestamps) >= len(seq)
         # with the readers' default origin the frame is shifted by the documented offset
         default = open_sequence(p)
-        np.testing.assert_allclose(default.poses[:, :2] - seq.poses[:, :2],
-                                   np.broadcast_to(writer.reader_offset, seq.poses[:, :2].shape),
-                                   atol=1e-3)
+        np.testing.assert_allclose(
+            default.poses[:, :2] - seq.poses[:, :2],
+            np.broadcast_to(writer.reader_offset, seq.poses[:, :2].shape),
+            atol=1e-3,
+        )
 
 
 def test_sessions_share_the_world_frame(drive):
@@ -118,8 +124,9 @@ def test_deterministic_for_a_seed(tmp_path):
     assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
     for f in files:
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
-    c = simulate(tiny_cfg("mulran", sessions=1, max_frames=2, seed=1), tmp_path / "c",
-                 progress=False)[0]
+    c = simulate(
+        tiny_cfg("mulran", sessions=1, max_frames=2, seed=1), tmp_path / "c", progress=False
+    )[0]
     assert (c / "global_pose.csv").read_bytes() != (a / "global_pose.csv").read_bytes()
 
 
@@ -146,16 +153,24 @@ def test_map_world_with_pose_files(tmp_path):
     occ[40:60, 20:180] = 255  # a long building left of the path (x up the image, y left)
     occ[150:152, 90:92] = 255  # a pole
     Image.fromarray(occ).save(tmp_path / "map.png")
-    meta = {"image": "map.png", "resolution": 0.25, "occupied_value": 255,
-            "pixel_from_world": [[0.0, -4.0, 100.0], [-4.0, 0.0, 100.0]]}
+    meta = {
+        "image": "map.png",
+        "resolution": 0.25,
+        "occupied_value": 255,
+        "pixel_from_world": [[0.0, -4.0, 100.0], [-4.0, 0.0, 100.0]],
+    }
     (tmp_path / "map.yaml").write_text(yaml.safe_dump(meta))
     poses = np.column_stack([np.linspace(-10, 10, 12), np.zeros(12), np.zeros(12)])
     for name in ("a", "b"):
         np.savetxt(tmp_path / f"poses_{name}.txt", poses + (0, 0.5 * (name == "b"), 0))
     cfg = tiny_cfg("mulran", sessions=1, world="map", max_frames=3, stride=2)
-    paths = simulate(cfg, tmp_path / "out", map_yaml=tmp_path / "map.yaml",
-                     pose_files=[tmp_path / "poses_a.txt", tmp_path / "poses_b.txt"],
-                     progress=False)
+    paths = simulate(
+        cfg,
+        tmp_path / "out",
+        map_yaml=tmp_path / "map.yaml",
+        pose_files=[tmp_path / "poses_a.txt", tmp_path / "poses_b.txt"],
+        progress=False,
+    )
     assert len(paths) == 2
     seq = open_sequence(paths[1], utm_origin=WRITERS["mulran"].utm_origin)
     assert len(seq) == 3

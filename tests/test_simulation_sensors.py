@@ -43,7 +43,9 @@ def test_cast_keeps_nearest_when_full():
 
 def test_thin_segment_credited_only_when_asked():
     wb = WorldBuilder()
-    wb.polygon(rectangle(50.0, 0.05, 0.02, 0.02), 0.0, 5.0, Material.POLE)  # narrower than a ray gap
+    wb.polygon(
+        rectangle(50.0, 0.05, 0.02, 0.02), 0.0, 5.0, Material.POLE
+    )  # narrower than a ray gap
     w = wb.build()
     assert not cast(w, (0.0, 0.0), 0.0, 100, 100.0).valid.any()
     thin = cast(w, (0.0, 0.0), 0.0, 100, 100.0, thin=True)
@@ -51,8 +53,9 @@ def test_thin_segment_credited_only_when_asked():
 
 
 def test_lidar_wall_range_height_and_ground():
-    pts = simulate_lidar(wall_world().build(), (0.0, 0.0), 0.0, 1.8, LIDAR_PRESETS["hdl32"],
-                         np.random.default_rng(0))
+    pts = simulate_lidar(
+        wall_world().build(), (0.0, 0.0), 0.0, 1.8, LIDAR_PRESETS["hdl32"], np.random.default_rng(0)
+    )
     ahead = pts[(np.abs(np.arctan2(pts[:, 1], pts[:, 0])) < np.deg2rad(2)) & (pts[:, 2] > -1.0)]
     assert np.median(ahead[:, 0]) == pytest.approx(20.0, abs=0.1)
     assert ahead[:, 2].max() <= 8.0 - 1.8 + 0.1  # nothing above the roof

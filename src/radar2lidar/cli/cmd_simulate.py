@@ -48,13 +48,17 @@ def simulate_command(
     ] = None,
     poses: Annotated[
         list[Path] | None,
-        typer.Option("--poses", help="Pose files ('x y yaw' per line), one session each.",
-                     exists=True),
+        typer.Option(
+            "--poses", help="Pose files ('x y yaw' per line), one session each.", exists=True
+        ),
     ] = None,
     more_poses: Annotated[
         list[Path] | None,
-        typer.Argument(help="More pose files (so '--poses A.txt B.txt' works).", exists=True,
-                       show_default=False),
+        typer.Argument(
+            help="More pose files (so '--poses A.txt B.txt' works).",
+            exists=True,
+            show_default=False,
+        ),
     ] = None,
     max_frames: Annotated[
         int | None, typer.Option("--max-frames", help="Radar frames per session at most.", min=1)
@@ -64,8 +68,12 @@ def simulate_command(
     ] = None,
     compare_real: Annotated[
         Path | None,
-        typer.Option("--compare-real", help="Real Oxford folder: draw simulated vs real scans.",
-                     exists=True, file_okay=False),
+        typer.Option(
+            "--compare-real",
+            help="Real Oxford folder: draw simulated vs real scans.",
+            exists=True,
+            file_okay=False,
+        ),
     ] = None,
     progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
     preset: PresetOption = "paper",
@@ -84,13 +92,19 @@ def simulate_command(
 
         radar2lidar simulate --preset cpu --world town --out sim/demo --layout oxford
 
-        radar2lidar simulate --map ../shared/real/maps/kaist/map.yaml --poses A.txt B.txt --max-frames 400 --stride 2 --out sim/kaist
+        radar2lidar simulate --map maps/kaist/map.yaml --poses A.txt B.txt --stride 2 --out sim/k
 
-        radar2lidar simulate --compare-real ../shared/real/oxford-radar-partial --out docs/simulated_vs_real.png
+        radar2lidar simulate --compare-real real/oxford-radar-partial --out cmp.png
     """
     sets = list(overrides or [])
-    for name, value in (("world", world), ("sessions", sessions), ("seed", seed),
-                        ("layout", layout), ("max_frames", max_frames), ("stride", stride)):
+    for name, value in (
+        ("world", world),
+        ("sessions", sessions),
+        ("seed", seed),
+        ("layout", layout),
+        ("max_frames", max_frames),
+        ("stride", stride),
+    ):
         if value is not None:
             sets.append(f"simulation.{name}={value}")
     if map_yaml is not None and world is None:
@@ -137,8 +151,12 @@ def _compare(real_dir: Path, out: Path, seed: int, sub_rays: int) -> None:
         table.add_column(col)
     for key, band in REAL_BANDS.items():
         lo, hi = widened(band)
-        table.add_row(key, f"{stats['simulated'][key]:.3f}", f"{stats['real'][key]:.3f}",
-                      f"{lo:.4f} - {hi:.4f}")
+        table.add_row(
+            key,
+            f"{stats['simulated'][key]:.3f}",
+            f"{stats['real'][key]:.3f}",
+            f"{lo:.4f} - {hi:.4f}",
+        )
     console.print(table)
     console.print(f"wrote {out}")
 

@@ -73,8 +73,12 @@ def simulate_session(
     lidar_ts, lidar_poses = lidar_ts[keep], lidar_poses[keep]
     t0 = int(drive.times_us[0])
     rm, lm = writer.radar_mount, writer.lidar_mount
-    bar = tqdm(total=len(radar_ts) + len(lidar_ts), disable=not progress, unit="frame",
-               desc=f"{root.name.split('.')[1] if root.name.startswith('.') else root.name}")
+    bar = tqdm(
+        total=len(radar_ts) + len(lidar_ts),
+        disable=not progress,
+        unit="frame",
+        desc=f"{root.name.split('.')[1] if root.name.startswith('.') else root.name}",
+    )
     nbytes = 0
 
     def scene(t_us: int) -> World:
@@ -89,8 +93,15 @@ def simulate_session(
         bar.update()
     for ts, pose in zip(lidar_ts, lidar_poses, strict=True):
         sp = _sensor_pose(pose, lm)
-        pts = simulate_lidar(scene(int(ts)), (sp[0], sp[1]), sp[2], writer.base_height + lm.z,
-                             lidar_model, lidar_rng, spec.weather)
+        pts = simulate_lidar(
+            scene(int(ts)),
+            (sp[0], sp[1]),
+            sp[2],
+            writer.base_height + lm.z,
+            lidar_model,
+            lidar_rng,
+            spec.weather,
+        )
         nbytes += writer.write_lidar(int(ts), _lidar_to_vehicle(pts, lm))
         bar.update()
     bar.close()
@@ -100,10 +111,18 @@ def simulate_session(
     idx = np.unique(np.concatenate([idx[::step], idx[-1:]]))
     dense_ts, dense_poses = drive.times_us[idx], drive.poses[idx]
     writer.finish(radar_ts, radar_poses, lidar_ts, dense_ts, dense_poses)
-    np.savetxt(root / "ground_truth_radar_poses.txt", np.column_stack([radar_ts, radar_poses]),
-               fmt=["%d", "%.6f", "%.6f", "%.9f"], header="timestamp_us x y yaw (world frame)")
-    return {"radar_frames": len(radar_ts), "lidar_frames": len(lidar_ts), "bytes": nbytes,
-            "lidar_model": asdict(lidar_model) | {"elevations_deg": len(lidar_model.elevations_deg)}}
+    np.savetxt(
+        root / "ground_truth_radar_poses.txt",
+        np.column_stack([radar_ts, radar_poses]),
+        fmt=["%d", "%.6f", "%.6f", "%.9f"],
+        header="timestamp_us x y yaw (world frame)",
+    )
+    return {
+        "radar_frames": len(radar_ts),
+        "lidar_frames": len(lidar_ts),
+        "bytes": nbytes,
+        "lidar_model": asdict(lidar_model) | {"elevations_deg": len(lidar_model.elevations_deg)},
+    }
 
 
 def simulate(
@@ -122,9 +141,13 @@ def simulate(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     writer_cls = WRITERS[cfg.layout]
-    description: dict = {"config": cfg.model_dump(mode="json"), "layout": cfg.layout,
-                         "reader_offset_xy": writer_cls.reader_offset,
-                         "utm_origin": writer_cls.utm_origin, "base_height": writer_cls.base_height}
+    description: dict = {
+        "config": cfg.model_dump(mode="json"),
+        "layout": cfg.layout,
+        "reader_offset_xy": writer_cls.reader_offset,
+        "utm_origin": writer_cls.utm_origin,
+        "base_height": writer_cls.base_height,
+    }
     jobs: list[tuple[SessionSpec, World, Actors | None, Drive]] = []
     if map_yaml is not None or cfg.world == "map":
         if map_yaml is None:
@@ -135,31 +158,53 @@ def simulate(
         from radar2lidar.simulation.map_world import map_world
 
         occ = load_occupancy_map(map_yaml)
-        world = map_world(occ, cfg.seed, cfg.map_height_median, cfg.map_height_sigma,
-                          cfg.map_vegetation_share)
-        specs = session_specs(len(pose_files), cfg.seed, cfg.speed, cfg.weather,
-                              cfg.weather_from_session)
+        world = map_world(
+            occ, cfg.seed, cfg.map_height_median, cfg.map_height_sigma, cfg.map_vegetation_share
+        )
+        specs = session_specs(
+            len(pose_files), cfg.seed, cfg.speed, cfg.weather, cfg.weather_from_session
+        )
         for spec, pf in zip(specs, pose_files, strict=True):
             poses = load_pose_file(pf)[:: cfg.stride]
             if cfg.max_frames is not None:
                 poses = poses[: cfg.max_frames + 1]
-            drive = pose_drive(poses, cfg.radar_rate_hz / cfg.stride,
-                               SIM_EPOCH_US + spec.index * DAY_US)
+            drive = pose_drive(
+                poses, cfg.radar_rate_hz / cfg.stride, SIM_EPOCH_US + spec.index * DAY_US
+            )
             jobs.append((spec, world, None, drive))
-        description["world"] = {"kind": "map", "map": str(map_yaml), "segments": len(world),
-                                "pose_files": [str(p) for p in pose_files]}
+        description["world"] = {
+            "kind": "map",
+            "map": str(map_yaml),
+            "segments": len(world),
+            "pose_files": [str(p) for p in pose_files],
+        }
     else:
         town = generate_town(cfg.seed, cfg.route_length, TownParams())
         route = random_route(town, cfg.route_length, cfg.seed)
-        specs = session_specs(cfg.sessions, cfg.seed, cfg.speed, cfg.weather,
-                              cfg.weather_from_session)
+        specs = session_specs(
+            cfg.sessions, cfg.seed, cfg.speed, cfg.weather, cfg.weather_from_session
+        )
         for spec in specs:
-            drive = route_drive(route, lane_offset=spec.lane_offset, speed=spec.speed,
-                                seed=spec.seed, start_us=SIM_EPOCH_US + spec.index * DAY_US)
-            jobs.append((spec, session_world(town, spec, TownParams().parking_density),
-                         town_actors(town, spec), drive))
-        description["world"] = {"kind": "town", "route_junctions": route.tolist(),
-                                **town.describe()}
+            drive = route_drive(
+                route,
+                lane_offset=spec.lane_offset,
+                speed=spec.speed,
+                seed=spec.seed,
+                start_us=SIM_EPOCH_US + spec.index * DAY_US,
+            )
+            jobs.append(
+                (
+                    spec,
+                    session_world(town, spec, TownParams().parking_density),
+                    town_actors(town, spec),
+                    drive,
+                )
+            )
+        description["world"] = {
+            "kind": "town",
+            "route_junctions": route.tolist(),
+            **town.describe(),
+        }
     sessions = []
     paths = []
     for spec, world, actors, drive in jobs:

@@ -28,16 +28,24 @@ class LidarModel:
     def with_columns(self, columns: int | None) -> LidarModel:
         if columns is None:
             return self
-        return LidarModel(self.name, self.elevations_deg, int(columns), self.max_range,
-                          self.range_noise, self.min_range, self.dropout)
+        return LidarModel(
+            self.name,
+            self.elevations_deg,
+            int(columns),
+            self.max_range,
+            self.range_noise,
+            self.min_range,
+            self.dropout,
+        )
 
 
 LIDAR_PRESETS: dict[str, LidarModel] = {
     # Velodyne HDL-32E: 32 beams -30.67..+10.67 deg; ~1800 firings per turn at 10 Hz.
     "hdl32": LidarModel("hdl32", tuple(np.linspace(-30.67, 10.67, 32).tolist()), 1800, 100.0),
     # Ouster OS1-64: 64 beams over +-16.6 deg, 1024 columns.
-    "os1-64": LidarModel("os1-64", tuple(np.linspace(-16.6, 16.6, 64).tolist()), 1024, 120.0,
-                         range_noise=0.015),
+    "os1-64": LidarModel(
+        "os1-64", tuple(np.linspace(-16.6, 16.6, 64).tolist()), 1024, 120.0, range_noise=0.015
+    ),
 }
 
 WEATHER = {  # visibility (m) drives dropouts; clutter = share of beams returning from droplets
@@ -96,7 +104,12 @@ def simulate_lidar(
         is_ground = is_ground & ~echo
         keep |= echo
     ground_z = -height + rng.normal(0, 0.01, r.shape)
-    slant, ground_z, intensity, is_ground = slant[keep], ground_z[keep], intensity[keep], is_ground[keep]
+    slant, ground_z, intensity, is_ground = (
+        slant[keep],
+        ground_z[keep],
+        intensity[keep],
+        is_ground[keep],
+    )
     sin_b = np.broadcast_to(np.sin(elev)[None, :], r.shape)[keep]
     rh = slant * np.broadcast_to(cos_b, r.shape)[keep]
     a = np.broadcast_to(az[:, None], r.shape)[keep]

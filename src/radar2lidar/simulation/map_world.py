@@ -53,16 +53,18 @@ def map_world(
     labels, n = ndimage.label(occ.occupied)
     sizes = np.bincount(labels.ravel(), minlength=n + 1)
     height = np.clip(rng.lognormal(np.log(height_median), height_sigma, n + 1), 1.0, 40.0)
-    material = np.where(rng.random(n + 1) < vegetation_share, Material.VEGETATION, Material.BUILDING)
+    material = np.where(
+        rng.random(n + 1) < vegetation_share, Material.VEGETATION, Material.BUILDING
+    )
     material = np.where(sizes <= pole_cells, Material.POLE, material).astype(np.int8)
     lab = np.pad(labels, 1)
     segs = []
     # Vertical cell edges (between columns c-1 and c), runs along rows.
-    l, s, e, k = _runs(lab[:, :-1].T, lab[:, 1:].T)  # line = column boundary, positions = rows
-    segs.append((np.column_stack([l + 1, s]), np.column_stack([l + 1, e]), k))
+    line, s, e, k = _runs(lab[:, :-1].T, lab[:, 1:].T)  # line: column boundary; s, e: rows
+    segs.append((np.column_stack([line + 1, s]), np.column_stack([line + 1, e]), k))
     # Horizontal cell edges (between rows r-1 and r), runs along columns.
-    l, s, e, k = _runs(lab[:-1, :], lab[1:, :])
-    segs.append((np.column_stack([s, l + 1]), np.column_stack([e, l + 1]), k))
+    line, s, e, k = _runs(lab[:-1, :], lab[1:, :])
+    segs.append((np.column_stack([s, line + 1]), np.column_stack([e, line + 1]), k))
     a_pix = np.concatenate([x[0] for x in segs]).astype(np.float64) - 1.0  # undo the padding
     b_pix = np.concatenate([x[1] for x in segs]).astype(np.float64) - 1.0
     comp = np.concatenate([x[2] for x in segs])
@@ -71,7 +73,10 @@ def map_world(
     a = (a_pix - m[:, 2]) @ inv.T  # pixel corner (col, row) -> world (x, y)
     b = (b_pix - m[:, 2]) @ inv.T
     return World(
-        a, b,
-        np.zeros(len(a), np.float32), height[comp].astype(np.float32),
-        material[comp], comp.astype(np.int32),
+        a,
+        b,
+        np.zeros(len(a), np.float32),
+        height[comp].astype(np.float32),
+        material[comp],
+        comp.astype(np.int32),
     )

@@ -4,7 +4,8 @@ Signal chain per sweep (all in linear power, then quantised like the real sensor
 1. sub-rays (several per azimuth) cast against the world; every surface along a ray returns
    power, weakened by the two-way transmission of the surfaces in front of it, so radar sees
    through vegetation and fences and returns from behind first surfaces;
-2. a Gaussian azimuth beam (~1.8 deg) plus near sidelobes spreads each return over its\n   neighbouring azimuths;
+2. a Gaussian azimuth beam (~1.8 deg) plus near sidelobes spreads each return over its
+   neighbouring azimuths;
 3. range blur and volume-scattering tails (long for vegetation), range attenuation r^-alpha;
 4. multipath ghosts behind strong reflectors, ground/diffuse clutter, near-range leakage,
    occasional saturation streaks across a whole azimuth;
@@ -24,7 +25,6 @@ from scipy.special import ndtri
 
 from radar2lidar.simulation.raycast import cast
 from radar2lidar.simulation.world import World, material_table
-
 
 CODE_OFFSET = 0.3  # reproduces which low codes real Navtech scans use and which they skip
 
@@ -135,7 +135,9 @@ class RadarSimulator:
         t_before = np.cumprod(np.concatenate([np.ones((n_rays, 1)), t_one[:, :-1]], axis=1), axis=1)
         # Lambertian roughness plus a specular lobe: flat walls flare face-on, go dark edge-on.
         ci = hits.cos_incidence.astype(np.float64)
-        inc = self._refl[mat] * ci**m.diffuse_exponent + self._spec_gain[mat] * ci ** self._spec[mat]
+        inc = (
+            self._refl[mat] * ci**m.diffuse_exponent + self._spec_gain[mat] * ci ** self._spec[mat]
+        )
         bright = facet_brightness(world, m.facet_sigma_db)[seg]
         p = bright * inc * np.sqrt(vis) * t_before**2 * r ** (-m.range_exponent)
         p = np.where(vis > 0, p, 0.0)
@@ -158,35 +160,60 @@ class RadarSimulator:
         offs = rng.integers(0, 1 << 30, 6)
         # Saturation streaks: a very strong echo overdrives the receiver for its whole azimuth
         # (and its neighbours); rarer random streaks stand in for interference.
-        peak_db = 10 * np.log10(total.max(axis=1) * 10 ** (m.gain_db / 10) * self._psf.max() + 1e-30)
+        peak_db = 10 * np.log10(
+            total.max(axis=1) * 10 ** (m.gain_db / 10) * self._psf.max() + 1e-30
+        )
         over = np.clip(peak_db - m.saturation_db + m.streak_margin_db, 0, None)
-        streak = np.convolve(np.concatenate([over[-2:], over, over[:2]]), [0.3, 0.7, 1, 0.7, 0.3], "valid")
+        streak = np.convolve(
+            np.concatenate([over[-2:], over, over[:2]]), [0.3, 0.7, 1, 0.7, 0.3], "valid"
+        )
         streak = np.where(streak > 0, 10 ** ((m.streak_db + 2 * streak) / 10), 0.0)
         if rng.random() < m.streak_probability:
             streak[rng.integers(0, n_az, rng.integers(1, 3))] += 10 ** rng.uniform(5.0, 7.0)
         out = _compose(
-            profile[0], profile[1], np.float32(10 ** (m.gain_db / 10)),
-            np.float32(10 ** (m.tail_db / 10)), np.float32(np.exp(-m.range_resolution / m.tail_m)),
+            profile[0],
+            profile[1],
+            np.float32(10 ** (m.gain_db / 10)),
+            np.float32(10 ** (m.tail_db / 10)),
+            np.float32(np.exp(-m.range_resolution / m.tail_m)),
             np.float32(np.exp(-m.range_resolution / m.vegetation_tail_m)),
-            self._psf, self._texture, self._clutter, az_gain.astype(np.float32), self._leak,
-            streak.astype(np.float32), self._streak_profile, self._speckle, self._noise,
-            offs, np.float32(2 * m.noise_amplitude**2),
+            self._psf,
+            self._texture,
+            self._clutter,
+            az_gain.astype(np.float32),
+            self._leak,
+            streak.astype(np.float32),
+            self._streak_profile,
+            self._speckle,
+            self._noise,
+            offs,
+            np.float32(2 * m.noise_amplitude**2),
         )
         return np.minimum(out, np.uint8(min(m.saturation_db, 255)))
 
-    def _beam_deposit(self, rays: np.ndarray, r: np.ndarray, p: np.ndarray,
-                      volume: np.ndarray) -> np.ndarray:
+    def _beam_deposit(
+        self, rays: np.ndarray, r: np.ndarray, p: np.ndarray, volume: np.ndarray
+    ) -> np.ndarray:
         """Spread sub-ray returns over azimuths by the beam pattern into [2, azimuths, bins]."""
         m = self.m
         return _deposit(
-            rays.astype(np.int64), r, p, volume, m.azimuths, m.sub_rays, m.bins,
-            m.range_resolution, np.deg2rad(m.beam_fwhm_deg), 10 ** (m.sidelobe_db / 10),
-            1.0 / self._norm(), len(self._offsets) // 2,
+            rays.astype(np.int64),
+            r,
+            p,
+            volume,
+            m.azimuths,
+            m.sub_rays,
+            m.bins,
+            m.range_resolution,
+            np.deg2rad(m.beam_fwhm_deg),
+            10 ** (m.sidelobe_db / 10),
+            1.0 / self._norm(),
+            len(self._offsets) // 2,
         )
 
     def _norm(self) -> float:
         m = self.m
-        d = (np.arange(-10 * m.sub_rays, 10 * m.sub_rays + 1) * 2 * np.pi / (m.azimuths * m.sub_rays))
+        d = np.arange(-10 * m.sub_rays, 10 * m.sub_rays + 1) * 2 * np.pi / (m.azimuths * m.sub_rays)
         return float(np.exp(-4 * np.log(2) * (d / np.deg2rad(m.beam_fwhm_deg)) ** 2).sum())
 
 
@@ -215,8 +242,25 @@ def _deposit(rays, r, p, volume, n_az, k, n_bins, res, fwhm, side, norm, half): 
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _compose(surface, volume, gain, tail_gain, a_tail, a_veg, psf, texture, clutter, az_gain, leak,
-             streak, streak_profile, speckle, noise, offs, noise_power):  # pragma: no cover
+def _compose(
+    surface,
+    volume,
+    gain,
+    tail_gain,
+    a_tail,
+    a_veg,
+    psf,
+    texture,
+    clutter,
+    az_gain,
+    leak,
+    streak,
+    streak_profile,
+    speckle,
+    noise,
+    offs,
+    noise_power,
+):  # pragma: no cover
     """Range blur and tails, clutter, leakage, streaks, speckle, noise and quantisation, fused.
 
     The point-spread is scattered from the few non-empty bins instead of gathered everywhere.
@@ -264,7 +308,12 @@ def _compose(surface, volume, gain, tail_gain, a_tail, a_veg, psf, texture, clut
             bn = b + on
             if bn >= n_bins:
                 bn -= n_bins
-            p = row[b] * gain + texture[jt, bt] * clutter[b] * azg + leak[b] + st * streak_profile[b]
+            p = (
+                row[b] * gain
+                + texture[jt, bt] * clutter[b] * azg
+                + leak[b]
+                + st * streak_profile[b]
+            )
             p = p * speckle[js, bs] + noise[jn, bn] * noise_power
             if p < 16_000_000.0:
                 out[j, b] = lut[int(np.sqrt(p))]

@@ -131,12 +131,24 @@ def cast(
     """
     if len(world) == 0:
         shape = (n_rays, max_hits)
-        return Hits(np.full(shape, np.inf, np.float32), np.full(shape, -1, np.int32),
-                    np.zeros(shape, np.float32), np.zeros(shape, np.float32))
+        return Hits(
+            np.full(shape, np.inf, np.float32),
+            np.full(shape, -1, np.int32),
+            np.zeros(shape, np.float32),
+            np.zeros(shape, np.float32),
+        )
     rng, seg, cosi, cover, _ = _cast(
-        float(origin[0]), float(origin[1]), float(angle0), int(n_rays),
-        world.a[:, 0], world.a[:, 1], world.b[:, 0], world.b[:, 1],
-        float(max_range), int(max_hits), bool(thin),
+        float(origin[0]),
+        float(origin[1]),
+        float(angle0),
+        int(n_rays),
+        world.a[:, 0],
+        world.a[:, 1],
+        world.b[:, 0],
+        world.b[:, 1],
+        float(max_range),
+        int(max_hits),
+        bool(thin),
     )
     order = np.argsort(rng, axis=1, kind="stable")
     take = lambda x: np.take_along_axis(x, order, axis=1)  # noqa: E731

@@ -63,7 +63,9 @@ def real_oxford_scans(directory: Path) -> np.ndarray:
     return np.stack([s[:, :width] for s in scans])
 
 
-def polar_to_cartesian(scan: np.ndarray, range_resolution: float, max_range: float, size: int = 400) -> np.ndarray:
+def polar_to_cartesian(
+    scan: np.ndarray, range_resolution: float, max_range: float, size: int = 400
+) -> np.ndarray:
     """Bird's-eye image (forward up, left left) of a clockwise polar scan [azimuths, bins]."""
     n_az, n_bins = scan.shape
     c = (np.arange(size) + 0.5) / size * 2 * max_range - max_range
@@ -78,8 +80,14 @@ def polar_to_cartesian(scan: np.ndarray, range_resolution: float, max_range: flo
     return out
 
 
-def compare_figure(sim: np.ndarray, sim_res: float, real: np.ndarray, real_res: float, out: Path,
-                   max_range: float = 80.0) -> dict:
+def compare_figure(
+    sim: np.ndarray,
+    sim_res: float,
+    real: np.ndarray,
+    real_res: float,
+    out: Path,
+    max_range: float = 80.0,
+) -> dict:
     """Write a PNG with one simulated and one real scan (polar, Cartesian) and histograms."""
     import matplotlib
 
@@ -96,18 +104,38 @@ def compare_figure(sim: np.ndarray, sim_res: float, real: np.ndarray, real_res: 
     ):
         scan = scans[len(scans) // 2]
         bins = int(max_range / res)
-        ax[row, 0].imshow(scan[:, :bins].T, aspect="auto", cmap="inferno", origin="lower",
-                          extent=[0, scan.shape[0], 0, bins * res], vmin=0, vmax=160)
+        ax[row, 0].imshow(
+            scan[:, :bins].T,
+            aspect="auto",
+            cmap="inferno",
+            origin="lower",
+            extent=[0, scan.shape[0], 0, bins * res],
+            vmin=0,
+            vmax=160,
+        )
         ax[row, 0].set(title=f"{name}: polar", xlabel="azimuth (clockwise)", ylabel="range (m)")
-        ax[row, 1].imshow(polar_to_cartesian(scan, res, max_range), cmap="inferno", vmin=0, vmax=160,
-                          extent=[max_range, -max_range, -max_range, max_range])
-        ax[row, 1].set(title=f"{name}: bird's eye (forward up)", xlabel="y (m, left +)", ylabel="x (m)")
+        ax[row, 1].imshow(
+            polar_to_cartesian(scan, res, max_range),
+            cmap="inferno",
+            vmin=0,
+            vmax=160,
+            extent=[max_range, -max_range, -max_range, max_range],
+        )
+        ax[row, 1].set(
+            title=f"{name}: bird's eye (forward up)", xlabel="y (m, left +)", ylabel="x (m)"
+        )
         p = scans[..., :bins].ravel() / 255.0
-        ax[row, 2].hist(p, bins=np.linspace(0, 0.6, 61), density=True, color="C0" if row == 0 else "C1")
+        ax[row, 2].hist(
+            p, bins=np.linspace(0, 0.6, 61), density=True, color="C0" if row == 0 else "C1"
+        )
         ax[row, 2].set_yscale("log")
         txt = "\n".join(f"{k}: {v:.3f}" for k, v in st.items())
-        ax[row, 2].text(0.55, 0.95, txt, transform=ax[row, 2].transAxes, va="top", family="monospace")
-        ax[row, 2].set(title=f"{name}: intensity/255 within {max_range:.0f} m", xlabel="intensity/255")
+        ax[row, 2].text(
+            0.55, 0.95, txt, transform=ax[row, 2].transAxes, va="top", family="monospace"
+        )
+        ax[row, 2].set(
+            title=f"{name}: intensity/255 within {max_range:.0f} m", xlabel="intensity/255"
+        )
     fig.tight_layout()
     out = Path(out)
     with atomic_path(out) as tmp:
@@ -116,8 +144,9 @@ def compare_figure(sim: np.ndarray, sim_res: float, real: np.ndarray, real_res: 
     return {"simulated": s_stats, "real": r_stats}
 
 
-def sample_town_scans(seed: int = 0, n: int = 10, route_length: float = 2000.0,
-                      sub_rays: int = 5) -> tuple[np.ndarray, float]:
+def sample_town_scans(
+    seed: int = 0, n: int = 10, route_length: float = 2000.0, sub_rays: int = 5
+) -> tuple[np.ndarray, float]:
     """`n` Oxford-preset radar sweeps spread along a town route (no files written)."""
     from dataclasses import replace
 
@@ -133,8 +162,9 @@ def sample_town_scans(seed: int = 0, n: int = 10, route_length: float = 2000.0,
     world = session_world(town, spec, TownParams().parking_density)
     actors = town_actors(town, spec)
     route = random_route(town, route_length, seed)
-    drive = route_drive(route, lane_offset=spec.lane_offset, speed=spec.speed, seed=spec.seed,
-                        start_us=0)
+    drive = route_drive(
+        route, lane_offset=spec.lane_offset, speed=spec.speed, seed=spec.seed, start_us=0
+    )
     t, poses = drive.sample(4.0)
     model = replace(OXFORD_RADAR_MODEL, sub_rays=sub_rays)
     sim = RadarSimulator(model, seed)

@@ -28,7 +28,9 @@ class SessionSpec:
         return asdict(self)
 
 
-def session_specs(n: int, seed: int, speed: float, weather: str, weather_from: int) -> list[SessionSpec]:
+def session_specs(
+    n: int, seed: int, speed: float, weather: str, weather_from: int
+) -> list[SessionSpec]:
     rng = np.random.default_rng([seed, 7100])
     specs = []
     for s in range(n):
@@ -72,9 +74,16 @@ def session_world(town: Town, spec: SessionSpec, parking_density: float) -> Worl
             shift = rng.uniform(-1.0, 1.0) if spec.index else 0.0
             length = rng.uniform(3.8, 5.2)
             wb.polygon(
-                rectangle(cx + shift * np.cos(yaw), cy + shift * np.sin(yaw), length,
-                          rng.uniform(1.7, 2.0), yaw + rng.normal(0, 0.03)),
-                0.2, rng.uniform(1.4, 1.9), Material.CAR,
+                rectangle(
+                    cx + shift * np.cos(yaw),
+                    cy + shift * np.sin(yaw),
+                    length,
+                    rng.uniform(1.7, 2.0),
+                    yaw + rng.normal(0, 0.03),
+                ),
+                0.2,
+                rng.uniform(1.4, 1.9),
+                Material.CAR,
             )
     return World.concat([town.static, wb.build()])
 
@@ -96,16 +105,21 @@ class Actors:
         wb = WorldBuilder()
         s = (self.offset + self.speed * t_s) % self.length
         pos = self.start + self.direction * s[:, None]
-        for p, d, size, h, car in zip(pos, self.direction, self.size, self.height, self.is_car,
-                                      strict=True):
+        for p, d, size, h, car in zip(
+            pos, self.direction, self.size, self.height, self.is_car, strict=True
+        ):
             if car:
-                wb.polygon(rectangle(*p, size[0], size[1], np.arctan2(d[1], d[0])), 0.2, h, Material.CAR)
+                wb.polygon(
+                    rectangle(*p, size[0], size[1], np.arctan2(d[1], d[0])), 0.2, h, Material.CAR
+                )
             else:
                 wb.polygon(circle(*p, size[1] / 2, 5), 0.0, h, Material.PERSON)
         return wb.build()
 
 
-def town_actors(town: Town, spec: SessionSpec, cars_per_km: float = 8.0, people_per_km: float = 15.0) -> Actors:
+def town_actors(
+    town: Town, spec: SessionSpec, cars_per_km: float = 8.0, people_per_km: float = 15.0
+) -> Actors:
     rng = np.random.default_rng([spec.seed, 7103])
     km = town.street_length / 1000
     rows = []
@@ -117,24 +131,50 @@ def town_actors(town: Town, spec: SessionSpec, cars_per_km: float = 8.0, people_
             a, b = b, a
         d = (b - a) / np.linalg.norm(b - a)
         lane = np.array([d[1], -d[0]]) * rng.uniform(2.5, 3.5)  # right-hand lane
-        rows.append((a + lane, d, np.linalg.norm(b - a), rng.uniform(4, 12), rng.uniform(3.8, 5.0),
-                     rng.uniform(1.7, 2.0), rng.uniform(1.4, 2.8), True))
+        rows.append(
+            (
+                a + lane,
+                d,
+                np.linalg.norm(b - a),
+                rng.uniform(4, 12),
+                rng.uniform(3.8, 5.0),
+                rng.uniform(1.7, 2.0),
+                rng.uniform(1.4, 2.8),
+                True,
+            )
+        )
     for _ in range(rng.poisson(people_per_km * km)):
         w = town.sidewalks[rng.integers(len(town.sidewalks))]
         a, b = w[:2], w[2:]
         if rng.random() < 0.5:
             a, b = b, a
         d = (b - a) / np.linalg.norm(b - a)
-        rows.append((a, d, np.linalg.norm(b - a), rng.uniform(0.8, 1.6), 0.5, 0.5,
-                     rng.uniform(1.5, 1.9), False))
+        rows.append(
+            (
+                a,
+                d,
+                np.linalg.norm(b - a),
+                rng.uniform(0.8, 1.6),
+                0.5,
+                0.5,
+                rng.uniform(1.5, 1.9),
+                False,
+            )
+        )
     if not rows:
         z = np.zeros((0, 2))
-        return Actors(z, z, np.zeros(0), np.zeros(0), np.zeros(0), z, np.zeros(0), np.zeros(0, bool))
+        return Actors(
+            z, z, np.zeros(0), np.zeros(0), np.zeros(0), z, np.zeros(0), np.zeros(0, bool)
+        )
     cols = list(zip(*rows, strict=True))
     length = np.array(cols[2])
     return Actors(
-        start=np.array(cols[0]), direction=np.array(cols[1]), length=length,
-        speed=np.array(cols[3]), offset=rng.uniform(0, 1, len(rows)) * length,
-        size=np.column_stack([cols[4], cols[5]]), height=np.array(cols[6]),
+        start=np.array(cols[0]),
+        direction=np.array(cols[1]),
+        length=length,
+        speed=np.array(cols[3]),
+        offset=rng.uniform(0, 1, len(rows)) * length,
+        size=np.column_stack([cols[4], cols[5]]),
+        height=np.array(cols[6]),
         is_car=np.array(cols[7], bool),
     )

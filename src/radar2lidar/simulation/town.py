@@ -118,8 +118,15 @@ def _grid(
 
 
 def _lots_along(
-    rng: np.random.Generator, wb: WorldBuilder, trees: list[Tree], hedges: list, p: TownParams,
-    start: np.ndarray, end: np.ndarray, inward: np.ndarray, max_depth: float,
+    rng: np.random.Generator,
+    wb: WorldBuilder,
+    trees: list[Tree],
+    hedges: list,
+    p: TownParams,
+    start: np.ndarray,
+    end: np.ndarray,
+    inward: np.ndarray,
+    max_depth: float,
 ) -> None:
     """Fill one block side with lots: buildings, fenced yards, hedged gardens or gaps."""
     along = end - start
@@ -138,14 +145,24 @@ def _lots_along(
             c = mid + inward * (setback + depth / 2)
             lo, hi = p.building_height
             h = float(np.clip(rng.lognormal(np.log(10), 0.45), lo, hi))
-            wb.polygon(rectangle(*c, w - rng.uniform(0.5, 3), depth, yaw), 0.0, h, Material.BUILDING)
+            wb.polygon(
+                rectangle(*c, w - rng.uniform(0.5, 3), depth, yaw), 0.0, h, Material.BUILDING
+            )
         elif kind == 1:  # fence or wall on the lot line, trees behind
             c = mid + inward * 0.3
             wall = rng.random() < 0.4
-            wb.polygon(rectangle(*c, w, 0.25 if wall else 0.08, yaw), 0.0,
-                       rng.uniform(1.8, 2.8) if wall else rng.uniform(1.2, 2.0), Material.WALL)
+            wb.polygon(
+                rectangle(*c, w, 0.25 if wall else 0.08, yaw),
+                0.0,
+                rng.uniform(1.8, 2.8) if wall else rng.uniform(1.2, 2.0),
+                Material.WALL,
+            )
             for _ in range(rng.integers(0, 3)):
-                q = mid + u * rng.uniform(-w / 2, w / 2) + inward * rng.uniform(3, max(4, max_depth - 3))
+                q = (
+                    mid
+                    + u * rng.uniform(-w / 2, w / 2)
+                    + inward * rng.uniform(3, max(4, max_depth - 3))
+                )
                 trees.append(_tree(rng, q))
         elif kind == 2:  # hedge with a garden tree
             c = mid + inward * 0.6
@@ -157,8 +174,13 @@ def _lots_along(
 
 def _tree(rng: np.random.Generator, xy: np.ndarray) -> Tree:
     canopy = rng.uniform(1.5, 3.5)
-    return Tree(float(xy[0]), float(xy[1]), rng.uniform(0.15, 0.35), canopy,
-                canopy * rng.uniform(1.6, 2.6) + 2.0)
+    return Tree(
+        float(xy[0]),
+        float(xy[1]),
+        rng.uniform(0.15, 0.35),
+        canopy,
+        canopy * rng.uniform(1.6, 2.6) + 2.0,
+    )
 
 
 def generate_town(seed: int, route_length: float, params: TownParams | None = None) -> Town:
@@ -201,15 +223,24 @@ def generate_town(seed: int, route_length: float, params: TownParams | None = No
         nrm = np.array([-u[1], u[0]])
         yaw = float(np.arctan2(u[1], u[0]))
         for side in (-1.0, 1.0):
-            walks.append([*(a + side * nrm * (p.road_half_width + 1.5)), *(b + side * nrm * (p.road_half_width + 1.5))])
+            walks.append(
+                [
+                    *(a + side * nrm * (p.road_half_width + 1.5)),
+                    *(b + side * nrm * (p.road_half_width + 1.5)),
+                ]
+            )
             s = rng.uniform(5, 20)
             while s < length - 5:  # poles and signs at the curb
                 q = a + u * s + side * nrm * (p.road_half_width + 0.4)
                 r = rng.uniform(0.06, 0.15)
                 wb.polygon(circle(*q, r, 6), 0.0, rng.uniform(4, 9), Material.POLE)
                 if rng.random() < 0.25:
-                    wb.polygon(rectangle(*(q + side * nrm * 0.05), 0.7, 0.05, yaw + np.pi / 2),
-                               1.8, 2.6, Material.WALL)
+                    wb.polygon(
+                        rectangle(*(q + side * nrm * 0.05), 0.7, 0.05, yaw + np.pi / 2),
+                        1.8,
+                        2.6,
+                        Material.WALL,
+                    )
                 s += rng.uniform(*p.pole_spacing)
             s = rng.uniform(1, 6)
             while s < length - 3:  # bollards, bins, bike racks, cabinets: clutter for both sensors
@@ -218,11 +249,15 @@ def generate_town(seed: int, route_length: float, params: TownParams | None = No
                 if kind == 0:
                     wb.polygon(circle(*q, 0.1, 6), 0.0, 1.0, Material.POLE)
                 elif kind == 1:
-                    wb.polygon(rectangle(*q, 0.6, 0.6, yaw + rng.normal(0, 0.3)), 0.0, 1.2, Material.WALL)
+                    wb.polygon(
+                        rectangle(*q, 0.6, 0.6, yaw + rng.normal(0, 0.3)), 0.0, 1.2, Material.WALL
+                    )
                 elif kind == 2:
                     wb.polygon(rectangle(*q, 1.6, 0.05, yaw + np.pi / 2), 0.0, 0.9, Material.WALL)
                 else:
-                    wb.polygon(rectangle(*q, 0.9, 0.5, yaw), 0.0, 1.5, Material.CAR)  # metal cabinet
+                    wb.polygon(
+                        rectangle(*q, 0.9, 0.5, yaw), 0.0, 1.5, Material.CAR
+                    )  # metal cabinet
                 s += rng.uniform(*p.furniture_spacing)
             if rng.random() < p.tree_street_share:
                 s = rng.uniform(3, 10)

@@ -8,6 +8,7 @@ speed slowly, as a driver does; sensors then sample the path at their own rates.
 from __future__ import annotations
 
 from dataclasses import dataclass
+
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
@@ -66,9 +67,15 @@ def route_drive(
     d = np.gradient(xy, axis=0)
     yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
     curvature = np.abs(np.gradient(gaussian_filter1d(yaw, 4))) / step
-    v = speed * (1 + speed_variation * gaussian_filter1d(rng.normal(0, 1, len(xy)), 80 / step,
-                                                           mode="wrap") * 12)
-    v = np.minimum(np.clip(v, 0.4 * speed, 1.6 * speed), np.sqrt(max_lateral_acc / (curvature + 1e-6)))
+    v = speed * (
+        1
+        + speed_variation
+        * gaussian_filter1d(rng.normal(0, 1, len(xy)), 80 / step, mode="wrap")
+        * 12
+    )
+    v = np.minimum(
+        np.clip(v, 0.4 * speed, 1.6 * speed), np.sqrt(max_lateral_acc / (curvature + 1e-6))
+    )
     v = np.maximum(gaussian_filter1d(v, 10 / step, mode="nearest"), 1.0)
     t = np.concatenate([[0.0], np.cumsum(step / v[:-1])])
     times = start_us + np.round(t * 1e6).astype(np.int64)

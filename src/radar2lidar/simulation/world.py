@@ -48,7 +48,9 @@ MATERIALS: dict[Material, MaterialProps] = {
 
 def material_table(column: str) -> np.ndarray:
     """One property of every material as a float32 lookup array indexed by Material."""
-    return np.array([getattr(MATERIALS[Material(i)], column) for i in range(len(Material))], np.float32)
+    return np.array(
+        [getattr(MATERIALS[Material(i)], column) for i in range(len(Material))], np.float32
+    )
 
 
 def rectangle(cx: float, cy: float, length: float, width: float, yaw: float = 0.0) -> np.ndarray:
@@ -116,14 +118,22 @@ class WorldBuilder:
         self._n_obj += 1
 
     def segments(
-        self, a: np.ndarray, b: np.ndarray, z0: np.ndarray, z1: np.ndarray, material: np.ndarray,
+        self,
+        a: np.ndarray,
+        b: np.ndarray,
+        z0: np.ndarray,
+        z1: np.ndarray,
+        material: np.ndarray,
         obj: np.ndarray,
     ) -> World:
         """Pack raw segment arrays (used by the occupancy-map world) without per-polygon calls."""
         return World(
-            np.asarray(a, np.float64), np.asarray(b, np.float64),
-            np.asarray(z0, np.float32), np.asarray(z1, np.float32),
-            np.asarray(material, np.int8), np.asarray(obj, np.int32),
+            np.asarray(a, np.float64),
+            np.asarray(b, np.float64),
+            np.asarray(z0, np.float32),
+            np.asarray(z1, np.float32),
+            np.asarray(material, np.int8),
+            np.asarray(obj, np.int32),
         )
 
     def build(self) -> World:

@@ -39,7 +39,9 @@ def png_bytes(img: np.ndarray) -> bytes:
     comp = zlib.compressobj(1, zlib.DEFLATED, 15, 9, zlib.Z_HUFFMAN_ONLY)
     idat = comp.compress(raw.tobytes()) + comp.flush()
     ihdr = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", idat) + _chunk(b"IEND", b"")
+    return (
+        b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", idat) + _chunk(b"IEND", b"")
+    )
 
 
 def _png(path: Path, img: np.ndarray) -> None:
@@ -78,17 +80,36 @@ class MulRanWriter:
         pts.astype("<f4").tofile(self.lidar_dir / f"{ts_us * 1000}.bin")
         return pts.nbytes
 
-    def finish(self, radar_ts: np.ndarray, radar_poses: np.ndarray, lidar_ts: np.ndarray,
-               dense_ts: np.ndarray, dense_poses: np.ndarray) -> None:
+    def finish(
+        self,
+        radar_ts: np.ndarray,
+        radar_poses: np.ndarray,
+        lidar_ts: np.ndarray,
+        dense_ts: np.ndarray,
+        dense_poses: np.ndarray,
+    ) -> None:
         c, s = np.cos(dense_poses[:, 2]), np.sin(dense_poses[:, 2])
         z = np.zeros_like(c)
-        rows = np.column_stack([
-            c, -s, z, dense_poses[:, 0] + self.easting0,
-            s, c, z, dense_poses[:, 1] + self.northing0,
-            z, z, z + 1, z,
-        ])
-        lines = [f"{int(t) * 1000}," + ",".join(f"{v:.6f}" for v in r)
-                 for t, r in zip(dense_ts, rows, strict=True)]
+        rows = np.column_stack(
+            [
+                c,
+                -s,
+                z,
+                dense_poses[:, 0] + self.easting0,
+                s,
+                c,
+                z,
+                dense_poses[:, 1] + self.northing0,
+                z,
+                z,
+                z + 1,
+                z,
+            ]
+        )
+        lines = [
+            f"{int(t) * 1000}," + ",".join(f"{v:.6f}" for v in r)
+            for t, r in zip(dense_ts, rows, strict=True)
+        ]
         (self.root / "global_pose.csv").write_text("\n".join(lines) + "\n")
 
 
@@ -141,29 +162,43 @@ class OxfordWriter:
 
     def write_lidar(self, ts_us: int, points_vehicle: np.ndarray) -> int:
         pts = _to_sensor(points_vehicle, self.lidar_to_vehicle)
-        np.ascontiguousarray(pts.T).astype("<f4").tofile(self.root / "velodyne_left" / f"{ts_us}.bin")
+        np.ascontiguousarray(pts.T).astype("<f4").tofile(
+            self.root / "velodyne_left" / f"{ts_us}.bin"
+        )
         self._lidar_ts.append(int(ts_us))
         return pts.nbytes
 
-    def finish(self, radar_ts: np.ndarray, radar_poses: np.ndarray, lidar_ts: np.ndarray,
-               dense_ts: np.ndarray, dense_poses: np.ndarray) -> None:
+    def finish(
+        self,
+        radar_ts: np.ndarray,
+        radar_poses: np.ndarray,
+        lidar_ts: np.ndarray,
+        dense_ts: np.ndarray,
+        dense_poses: np.ndarray,
+    ) -> None:
         (self.root / "radar.timestamps").write_text("".join(f"{t} 1\n" for t in radar_ts))
         (self.root / "velodyne_left.timestamps").write_text("".join(f"{t} 1\n" for t in lidar_ts))
         rel = relative(radar_poses[:-1], radar_poses[1:])  # later scan in the earlier one's frame
-        head = ("source_timestamp,destination_timestamp,x,y,z,roll,pitch,yaw,"
-                "source_radar_timestamp,destination_radar_timestamp")
+        head = (
+            "source_timestamp,destination_timestamp,x,y,z,roll,pitch,yaw,"
+            "source_radar_timestamp,destination_radar_timestamp"
+        )
         rows = [head]
         for k in range(len(rel)):
             src, dst = int(radar_ts[k + 1]), int(radar_ts[k])
             x, y, yaw = rel[k]
-            rows.append(f"{src + SWEEP_US // 2},{dst + SWEEP_US // 2},{x:.6f},{-y:.6f},0.000000,"
-                        f"0.000000,0.000000,{-yaw:.6f},{src},{dst}")
+            rows.append(
+                f"{src + SWEEP_US // 2},{dst + SWEEP_US // 2},{x:.6f},{-y:.6f},0.000000,"
+                f"0.000000,0.000000,{-yaw:.6f},{src},{dst}"
+            )
         (self.root / "gt" / "radar_odometry.csv").write_text("\n".join(rows) + "\n")
         ins = compose(dense_poses, self.ins_mount)  # the INS unit's own pose, ours
         north = ins[:, 0] + self.northing0
         east = self.easting0 - ins[:, 1]
-        head = ("timestamp,ins_status,latitude,longitude,altitude,northing,easting,down,utm_zone,"
-                "velocity_north,velocity_east,velocity_down,roll,pitch,yaw")
+        head = (
+            "timestamp,ins_status,latitude,longitude,altitude,northing,easting,down,utm_zone,"
+            "velocity_north,velocity_east,velocity_down,roll,pitch,yaw"
+        )
         lines = [head] + [
             f"{int(t)},INS_SOLUTION_GOOD,0.0,0.0,0.0,{n:.6f},{e:.6f},0.0,30U,0.0,0.0,0.0,0.0,0.0,"
             f"{-yaw:.6f}"
