@@ -219,3 +219,26 @@ def test_real_oxford_sample_has_no_lidar(oxford_partial, tmp_path):
     with pytest.raises(DatasetError, match="no lidar") as e:
         prep.prepare_sequence(oxford_partial, tmp_path / "out", CFG, progress=False)
     assert e.value.path == oxford_partial
+
+
+@pytest.mark.parametrize("layout", ["mulran", "oxford"])
+def test_end_to_end_on_a_tiny_simulated_drive(tmp_path, layout):
+    """simulate -> the real reader -> prepare: radar and lidar agree, a mirror or turn does not."""
+    from radar2lidar.config import load_config
+    from radar2lidar.simulation import simulate
+
+    sets = [f"simulation.layout={layout}", "simulation.sessions=1", "simulation.route_length=150"]
+    sets += ["simulation.max_frames=8", "simulation.lidar_columns=900"]
+    cfg = load_config("cpu", overrides=sets)
+    session = simulate(cfg.simulation, tmp_path / "sim", progress=False)[0]
+    p = load_prepared(prep.prepare_sequence(session, tmp_path / "out", cfg.representation))
+    assert len(p) >= 8 and p.lidar_sc.any()
+    radar, lidar = p.radar_sc > 120, p.lidar_sc > 0
+
+    def agreement(r: np.ndarray) -> float:
+        return float((r & lidar).sum() / r.sum())
+
+    hit = agreement(radar)
+    assert hit > 0.5
+    assert agreement(np.roll(radar, 10, axis=2)) < hit / 2
+    assert agreement(radar[:, :, ::-1]) < hit / 2
