@@ -2,7 +2,8 @@
 files, the speed-up of per-keyframe voxel reuse over re-voxelising each window from raw scans,
 and linear growth with sequence length.
 
-Data: a synthetic drive written in the MulRan layout (radar PNGs, Ouster .bin, global_pose.csv)
+Data: a drive in the MulRan layout (radar PNGs, Ouster .bin, global_pose.csv) from the simulator
+(`--source sim`, default) or from the test suite's synthetic generator (`--source synthetic`),
 read through the real MulRan reader, so file decoding is measured as in real use; the scaling
 part uses in-memory synthetic sequences of 1k, 2k and 4k frames.
 
@@ -85,12 +86,27 @@ def naive_submap(seq, cfg, plan, i) -> np.ndarray:
     return voxelise(local, cfg.voxel_size)
 
 
-def bench_mulran(work: Path, frames: int, cfg: RepresentationConfig) -> dict:
-    root = work / "KAIST_sim"
-    t_write, _ = timed(write_mulran, root, frames=frames, **SCENE)
+def make_drive(work: Path, frames: int, source: str) -> Path:
+    """The simulator's MulRan-layout drive (paper lidar: HDL-32 at 10 Hz), or the synthetic one."""
+    if source == "synthetic":
+        write_mulran(work / "KAIST_sim", frames=frames, **SCENE)
+        return work / "KAIST_sim"
+    from radar2lidar.config import load_config
+    from radar2lidar.simulation import simulate
+
+    sets = ["simulation.sessions=1", "simulation.layout=mulran", f"simulation.max_frames={frames}"]
+    sets.append(f"simulation.route_length={frames * 2.5 + 100}")
+    return simulate(load_config("paper", overrides=sets).simulation, work / "sim", progress=False)[
+        0
+    ]
+
+
+def bench_mulran(work: Path, frames: int, cfg: RepresentationConfig, source: str) -> dict:
+    t_write, root = timed(make_drive, work, frames, source)
     n = len(open_sequence(root))
     t_read, c_read = cpu_timed(read_everything, root)
-    res = {"frames": n, "write_s": round(t_write, 1), "read_s": round(t_read, 2)}
+    res = {"source": source, "frames": n, "write_s": round(t_write, 1), "read_s": round(t_read, 2)}
+    res["lidar_scans"] = len(open_sequence(root).lidar_timestamps)
     res["read_cpu_s"] = round(c_read, 2)
     t1, c1 = cpu_timed(prepare_sequence, root, work / "out_w1", cfg, workers=1, progress=False)
     res["prepare_w1_s"], res["prepare_w1_cpu_s"] = round(t1, 2), round(c1, 2)
@@ -146,13 +162,14 @@ def bench_scaling(work: Path, sizes: list[int], cfg: RepresentationConfig) -> li
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--frames", type=int, default=200, help="frames of the MulRan-layout drive")
+    ap.add_argument("--source", choices=["sim", "synthetic"], default="sim", help="that drive")
     ap.add_argument("--scaling", default="1000,2000,4000", help="in-memory sizes ('' to skip)")
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args()
     cfg = RepresentationConfig()
     work = Path(tempfile.mkdtemp(prefix="bench_prepare_"))
     try:
-        results: dict = {"mulran_layout": bench_mulran(work, args.frames, cfg)}
+        results: dict = {"mulran_layout": bench_mulran(work, args.frames, cfg, args.source)}
         print(json.dumps(results, indent=1), flush=True)
         sizes = [int(s) for s in args.scaling.split(",") if s]
         if sizes:
