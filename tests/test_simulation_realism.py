@@ -13,14 +13,14 @@ from radar2lidar.simulation.realism import (
     REAL_BANDS,
     intensity_stats,
     real_oxford_scans,
-    sample_town_scans,
+    town_scan_sample,
     widened,
 )
 
 
 @pytest.fixture(scope="module")
 def simulated():
-    return sample_town_scans(seed=0, n=10)
+    return town_scan_sample(seeds=(0, 1, 2, 3), n_each=8)  # 32 sweeps from four towns
 
 
 def test_real_scans_have_the_published_figures(oxford_partial: Path):

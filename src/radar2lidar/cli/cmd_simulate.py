@@ -137,12 +137,12 @@ def _compare(real_dir: Path, out: Path, seed: int, sub_rays: int) -> None:
         REAL_BANDS,
         compare_figure,
         real_oxford_scans,
-        sample_town_scans,
+        town_scan_sample,
         widened,
     )
 
     real = real_oxford_scans(real_dir)
-    sim, res = sample_town_scans(seed, n=10, sub_rays=sub_rays)
+    sim, res = town_scan_sample(tuple(range(seed, seed + 4)), n_each=8, sub_rays=sub_rays)
     from radar2lidar.datasets.conventions import OXFORD_RANGE_RESOLUTION_SDK
 
     stats = compare_figure(sim, res, real, OXFORD_RANGE_RESOLUTION_SDK, out)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 
@@ -86,24 +88,37 @@ def simulate_session(
             return world
         return World.concat([world, actors.world_at((t_us - t0) / 1e6)])
 
-    for ts, pose in zip(radar_ts, radar_poses, strict=True):
-        sp = _sensor_pose(pose, rm)
-        scan = radar.sweep(scene(int(ts)), (sp[0], sp[1]), sp[2], writer.base_height + rm.z)
-        nbytes += writer.write_radar(int(ts), scan)
-        bar.update()
-    for ts, pose in zip(lidar_ts, lidar_poses, strict=True):
-        sp = _sensor_pose(pose, lm)
-        pts = simulate_lidar(
-            scene(int(ts)),
-            (sp[0], sp[1]),
-            sp[2],
-            writer.base_height + lm.z,
-            lidar_model,
-            lidar_rng,
-            spec.weather,
-        )
-        nbytes += writer.write_lidar(int(ts), _lidar_to_vehicle(pts, lm))
-        bar.update()
+    # Encoding and writing run on a second thread (zlib and file I/O release the GIL), so the
+    # disk overlaps the next frame's simulation; a short queue bounds the memory held.
+    pending: deque[Future] = deque()
+
+    def submit(fn, *args) -> None:
+        nonlocal nbytes
+        pending.append(pool.submit(fn, *args))
+        while len(pending) > 4:
+            nbytes += pending.popleft().result()
+
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        for ts, pose in zip(radar_ts, radar_poses, strict=True):
+            sp = _sensor_pose(pose, rm)
+            scan = radar.sweep(scene(int(ts)), (sp[0], sp[1]), sp[2], writer.base_height + rm.z)
+            submit(writer.write_radar, int(ts), scan)
+            bar.update()
+        for ts, pose in zip(lidar_ts, lidar_poses, strict=True):
+            sp = _sensor_pose(pose, lm)
+            pts = simulate_lidar(
+                scene(int(ts)),
+                (sp[0], sp[1]),
+                sp[2],
+                writer.base_height + lm.z,
+                lidar_model,
+                lidar_rng,
+                spec.weather,
+            )
+            submit(writer.write_lidar, int(ts), _lidar_to_vehicle(pts, lm))
+            bar.update()
+        while pending:
+            nbytes += pending.popleft().result()
     bar.close()
     dense = (drive.times_us >= radar_ts[0] - 1_000_000) & (drive.times_us <= end + 1_000_000)
     idx = np.nonzero(dense)[0]

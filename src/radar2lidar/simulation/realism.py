@@ -178,3 +178,12 @@ def sample_town_scans(
         scene = World.concat([world, actors.world_at(t[k] / 1e6)])
         scans.append(sim.sweep(scene, (sx, sy), yaw + mount.yaw, height))
     return np.stack(scans), model.range_resolution
+
+
+def town_scan_sample(
+    seeds: tuple[int, ...] = (0, 1, 2, 3), n_each: int = 8, sub_rays: int = 5
+) -> tuple[np.ndarray, float]:
+    """Sweeps pooled over several towns: single drives vary a lot (a park, an open junction),
+    so the town preset is judged on a pool, as the real figures pool 11 scans."""
+    parts = [sample_town_scans(s, n_each, sub_rays=sub_rays) for s in seeds]
+    return np.concatenate([p[0] for p in parts]), parts[0][1]

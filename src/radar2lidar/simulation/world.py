@@ -37,11 +37,11 @@ class MaterialProps:
 MATERIALS: dict[Material, MaterialProps] = {
     # Radar figures are relative power (calibrated against real Oxford scans, see realism.py):
     # facades and car bodies are strong, poles and street furniture moderate, foliage weak.
-    Material.BUILDING: MaterialProps(4000.0, 0.01, 20000.0, 20.0, 0.6, 0.35),
+    Material.BUILDING: MaterialProps(4000.0, 0.01, 60000.0, 20.0, 0.6, 0.35),
     Material.WALL: MaterialProps(300.0, 0.35, 1000.0, 20.0, 0.2, 0.45),
     Material.POLE: MaterialProps(1.0, 0.7, 0.0, 1.0, 0.0, 0.6),
     Material.VEGETATION: MaterialProps(0.001, 0.7, 0.0, 1.0, 2.5, 0.25),
-    Material.CAR: MaterialProps(1000.0, 0.15, 10000.0, 20.0, 0.3, 0.5),
+    Material.CAR: MaterialProps(1000.0, 0.15, 15000.0, 20.0, 0.3, 0.5),
     Material.PERSON: MaterialProps(0.08, 0.6, 0.0, 1.0, 0.0, 0.3),
 }
 

@@ -1,0 +1,116 @@
+"""Simulator speed: a two-session town drive, frames/s per sensor and cost relative to disk.
+
+Default: 2 km per session at 4 Hz radar (~10 m/s), HDL-32E lidar at 10 Hz (1800 columns), MulRan
+layout, written to a temporary folder that is deleted afterwards. The same bytes are then
+written again as raw files of the same sizes (no simulation, no encoding) in the same run, so
+"x disk" says how many times slower simulating is than only writing its output.
+
+    python benchmarks/bench_simulate.py            # full benchmark (target: < 5 min, 2 cores)
+    python benchmarks/bench_simulate.py --quick    # 300 m, one minute or less
+    python benchmarks/bench_simulate.py --lidar-rate 4 --lidar-columns 720   # the cpu preset
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import radar2lidar.simulation.api as api
+import radar2lidar.simulation.writers as writers
+from radar2lidar.config import load_config
+
+
+class Timer:
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self.calls = 0
+
+    def wrap(self, fn):
+        def timed(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.seconds += time.perf_counter() - t
+                self.calls += 1
+
+        return timed
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="300 m per session")
+    ap.add_argument("--route-length", type=float, default=2000.0)
+    ap.add_argument("--sessions", type=int, default=2)
+    ap.add_argument("--lidar-rate", type=float, default=10.0)
+    ap.add_argument("--lidar-columns", type=int, default=None, help="default: preset (1800)")
+    ap.add_argument("--layout", default="mulran", choices=["mulran", "oxford"])
+    ap.add_argument("--dir", type=Path, default=None, help="scratch folder (default: temp)")
+    args = ap.parse_args()
+    length = 300.0 if args.quick else args.route_length
+    sets = [
+        f"simulation.route_length={length}",
+        f"simulation.sessions={args.sessions}",
+        f"simulation.lidar_rate_hz={args.lidar_rate}",
+        f"simulation.layout={args.layout}",
+    ]
+    if args.lidar_columns:
+        sets.append(f"simulation.lidar_columns={args.lidar_columns}")
+    cfg = load_config("paper", overrides=sets).simulation
+
+    radar_t, lidar_t, radar_w, lidar_w = Timer(), Timer(), Timer(), Timer()
+    api.RadarSimulator.sweep = radar_t.wrap(api.RadarSimulator.sweep)
+    api.simulate_lidar = lidar_t.wrap(api.simulate_lidar)
+    sizes: list[int] = []
+    for cls in writers.WRITERS.values():
+        cls.write_radar = radar_w.wrap(cls.write_radar)
+        cls.write_lidar = lidar_w.wrap(cls.write_lidar)
+
+    scratch = Path(tempfile.mkdtemp(prefix="bench_simulate_", dir=args.dir))
+    try:
+        t0 = time.perf_counter()
+        paths = api.simulate(cfg, scratch / "sim", progress=True)
+        total = time.perf_counter() - t0
+        for p in paths:
+            sizes += [f.stat().st_size for f in p.rglob("*") if f.is_file()]
+        written = sum(sizes)
+        # The same bytes, written as plain files of the same sizes: the disk's share alone.
+        raw_dir = scratch / "raw"
+        raw_dir.mkdir()
+        blob = np.random.default_rng(0).integers(0, 255, max(sizes), dtype=np.uint8).tobytes()
+        t1 = time.perf_counter()
+        for k, n in enumerate(sizes):
+            with open(raw_dir / f"{k}.bin", "wb") as f:
+                f.write(blob[:n])
+        raw = time.perf_counter() - t1
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+    cores = os.cpu_count()
+    print(
+        f"\nsimulate: {args.sessions} sessions x {length:.0f} m, layout {args.layout}, "
+        f"lidar {cfg.lidar_model} {cfg.lidar_columns or 1800} columns at {cfg.lidar_rate_hz} Hz,"
+        f" {cores} cores"
+    )
+    print(
+        f"  radar  {radar_t.calls:5d} frames  {radar_t.calls / radar_t.seconds:7.1f} frames/s "
+        f"(+ write {radar_w.seconds / max(1, radar_w.calls) * 1e3:.1f} ms/frame incl. PNG)"
+    )
+    print(
+        f"  lidar  {lidar_t.calls:5d} frames  {lidar_t.calls / lidar_t.seconds:7.1f} frames/s "
+        f"(+ write {lidar_w.seconds / max(1, lidar_w.calls) * 1e3:.1f} ms/frame)"
+    )
+    print(
+        f"  total  {total:.1f} s for {written / 1e9:.2f} GB; writing the same bytes alone "
+        f"{raw:.1f} s ({written / 1e6 / raw:.0f} MB/s): simulation = {total / raw:.1f} x disk"
+    )
+
+
+if __name__ == "__main__":
+    main()
