@@ -1,0 +1,209 @@
+"""The paper's protocol (Yin et al. 2021, Sec. 4) on real maps and real multi-session drives.
+
+The real Oxford and KAIST trajectories are re-driven in their real lidar maps with simulated
+sensors. Oxford: train on the first part of seq01, then use the rest of seq01 as the database and
+the same stretch of seq07 as the query, so no query place was seen in training. KAIST: 02 as the
+database, 01 as the query, with the Oxford-trained models (the generalisation test).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from radar2lidar.config import Radar2LidarConfig
+from radar2lidar.datasets.occupancy_map import load_pose_file
+from radar2lidar.errors import DatasetError
+from radar2lidar.experiments.splits import matching_stretch, subset
+from radar2lidar.experiments.stages import StageTimer, prepare_all, simulate_once, train_methods
+from radar2lidar.io_utils import write_json_atomic
+from radar2lidar.preprocessing.store import load_prepared, save_prepared
+
+MATCH_RADIUS = 10.0  # metres: a query frame belongs to the database stretch within this
+
+
+def frames_within(pose_file: Path, max_km: float | None, stride: int) -> int | None:
+    """How many strided poses of a drive cover its first `max_km` kilometres (None: all)."""
+    if max_km is None:
+        return None
+    poses = load_pose_file(pose_file)[::stride]
+    along = np.concatenate(
+        [[0.0], np.cumsum(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1))]
+    )
+    return max(2, int(np.searchsorted(along, max_km * 1000.0)))
+
+
+def drive_pair(
+    cfg: Radar2LidarConfig,
+    map_yaml: Path,
+    pose_files: list[Path],
+    out: Path,
+    timer: StageTimer,
+    *,
+    max_km: float | None,
+    progress: bool,
+) -> list[Path]:
+    """Simulate and prepare drives in one map; returns one prepared file per drive."""
+    for p in [map_yaml, *pose_files]:
+        if not Path(p).is_file():
+            raise DatasetError(p, "not found")
+    sim = cfg.simulation.model_copy(update={"world": "map"})
+    # every drive covers at least max_km (drives stop and crawl differently)
+    counts = [frames_within(p, max_km, sim.stride) for p in pose_files]
+    sim.max_frames = None if None in counts else max(counts)
+    sessions = timer(
+        f"simulate {out.name}",
+        lambda: simulate_once(
+            sim, out / "simulation", map_yaml=map_yaml, pose_files=pose_files, progress=progress
+        ),
+    )
+    return timer(
+        f"prepare {out.name}", lambda: prepare_all(cfg, sessions, out / "prepared", progress)
+    )
+
+
+def split_database_query(
+    reference: Path, other: Path, out_dir: Path, train_fraction: float
+) -> tuple[Path, Path, Path]:
+    """Train on the first part of `reference`; its rest is the database; `other` on that stretch
+    is the query. Returns (train, database, query) prepared paths."""
+    ref, oth = load_prepared(reference), load_prepared(other)
+    n_train = int(len(ref) * train_fraction)
+    is_train = np.arange(len(ref)) < n_train
+    query_mask = matching_stretch(ref.poses, oth.poses, ~is_train, MATCH_RADIUS)
+    # a query frame near any training place is dropped, so no query place was seen in training
+    query_mask &= ~matching_stretch(ref.poses, oth.poses, is_train, MATCH_RADIUS)
+    paths = []
+    for seq, mask, kind in (
+        (ref, is_train, "train"),
+        (ref, ~is_train, "database"),
+        (oth, query_mask, "query"),
+    ):
+        part = subset(seq, mask, kind)
+        paths.append(Path(out_dir) / f"{part.name}.npz")
+        save_prepared(paths[-1], part)
+    return paths[0], paths[1], paths[2]
+
+
+def run_paper_protocol(
+    maps: Path,
+    out: Path,
+    cfg: Radar2LidarConfig,
+    *,
+    max_km: float | None = 2.0,
+    train_fraction: float = 0.5,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Oxford seq01/seq07 (trained) and KAIST 02/01 (not retrained); returns both metric sets."""
+    from radar2lidar.evaluation.pipeline import evaluate
+
+    maps, out = Path(maps), Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg.save(out / "config.yaml")
+    timer = StageTimer(9, log)
+    ox = maps / "oxford"
+    seq01, seq07 = drive_pair(
+        cfg,
+        ox / "map.yaml",
+        [ox / "poses_seq01.txt", ox / "poses_seq07.txt"],
+        out / "oxford",
+        timer,
+        max_km=max_km,
+        progress=progress,
+    )
+    train, database, query = split_database_query(seq01, seq07, out / "oxford", train_fraction)
+    runs = train_methods(cfg, [train], out / "runs", timer, progress=progress)
+    models = {
+        "joint": runs["joint"],
+        "disco_radar": runs["disco-radar"],
+        "disco_lidar": runs["disco-lidar"],
+    }
+    results = {
+        "oxford": timer(
+            "evaluate oxford",
+            lambda: evaluate(
+                database,
+                query,
+                out / "oxford" / "results",
+                cfg.evaluation,
+                progress=progress,
+                **models,
+            ),
+        ),
+    }
+    ka = maps / "kaist"
+    k02, k01 = drive_pair(
+        cfg,
+        ka / "map.yaml",
+        [ka / "poses_kaist02.txt", ka / "poses_kaist01.txt"],
+        out / "kaist",
+        timer,
+        max_km=max_km,
+        progress=progress,
+    )
+    results["kaist"] = timer(
+        "evaluate kaist",
+        lambda: evaluate(
+            k02, k01, out / "kaist" / "results", cfg.evaluation, progress=progress, **models
+        ),
+    )
+    results["timings_s"] = timer.timings
+    results["protocol"] = {
+        "max_km": max_km,
+        "train_fraction": train_fraction,
+        "preset": cfg.preset,
+        "stride": cfg.simulation.stride,
+    }
+    write_json_atomic(out / "paper_protocol.json", results)
+    return results
+
+
+def run_map_benchmark(
+    map_yaml: Path,
+    database: Path,
+    query: Path,
+    out: Path,
+    cfg: Radar2LidarConfig,
+    *,
+    checkpoint: Path | None = None,
+    max_km: float | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Any map and pair of drives. Without a checkpoint, trains all methods on the database
+    drive first (so the database places were seen in training: the caller says so)."""
+    from radar2lidar.evaluation.pipeline import evaluate
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg.save(out / "config.yaml")
+    timer = StageTimer(3 if checkpoint else 6, log)
+    db, q = drive_pair(
+        cfg,
+        Path(map_yaml),
+        [Path(database), Path(query)],
+        out,
+        timer,
+        max_km=max_km,
+        progress=progress,
+    )
+    if checkpoint is not None:
+        models: dict[str, Path | None] = {"joint": Path(checkpoint)}
+    else:
+        runs = train_methods(cfg, [db], out / "runs", timer, progress=progress)
+        models = {
+            "joint": runs["joint"],
+            "disco_radar": runs["disco-radar"],
+            "disco_lidar": runs["disco-lidar"],
+        }
+    metrics = timer(
+        "evaluate",
+        lambda: evaluate(db, q, out / "results", cfg.evaluation, progress=progress, **models),
+    )
+    metrics["trained_on_database"] = checkpoint is None
+    metrics["timings_s"] = timer.timings
+    return metrics
