@@ -152,7 +152,12 @@ PRESETS: dict[str, dict[str, Any]] = {
         # width 8, 150 steps: recall@1 0.95 on unseen real-map places (docs/bench_model.md)
         "model": {"base_channels": 8},
         "training": {"epochs": 3, "triplets_per_epoch": 800, "batch_size": 16, "lr_decay": 0.8},
-        "simulation": {"route_length": 1500.0, "lidar_rate_hz": 4.0, "lidar_columns": 720},
+        "simulation": {
+            "route_length": 1500.0,
+            "lidar_rate_hz": 4.0,
+            "lidar_columns": 720,
+            "radar_sub_rays": 3,
+        },
     },
 }
 
