@@ -269,7 +269,7 @@ def _compose(
     pa = texture.shape[0]
     out = np.empty((n_az, n_bins), np.uint8)
     half = psf.shape[0] // 2
-    floor = 0.25 / gain
+    floor = 2.0 / gain  # after the point-spread (peak ~0.16) this stays below 0.5 power units
     lut = np.empty(4096, np.uint8)  # codes of small integer amplitudes
     lut[0] = 0
     for n in range(1, 4096):
