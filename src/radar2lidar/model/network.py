@@ -32,6 +32,9 @@ class PlaceNetwork(nn.Module):
         self.separate = method == "joint" and cfg.variant != "shared"
         names = MODALITIES if self.separate else ("shared",)
         self.nets = nn.ModuleDict({n: UNet(cfg.base_channels, cfg.circular_padding) for n in names})
+        # channels-last: measured 1.2-1.8x faster inference, 1.1x faster training on CPU
+        # (docs/bench_model.md); values are unchanged up to float rounding.
+        self.to(memory_format=torch.channels_last)
 
     def net(self, modality: str) -> UNet:
         return self.nets[check_modality(modality) if self.separate else "shared"]
@@ -40,7 +43,7 @@ class PlaceNetwork(nn.Module):
         """[B, R, S] or [B, 1, R, S] -> [B, 1, R, S]."""
         if images.dim() == 3:
             images = images.unsqueeze(1)
-        return self.net(modality)(images)
+        return self.net(modality)(images.contiguous(memory_format=torch.channels_last))
 
     def signature(self, images: torch.Tensor, modality: str) -> torch.Tensor:
         return fft_signature(self.embed(images, modality), self.signature_size)
