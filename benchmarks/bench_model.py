@@ -129,15 +129,20 @@ def main() -> None:
         return
     device = pick_device()
     repeats = 3 if args.quick else 5
+    # The peak is the best of GEMMs timed before and after each width's inference runs, so a
+    # busy moment during one GEMM does not inflate the fractions.
     peak = gemm_peak(device, repeats=repeats)
     print(f"device {device}, torch {torch.__version__}, threads {torch.get_num_threads()}")
+    rows = []
+    cpu_width = load_config("cpu", environ={}).model.base_channels
+    for width in sorted({64, 16, cpu_width}, reverse=True):
+        rows.append((width, inference_modes(width, args.batch, repeats, device, args.compile)))
+        peak = max(peak, gemm_peak(device, repeats=repeats))
     print(f"float32 GEMM 2048^3: {peak / 1e9:.1f} GFLOP/s (reference peak, same run)\n")
     print("| width | mode | signatures/s | GFLOP/s | fraction of GEMM peak | vs no_grad |")
     print("|---|---|---|---|---|---|")
-    cpu_width = load_config("cpu", environ={}).model.base_channels
-    for width in sorted({64, 16, cpu_width}, reverse=True):
+    for width, results in rows:
         flops = conv_flops_per_image(width)
-        results = inference_modes(width, args.batch, repeats, device, args.compile)
         base = results[0][1]
         for name, t in results:
             rate = args.batch / t
