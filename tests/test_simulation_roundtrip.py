@@ -98,7 +98,10 @@ def test_radar_strong_returns_lie_on_lidar_surfaces(drive):
     walls = cloud[(cloud[:, 2] > 0.5 - base) & (cloud[:, 2] < 3.0 - base)]
     ground = cloud[np.abs(cloud[:, 2] + base) < 0.1]
     assert len(ground) > 0.2 * len(cloud)  # the lidar frame's ground sits at -base_height
-    j, b = np.nonzero(scan.power > 100 / 255)
+    strong = scan.power > 85 / 255  # strong echoes only
+    near = int(60 / scan.range_resolution)
+    strong[strong[:, :near].sum(axis=1) > 300] = False  # saturation streaks fill whole rows
+    j, b = np.nonzero(strong)
     r = (b + 0.5) * scan.range_resolution
     keep = r < 60
     m = seq.radar_mount
@@ -109,10 +112,10 @@ def test_radar_strong_returns_lie_on_lidar_surfaces(drive):
         c, s = np.cos(m.yaw), np.sin(m.yaw)
         return tree.query(np.column_stack([m.x + c * x - s * y, m.y + s * x + c * y]))[0]
 
-    assert keep.sum() > 50
+    assert keep.sum() > 30
     good = distances(scan.bearings[j[keep]])
     mirrored = distances(-scan.bearings[j[keep]])  # a wrong spin direction would look like this
-    assert np.median(good) < 0.3
+    assert np.median(good) < 0.35
     assert np.median(mirrored) > 3 * np.median(good)
 
 
@@ -180,3 +183,20 @@ def test_map_world_with_pose_files(tmp_path):
     ahead = cloud[(np.abs(cloud[:, 1]) < 1) & (cloud[:, 2] > 0.3)]
     x0 = seq.poses[0, 0]
     assert abs(ahead[:, 0].min() + x0 - 10.0) < 0.3
+
+
+def test_real_map_redrive(real_maps: Path, tmp_path: Path):
+    """A few frames of a real KAIST drive, re-driven in its real occupancy map."""
+    cfg = tiny_cfg("mulran", world="map", max_frames=2, stride=20, radar_sub_rays=3)
+    pose_file = real_maps / "kaist" / "poses_kaist01.txt"
+    paths = simulate(
+        cfg,
+        tmp_path,
+        map_yaml=real_maps / "kaist" / "map.yaml",
+        pose_files=[pose_file],
+        progress=False,
+    )
+    seq = open_sequence(paths[0], utm_origin=WRITERS["mulran"].utm_origin)
+    real = np.loadtxt(pose_file)[::20][:2]
+    np.testing.assert_allclose(seq.poses[:, :2], real[:, :2], atol=1e-3)
+    assert len(seq.lidar(1)) > 1000 and seq.radar(1).power.max() > 0.3

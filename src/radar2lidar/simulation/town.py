@@ -215,6 +215,7 @@ def generate_town(seed: int, route_length: float, params: TownParams | None = No
                 inward = np.array([-(b - a)[1], (b - a)[0]]) / np.linalg.norm(b - a)
                 _lots_along(rng, wb, trees, hedges, p, a, b, inward, depth)
     parking, walks = [], []
+    clear = p.road_half_width + p.sidewalk + 1.0  # keep junctions free of street furniture
     for ea, eb in edges:
         a, b = junctions[ea], junctions[eb]
         d = b - a
@@ -229,8 +230,8 @@ def generate_town(seed: int, route_length: float, params: TownParams | None = No
                     *(b + side * nrm * (p.road_half_width + 1.5)),
                 ]
             )
-            s = rng.uniform(5, 20)
-            while s < length - 5:  # poles and signs at the curb
+            s = clear + rng.uniform(0, 15)
+            while s < length - clear:  # poles and signs at the curb
                 q = a + u * s + side * nrm * (p.road_half_width + 0.4)
                 r = rng.uniform(0.06, 0.15)
                 wb.polygon(circle(*q, r, 6), 0.0, rng.uniform(4, 9), Material.POLE)
@@ -242,8 +243,10 @@ def generate_town(seed: int, route_length: float, params: TownParams | None = No
                         Material.WALL,
                     )
                 s += rng.uniform(*p.pole_spacing)
-            s = rng.uniform(1, 6)
-            while s < length - 3:  # bollards, bins, bike racks, cabinets: clutter for both sensors
+            s = clear + rng.uniform(0, 5)
+            while (
+                s < length - clear
+            ):  # bollards, bins, bike racks, cabinets: clutter for both sensors
                 q = a + u * s + side * nrm * (p.road_half_width + rng.uniform(0.3, 3.2))
                 kind = rng.integers(4)
                 if kind == 0:
@@ -260,8 +263,8 @@ def generate_town(seed: int, route_length: float, params: TownParams | None = No
                     )  # metal cabinet
                 s += rng.uniform(*p.furniture_spacing)
             if rng.random() < p.tree_street_share:
-                s = rng.uniform(3, 10)
-                while s < length - 8:
+                s = clear + rng.uniform(0, 7)
+                while s < length - clear:
                     q = a + u * s + side * nrm * (p.road_half_width + 2.2)
                     trees.append(_tree(rng, q))
                     s += rng.uniform(*p.tree_spacing)
