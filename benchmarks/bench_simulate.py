@@ -7,7 +7,7 @@ written again as raw files of the same sizes (no simulation, no encoding) in the
 
     python benchmarks/bench_simulate.py            # full benchmark (target: < 5 min, 2 cores)
     python benchmarks/bench_simulate.py --quick    # 300 m, one minute or less
-    python benchmarks/bench_simulate.py --lidar-rate 4 --lidar-columns 720   # the cpu preset
+    python benchmarks/bench_simulate.py --preset cpu     # the demo's drive: 1.5 km, 4 Hz lidar
 """
 
 from __future__ import annotations
@@ -46,23 +46,27 @@ class Timer:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="300 m per session")
-    ap.add_argument("--route-length", type=float, default=2000.0)
+    ap.add_argument(
+        "--preset", default="paper", help="'cpu': the demo's drive (1.5 km, 4 Hz lidar)"
+    )
+    ap.add_argument("--route-length", type=float, default=None, help="default 2000 (paper)")
     ap.add_argument("--sessions", type=int, default=2)
-    ap.add_argument("--lidar-rate", type=float, default=10.0)
+    ap.add_argument("--lidar-rate", type=float, default=None, help="default 10 Hz (paper)")
     ap.add_argument("--lidar-columns", type=int, default=None, help="default: preset (1800)")
     ap.add_argument("--layout", default="mulran", choices=["mulran", "oxford"])
     ap.add_argument("--dir", type=Path, default=None, help="scratch folder (default: temp)")
     args = ap.parse_args()
-    length = 300.0 if args.quick else args.route_length
-    sets = [
-        f"simulation.route_length={length}",
-        f"simulation.sessions={args.sessions}",
-        f"simulation.lidar_rate_hz={args.lidar_rate}",
-        f"simulation.layout={args.layout}",
-    ]
+    sets = [f"simulation.sessions={args.sessions}", f"simulation.layout={args.layout}"]
+    if args.quick:
+        sets.append("simulation.route_length=300")
+    elif args.route_length:
+        sets.append(f"simulation.route_length={args.route_length}")
+    if args.lidar_rate:
+        sets.append(f"simulation.lidar_rate_hz={args.lidar_rate}")
     if args.lidar_columns:
         sets.append(f"simulation.lidar_columns={args.lidar_columns}")
-    cfg = load_config("paper", overrides=sets).simulation
+    cfg = load_config(args.preset, overrides=sets).simulation
+    length = cfg.route_length
 
     radar_t, lidar_t, radar_w, lidar_w = Timer(), Timer(), Timer(), Timer()
     api.RadarSimulator.sweep = radar_t.wrap(api.RadarSimulator.sweep)
@@ -96,7 +100,7 @@ def main() -> None:
     print(
         f"\nsimulate: {args.sessions} sessions x {length:.0f} m, layout {args.layout}, "
         f"lidar {cfg.lidar_model} {cfg.lidar_columns or 1800} columns at {cfg.lidar_rate_hz} Hz,"
-        f" {cores} cores"
+        f" radar {cfg.radar_sub_rays} sub-rays, preset {args.preset}, {cores} cores"
     )
     print(
         f"  radar  {radar_t.calls:5d} frames  {radar_t.calls / radar_t.seconds:7.1f} frames/s "
