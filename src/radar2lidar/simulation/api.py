@@ -210,7 +210,7 @@ def simulate(
             jobs.append(
                 (
                     spec,
-                    session_world(town, spec, TownParams().parking_density),
+                    session_world(town, spec, town.params.parking_density),
                     town_actors(town, spec),
                     drive,
                 )

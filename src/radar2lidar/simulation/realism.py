@@ -152,14 +152,14 @@ def sample_town_scans(
 
     from radar2lidar.simulation.radar import OXFORD_RADAR_MODEL, RadarSimulator
     from radar2lidar.simulation.sessions import session_specs, session_world, town_actors
-    from radar2lidar.simulation.town import TownParams, generate_town, random_route
+    from radar2lidar.simulation.town import generate_town, random_route
     from radar2lidar.simulation.trajectory import route_drive
     from radar2lidar.simulation.world import World
     from radar2lidar.simulation.writers import OxfordWriter
 
     town = generate_town(seed, route_length)
     spec = session_specs(1, seed, 10.0, "clear", 1)[0]
-    world = session_world(town, spec, TownParams().parking_density)
+    world = session_world(town, spec, town.params.parking_density)
     actors = town_actors(town, spec)
     route = random_route(town, route_length, seed)
     drive = route_drive(
