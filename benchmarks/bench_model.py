@@ -66,7 +66,15 @@ def inference_modes(width: int, batch: int, repeats: int, device: torch.device, 
     if compile_:
         compiled = torch.compile(net)
         modes.append(("inference_mode+compile", run(compiled, x, torch.inference_mode)))
-    return [(name, best_time(fn, repeats, warmup=2)) for name, fn in modes]
+    # Interleave the modes (one timing of each per round) so load changes hit all alike.
+    for _, fn in modes:
+        fn()
+        fn()
+    best = {name: float("inf") for name, _ in modes}
+    for _ in range(repeats):
+        for name, fn in modes:
+            best[name] = min(best[name], best_time(fn, 1, warmup=0))
+    return [(name, best[name]) for name, _ in modes]
 
 
 def train_step_time(preset: str, steps: int, device: torch.device) -> float:
