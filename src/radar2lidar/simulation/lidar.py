@@ -7,7 +7,7 @@ horizontal range r and stops at the first surface whose height span contains tha
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -24,19 +24,12 @@ class LidarModel:
     range_noise: float = 0.02  # metres, 1 sigma
     min_range: float = 1.0
     dropout: float = 0.01
+    max_surfaces: int = 16  # nearest surfaces per column tried by the beams (beams pass low ones)
 
     def with_columns(self, columns: int | None) -> LidarModel:
         if columns is None:
             return self
-        return LidarModel(
-            self.name,
-            self.elevations_deg,
-            int(columns),
-            self.max_range,
-            self.range_noise,
-            self.min_range,
-            self.dropout,
-        )
+        return replace(self, columns=int(columns))
 
 
 LIDAR_PRESETS: dict[str, LidarModel] = {
@@ -69,7 +62,7 @@ def simulate_lidar(
     x is the sensor's forward axis (world angle `yaw`), z is up, `height` is above the ground.
     """
     c = model.columns
-    hits = cast(world, xy, yaw, c, model.max_range, max_hits=16)
+    hits = cast(world, xy, yaw, c, model.max_range, max_hits=model.max_surfaces)
     az = np.arange(c) * (2 * np.pi / c)
     elev = np.deg2rad(np.asarray(model.elevations_deg))
     tan_e = np.tan(elev)[None, :, None]
