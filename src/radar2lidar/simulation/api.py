@@ -70,7 +70,9 @@ def simulate_session(
     if cfg.max_frames is not None:
         radar_ts, radar_poses = radar_ts[: cfg.max_frames], radar_poses[: cfg.max_frames]
     end = radar_ts[-1] + int(1e6 / radar_rate)
-    lidar_ts, lidar_poses = drive.sample(cfg.lidar_rate_hz, LIDAR_PHASE_S)
+    # A strided pose file slows the radar; the lidar keeps the same scans-per-radar-frame ratio.
+    lidar_rate = cfg.lidar_rate_hz * radar_rate / cfg.radar_rate_hz
+    lidar_ts, lidar_poses = drive.sample(lidar_rate, LIDAR_PHASE_S)
     keep = lidar_ts <= end
     lidar_ts, lidar_poses = lidar_ts[keep], lidar_poses[keep]
     t0 = int(drive.times_us[0])
