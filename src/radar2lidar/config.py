@@ -65,6 +65,9 @@ class SimulationConfig(Section):
     weather: Literal["clear", "fog", "rain"] = "clear"
     weather_from_session: int = Field(1, ge=0, description="sessions from this index get weather")
     radar_sub_rays: int = Field(5, ge=1, description="rays cast per radar azimuth")
+    radar_echo_range: float | None = Field(
+        None, gt=0, description="metres of simulated radar echoes; beyond, noise only (None: all)"
+    )
     max_frames: int | None = Field(None, gt=0, description="cap radar frames per session")
     stride: int = Field(1, ge=1, description="use every k-th pose of a pose file")
     map_height_median: float = Field(6.0, gt=0, description="obstacle height, metres (map world)")
@@ -157,6 +160,7 @@ PRESETS: dict[str, dict[str, Any]] = {
             "lidar_rate_hz": 4.0,
             "lidar_columns": 720,
             "radar_sub_rays": 3,
+            "radar_echo_range": 100.0,
         },
     },
 }

@@ -61,7 +61,9 @@ def simulate_session(
     writer = WRITERS[cfg.layout](root)
     from dataclasses import replace
 
-    radar_model = replace(writer.radar_model, sub_rays=cfg.radar_sub_rays)
+    radar_model = replace(
+        writer.radar_model, sub_rays=cfg.radar_sub_rays, echo_range=cfg.radar_echo_range
+    )
     radar = RadarSimulator(radar_model, spec.seed)
     lidar_model: LidarModel = LIDAR_PRESETS[cfg.lidar_model].with_columns(cfg.lidar_columns)
     lidar_rng = np.random.default_rng([spec.seed, 7300])

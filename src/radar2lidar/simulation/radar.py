@@ -59,6 +59,7 @@ class RadarModel:
     streak_margin_db: float = 6.0  # echoes this close to saturation start a streak
     streak_db: float = 62.0  # streak level at its weakest
     max_hits: int = 32
+    echo_range: float | None = None  # echoes simulated to here; beyond, receiver noise only
 
     @property
     def max_range(self) -> float:
@@ -79,6 +80,13 @@ def facet_brightness(world: World, sigma_db: float) -> np.ndarray:
     h = np.sin(mid[:, 0] * 12.9898 + mid[:, 1] * 78.233) * 43758.5453
     u = np.clip(h - np.floor(h), 1e-6, 1 - 1e-6)
     return (10 ** (ndtri(u) * sigma_db / 10)).astype(np.float32)
+
+
+def _codes(power: np.ndarray) -> np.ndarray:
+    """Power -> the sensor's uint8 codes (numpy twin of the compiled kernel's last step)."""
+    amp = np.floor(np.sqrt(np.maximum(power, 0.0)))
+    code = np.floor(20.0 * np.log10(np.maximum(amp, 1.0)) + CODE_OFFSET)
+    return np.where(amp < 2, 0, np.minimum(code, 255)).astype(np.uint8)
 
 
 class RadarSimulator:
@@ -116,13 +124,18 @@ class RadarSimulator:
         psf += 10 ** (model.shoulder_db / 10) * np.exp(-0.5 * (x / model.shoulder_bins) ** 2)
         self._psf = (psf / np.exp(-0.5 * (x / model.psf_bins) ** 2).sum()).astype(np.float32)
         self._streak_profile = ((1 + r / 30.0) ** -1.5).astype(np.float32)
+        self._noise_codes = _codes(self._noise * 2 * model.noise_amplitude**2)
 
     def sweep(self, world: World, xy: tuple[float, float], yaw: float, height: float) -> np.ndarray:
         """One sweep as uint8 [azimuths, bins]; row j is azimuth j of a clockwise turn from +x."""
         m, rng = self.m, self.rng
         n_az, k = m.azimuths, m.sub_rays
         n_rays = n_az * k
-        hits = cast(world, xy, yaw, n_rays, m.max_range, max_hits=m.max_hits, thin=True)
+        n_echo = (
+            m.bins if m.echo_range is None else min(m.bins, int(m.echo_range / m.range_resolution))
+        )
+        echo_range = n_echo * m.range_resolution
+        hits = cast(world, xy, yaw, n_rays, echo_range, max_hits=m.max_hits, thin=True)
         valid = hits.valid
         seg = np.maximum(hits.segment, 0)
         mat = world.material[seg]
@@ -149,12 +162,12 @@ class RadarSimulator:
         ghost_p = p * 10 ** (m.ghost_db / 10) * rng.uniform(0.3, 1.0, p.shape)
         ray_idx = np.broadcast_to(np.arange(n_rays)[:, None], p.shape)
         sel = p > 0
-        gsel = strong & (ghost_r < m.max_range)
+        gsel = strong & (ghost_r < echo_range)
         rays = np.concatenate([ray_idx[sel], ray_idx[gsel]])
         rr = np.concatenate([r[sel], ghost_r[gsel]])
         pp = np.concatenate([p[sel], ghost_p[gsel]])
         vv = np.concatenate([volume[sel], np.zeros(int(gsel.sum()), bool)])
-        profile = self._beam_deposit(rays, rr, pp, vv)
+        profile = self._beam_deposit(rays, rr, pp, vv, n_echo)
         total = profile[0] + profile[1]
         az_gain = np.exp(gaussian_filter1d(rng.normal(0, 0.6, n_az), 4, mode="wrap"))
         offs = rng.integers(0, 1 << 30, 6)
@@ -189,10 +202,20 @@ class RadarSimulator:
             offs,
             np.float32(2 * m.noise_amplitude**2),
         )
+        if n_echo < m.bins:  # beyond the echo range: pooled noise codes, and any streaks
+            full = np.empty((n_az, m.bins), np.uint8)
+            full[:, :n_echo] = out
+            rows = (np.arange(n_az) + offs[4]) % n_az
+            full[:, n_echo:] = self._noise_codes[rows, n_echo:]
+            for j in np.nonzero(streak)[0]:
+                p = streak[j] * self._streak_profile[n_echo:] * self._speckle[j, n_echo:]
+                p = p + self._noise[j, n_echo:] * 2 * m.noise_amplitude**2
+                full[j, n_echo:] = _codes(p)
+            out = full
         return np.minimum(out, np.uint8(min(m.saturation_db, 255)))
 
     def _beam_deposit(
-        self, rays: np.ndarray, r: np.ndarray, p: np.ndarray, volume: np.ndarray
+        self, rays: np.ndarray, r: np.ndarray, p: np.ndarray, volume: np.ndarray, n_bins: int
     ) -> np.ndarray:
         """Spread sub-ray returns over azimuths by the beam pattern into [2, azimuths, bins]."""
         m = self.m
@@ -203,7 +226,7 @@ class RadarSimulator:
             volume,
             m.azimuths,
             m.sub_rays,
-            m.bins,
+            n_bins,
             m.range_resolution,
             np.deg2rad(m.beam_fwhm_deg),
             10 ** (m.sidelobe_db / 10),
