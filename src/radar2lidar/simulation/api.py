@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -59,8 +59,6 @@ def simulate_session(
 ) -> dict:
     """Simulate one drive into `root` (which must be a fresh folder). Returns a summary."""
     writer = WRITERS[cfg.layout](root)
-    from dataclasses import replace
-
     radar_model = replace(
         writer.radar_model, sub_rays=cfg.radar_sub_rays, echo_range=cfg.radar_echo_range
     )

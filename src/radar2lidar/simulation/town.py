@@ -192,7 +192,6 @@ def generate_town(seed: int, route_length: float, params: TownParams | None = No
     wb = WorldBuilder()
     trees: list[Tree] = []
     hedges: list = []
-    edge_set = {tuple(sorted(e)) for e in edges.tolist()}
     margin = p.road_half_width + p.sidewalk
     outer = 45.0
     bx = np.concatenate([[xs[0] - outer - margin], xs, [xs[-1] + outer + margin]])
@@ -282,7 +281,7 @@ def generate_town(seed: int, route_length: float, params: TownParams | None = No
         junctions=junctions,
         edges=edges,
         sidewalks=np.array(walks, np.float64).reshape(-1, 4),
-        extra={"grid": n, "edge_set": len(edge_set)},
+        extra={"grid": n},
     )
 
 
