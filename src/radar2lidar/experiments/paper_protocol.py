@@ -23,17 +23,41 @@ from radar2lidar.io_utils import write_json_atomic
 from radar2lidar.preprocessing.store import load_prepared, save_prepared
 
 MATCH_RADIUS = 10.0  # metres: a query frame belongs to the database stretch within this
+MAX_GAP_FRAMES = 20  # a pass along the reference stretch may leave it this long (junctions)
 
 
-def frames_within(pose_file: Path, max_km: float | None, stride: int) -> int | None:
-    """How many strided poses of a drive cover its first `max_km` kilometres (None: all)."""
-    if max_km is None:
-        return None
-    poses = load_pose_file(pose_file)[::stride]
-    along = np.concatenate(
-        [[0.0], np.cumsum(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1))]
-    )
-    return max(2, int(np.searchsorted(along, max_km * 1000.0)))
+def crop_drives(
+    pose_files: list[Path], max_km: float | None, stride: int, out_dir: Path
+) -> list[Path]:
+    """Strided copies of the drives, cut to the first drive's first `max_km` kilometres.
+
+    Later drives keep their longest pass near that stretch, so a drive that starts elsewhere
+    (KAIST 01 vs 02) still overlaps the reference instead of missing it.
+    """
+    drives = [load_pose_file(p)[::stride] for p in pose_files]
+    ref = drives[0]
+    if max_km is not None:
+        along = np.concatenate(
+            [[0.0], np.cumsum(np.linalg.norm(np.diff(ref[:, :2], axis=0), axis=1))]
+        )
+        ref = ref[: max(2, int(np.searchsorted(along, max_km * 1000.0)))]
+    cropped = [ref]
+    for other in drives[1:]:
+        near = np.flatnonzero(matching_stretch(ref, other, np.ones(len(ref), bool), MATCH_RADIUS))
+        if len(near) < 2:
+            raise DatasetError(
+                pose_files[len(cropped)], "never passes the reference drive's stretch"
+            )
+        # drives loop back to their start: keep the longest pass, not first-to-last match
+        passes = np.split(near, np.flatnonzero(np.diff(near) > MAX_GAP_FRAMES) + 1)
+        best = max(passes, key=len)
+        cropped.append(other[best[0] : best[-1] + 1])
+    paths = []
+    for src, poses in zip(pose_files, cropped, strict=True):
+        paths.append(Path(out_dir) / Path(src).name)
+        paths[-1].parent.mkdir(parents=True, exist_ok=True)
+        np.savetxt(paths[-1], poses, fmt="%.6f")
+    return paths
 
 
 def drive_pair(
@@ -50,14 +74,23 @@ def drive_pair(
     for p in [map_yaml, *pose_files]:
         if not Path(p).is_file():
             raise DatasetError(p, "not found")
-    sim = cfg.simulation.model_copy(update={"world": "map"})
-    # every drive covers at least max_km (drives stop and crawl differently)
-    counts = [frames_within(p, max_km, sim.stride) for p in pose_files]
-    sim.max_frames = None if None in counts else max(counts)
+    stride = cfg.simulation.stride
+    cropped = crop_drives(pose_files, max_km, stride, out / "poses")
+    # the crop already applied the stride: keep the real timing, and simulate one lidar scan
+    # per kept radar frame (the submaps' 0.2 m motion skip would drop most of the others)
+    rate = cfg.simulation.radar_rate_hz / stride
+    sim = cfg.simulation.model_copy(
+        update={
+            "world": "map",
+            "stride": 1,
+            "radar_rate_hz": rate,
+            "lidar_rate_hz": min(cfg.simulation.lidar_rate_hz, rate),
+        }
+    )
     sessions = timer(
         f"simulate {out.name}",
         lambda: simulate_once(
-            sim, out / "simulation", map_yaml=map_yaml, pose_files=pose_files, progress=progress
+            sim, out / "simulation", map_yaml=map_yaml, pose_files=cropped, progress=progress
         ),
     )
     return timer(
@@ -71,8 +104,11 @@ def split_database_query(
     """Train on the first part of `reference`; its rest is the database; `other` on that stretch
     is the query. Returns (train, database, query) prepared paths."""
     ref, oth = load_prepared(reference), load_prepared(other)
-    n_train = int(len(ref) * train_fraction)
-    is_train = np.arange(len(ref)) < n_train
+    # split by distance driven, not frame count: real drives start with long stops
+    along = np.concatenate(
+        [[0.0], np.cumsum(np.linalg.norm(np.diff(ref.poses[:, :2], axis=0), axis=1))]
+    )
+    is_train = along < train_fraction * along[-1]
     query_mask = matching_stretch(ref.poses, oth.poses, ~is_train, MATCH_RADIUS)
     # a query frame near any training place is dropped, so no query place was seen in training
     query_mask &= ~matching_stretch(ref.poses, oth.poses, is_train, MATCH_RADIUS)
