@@ -52,7 +52,6 @@ def run_demo(
             disco_radar=runs["disco-radar"],
             disco_lidar=runs["disco-lidar"],
             progress=progress,
-            loop_closure=True,
         ),
     )
     metrics["timings_s"] = timer.timings

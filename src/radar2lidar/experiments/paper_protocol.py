@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from radar2lidar.config import Radar2LidarConfig
 from radar2lidar.datasets.occupancy_map import load_pose_file
@@ -111,7 +112,8 @@ def split_database_query(
     is_train = along < train_fraction * along[-1]
     query_mask = matching_stretch(ref.poses, oth.poses, ~is_train, MATCH_RADIUS)
     # a query frame near any training place is dropped, so no query place was seen in training
-    query_mask &= ~matching_stretch(ref.poses, oth.poses, is_train, MATCH_RADIUS)
+    to_train, _ = cKDTree(ref.poses[is_train, :2]).query(oth.poses[:, :2])
+    query_mask &= to_train > MATCH_RADIUS
     paths = []
     for seq, mask, kind in (
         (ref, is_train, "train"),
