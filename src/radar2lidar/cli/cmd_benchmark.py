@@ -7,7 +7,6 @@ from typing import Annotated
 
 import typer
 
-from radar2lidar.cli.cmd_evaluate import reflow
 from radar2lidar.cli.common import (
     ConfigFileOption,
     PresetOption,
@@ -15,6 +14,7 @@ from radar2lidar.cli.common import (
     build_config,
     console,
     friendly_errors,
+    reflow,
 )
 
 benchmark_app = typer.Typer(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 from typing import Annotated
 
@@ -15,18 +14,8 @@ from radar2lidar.cli.common import (
     build_config,
     console,
     friendly_errors,
+    reflow,
 )
-
-
-def reflow(doc: str | None) -> str:
-    """Join a docstring's wrapped lines into paragraphs (rich help keeps single newlines),
-    leaving indented example lines as they are."""
-    paragraphs = inspect.cleandoc(doc or "").split("\n\n")
-    out = []
-    for para in paragraphs:
-        lines = para.splitlines()
-        out.append("\n".join(lines) if lines and lines[0].startswith(" ") else " ".join(lines))
-    return "\n\n".join(out)
 
 
 @friendly_errors

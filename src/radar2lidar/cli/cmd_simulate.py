@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 from typing import Annotated
 
@@ -16,17 +15,9 @@ from radar2lidar.cli.common import (
     build_config,
     console,
     friendly_errors,
+    reflow,
 )
 from radar2lidar.errors import ConfigError
-
-
-def _reflow(doc: str | None) -> str:
-    paragraphs = inspect.cleandoc(doc or "").split("\n\n")
-    out = []
-    for para in paragraphs:
-        lines = para.splitlines()
-        out.append("\n".join(lines) if lines and lines[0].startswith(" ") else " ".join(lines))
-    return "\n\n".join(out)
 
 
 @friendly_errors
@@ -162,4 +153,4 @@ def _compare(real_dir: Path, out: Path, seed: int, sub_rays: int) -> None:
 
 
 def register(app: typer.Typer) -> None:
-    app.command("simulate", help=_reflow(simulate_command.__doc__))(simulate_command)
+    app.command("simulate", help=reflow(simulate_command.__doc__))(simulate_command)

@@ -8,7 +8,6 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from radar2lidar.cli.cmd_evaluate import reflow
 from radar2lidar.cli.common import (
     ConfigFileOption,
     PresetOption,
@@ -16,6 +15,7 @@ from radar2lidar.cli.common import (
     build_config,
     console,
     friendly_errors,
+    reflow,
 )
 
 sweep_app = typer.Typer(

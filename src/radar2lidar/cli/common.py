@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import inspect
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -58,3 +59,14 @@ def coming(name: str, what: str) -> Callable[..., None]:
 
     command.__doc__ = f"(coming) {what}"
     return command
+
+
+def reflow(doc: str | None) -> str:
+    """Join a docstring's wrapped lines into paragraphs (rich help keeps single newlines),
+    leaving indented example lines as they are."""
+    paragraphs = inspect.cleandoc(doc or "").split("\n\n")
+    out = []
+    for para in paragraphs:
+        lines = para.splitlines()
+        out.append("\n".join(lines) if lines and lines[0].startswith(" ") else " ".join(lines))
+    return "\n\n".join(out)
