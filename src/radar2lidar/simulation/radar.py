@@ -180,7 +180,9 @@ class RadarSimulator:
         streak = np.convolve(
             np.concatenate([over[-2:], over, over[:2]]), [0.3, 0.7, 1, 0.7, 0.3], "valid"
         )
-        streak = np.where(streak > 0, 10 ** ((m.streak_db + 2 * streak) / 10), 0.0)
+        # capped far above saturation: the output clips there anyway, and float32 must not overflow
+        streak_db = np.minimum(m.streak_db + 2 * streak, m.saturation_db + 60.0)
+        streak = np.where(streak > 0, 10 ** (streak_db / 10), 0.0)
         if rng.random() < m.streak_probability:
             streak[rng.integers(0, n_az, rng.integers(1, 3))] += 10 ** rng.uniform(5.0, 7.0)
         out = _compose(
