@@ -109,3 +109,52 @@ def test_demo_runs_end_to_end_and_resumes(tmp_path):
     assert again.exit_code == 0, again.output
     timings = json.loads((tmp_path / "demo" / "timings.json").read_text())
     assert timings["simulate"] < 1.0  # reused, not simulated again
+
+
+@pytest.mark.slow
+def test_map_benchmark_trains_on_the_database_drive_and_says_so(tmp_path):
+    """`benchmark map` end to end on a small hand-made occupancy map and two drives."""
+    from PIL import Image
+
+    img = np.zeros((400, 400), np.uint8)  # 100 m x 100 m at 0.25 m per pixel
+    img[::40, :] = 255  # walls across the drive every 10 m
+    img[:, 150:153] = 255
+    img[:, 250:253] = 255
+    img[180:190, 200:210] = 255
+    Image.fromarray(img).save(tmp_path / "map.png")
+    (tmp_path / "map.yaml").write_text(
+        "image: map.png\nresolution: 0.25\n"
+        "pixel_from_world:\n  - [0.0, -4.0, 200.0]\n  - [-4.0, 0.0, 200.0]\noccupied_value: 255\n"
+    )
+    for name, y in (("a.txt", 0.0), ("b.txt", 0.4)):
+        np.savetxt(
+            tmp_path / name,
+            np.column_stack([np.linspace(-30, 30, 80), np.full(80, y), np.zeros(80)]),
+        )
+    args = [
+        "benchmark",
+        "map",
+        "--map",
+        str(tmp_path / "map.yaml"),
+        "--database",
+        str(tmp_path / "a.txt"),
+        "--query",
+        str(tmp_path / "b.txt"),
+        "--out",
+        str(tmp_path / "bench"),
+        "--stride",
+        "1",
+        "--set",
+        "training.epochs=1",
+        "--set",
+        "training.triplets_per_epoch=32",
+        "--set",
+        "training.bn_recalibration_batches=1",
+        "--set",
+        "simulation.lidar_columns=360",
+    ]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert "trained on the database drive" in r.output
+    metrics = json.loads((tmp_path / "bench" / "results" / "metrics.json").read_text())
+    assert set(metrics["results"]) == {"scan_context", "disco", "joint"}

@@ -12,7 +12,13 @@ from typing import Any
 
 from radar2lidar.config import Radar2LidarConfig
 from radar2lidar.experiments.splits import split_by_region
-from radar2lidar.experiments.stages import StageTimer, prepare_all, simulate_once, train_methods
+from radar2lidar.experiments.stages import (
+    StageTimer,
+    model_kwargs,
+    prepare_all,
+    simulate_once,
+    train_methods,
+)
 from radar2lidar.io_utils import write_json_atomic
 
 
@@ -48,10 +54,8 @@ def run_demo(
             test_paths[1],
             out / "results",
             cfg.evaluation,
-            joint=runs["joint"],
-            disco_radar=runs["disco-radar"],
-            disco_lidar=runs["disco-lidar"],
             progress=progress,
+            **model_kwargs(runs),
         ),
     )
     metrics["timings_s"] = timer.timings

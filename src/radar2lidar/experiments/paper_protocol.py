@@ -19,7 +19,13 @@ from radar2lidar.config import Radar2LidarConfig
 from radar2lidar.datasets.occupancy_map import load_pose_file
 from radar2lidar.errors import DatasetError
 from radar2lidar.experiments.splits import matching_stretch, subset
-from radar2lidar.experiments.stages import StageTimer, prepare_all, simulate_once, train_methods
+from radar2lidar.experiments.stages import (
+    StageTimer,
+    model_kwargs,
+    prepare_all,
+    simulate_once,
+    train_methods,
+)
 from radar2lidar.io_utils import write_json_atomic
 from radar2lidar.preprocessing.store import load_prepared, save_prepared
 
@@ -155,11 +161,7 @@ def run_paper_protocol(
     )
     train, database, query = split_database_query(seq01, seq07, out / "oxford", train_fraction)
     runs = train_methods(cfg, [train], out / "runs", timer, progress=progress)
-    models = {
-        "joint": runs["joint"],
-        "disco_radar": runs["disco-radar"],
-        "disco_lidar": runs["disco-lidar"],
-    }
+    models = model_kwargs(runs)
     results = {
         "oxford": timer(
             "evaluate oxford",
@@ -233,11 +235,7 @@ def run_map_benchmark(
         models: dict[str, Path | None] = {"joint": Path(checkpoint)}
     else:
         runs = train_methods(cfg, [db], out / "runs", timer, progress=progress)
-        models = {
-            "joint": runs["joint"],
-            "disco_radar": runs["disco-radar"],
-            "disco_lidar": runs["disco-lidar"],
-        }
+        models = model_kwargs(runs)
     metrics = timer(
         "evaluate",
         lambda: evaluate(db, q, out / "results", cfg.evaluation, progress=progress, **models),

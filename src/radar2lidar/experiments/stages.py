@@ -83,3 +83,8 @@ def train_methods(
             ),
         )
     return runs
+
+
+def model_kwargs(runs: dict[str, Path]) -> dict[str, Path]:
+    """Training runs keyed by method -> the keyword arguments of `evaluation.evaluate`."""
+    return {method.replace("-", "_"): path for method, path in runs.items()}
