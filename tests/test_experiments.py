@@ -45,6 +45,18 @@ def test_split_by_region_writes_disjoint_files(tmp_path):
         assert a.radar_sc.shape[1:] == (40, 120) and len(a) + len(b) < 120
 
 
+def test_subset_keeps_every_per_frame_array_aligned(tmp_path):
+    seq = make_session(loop_poses(10), landmarks(0), "s")
+    seq.frame_index = np.arange(10, dtype=np.int64) * 3  # as if bad frames had been skipped
+    part = subset(seq, np.array([1, 4, 7]), "test")
+    save_prepared(tmp_path / "p.npz", part)
+    back = load_prepared(tmp_path / "p.npz")
+    assert back.name == "s_test" and len(back) == 3
+    np.testing.assert_array_equal(back.frame_index, [3, 12, 21])
+    np.testing.assert_array_equal(back.poses, seq.poses[[1, 4, 7]])
+    np.testing.assert_array_equal(back.radar_sc, seq.radar_sc[[1, 4, 7]])
+
+
 def test_subset_rejects_an_empty_selection():
     seq = make_session(loop_poses(10), landmarks(0), "s")
     with pytest.raises(DatasetError, match="selects no frames"):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -19,14 +18,7 @@ def subset(seq: PreparedSequence, keep: np.ndarray, suffix: str) -> PreparedSequ
         keep = np.flatnonzero(keep)
     if len(keep) == 0:
         raise DatasetError(seq.source or seq.name, f"split '{suffix}' selects no frames")
-    return dataclasses.replace(
-        seq,
-        name=f"{seq.name}_{suffix}",
-        timestamps=seq.timestamps[keep],
-        poses=seq.poses[keep],
-        radar_sc=seq.radar_sc[keep],
-        lidar_sc=seq.lidar_sc[keep],
-    )
+    return seq.select(keep, f"{seq.name}_{suffix}")
 
 
 def region_masks(

@@ -14,6 +14,7 @@ Keys:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import zipfile
 from dataclasses import dataclass
@@ -46,6 +47,18 @@ class PreparedSequence:
 
     def __len__(self) -> int:
         return len(self.timestamps)
+
+    def select(self, rows: np.ndarray, name: str) -> PreparedSequence:
+        """The rows `rows` (indices) of every per-frame array, as a sequence named `name`."""
+        return dataclasses.replace(
+            self,
+            name=name,
+            timestamps=self.timestamps[rows],
+            poses=self.poses[rows],
+            radar_sc=self.radar_sc[rows],
+            lidar_sc=self.lidar_sc[rows],
+            frame_index=self.frame_index[rows],
+        )
 
     def radar_images(self) -> np.ndarray:
         """float32 [N, R, S] in [0, 1]."""
