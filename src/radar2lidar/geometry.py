@@ -87,8 +87,12 @@ def interpolate_poses(times: np.ndarray, poses: np.ndarray, query: np.ndarray) -
     return out
 
 
+def distance_along(poses: np.ndarray) -> np.ndarray:
+    """Planar distance driven from the first pose to each pose, metres (starts at 0)."""
+    steps = np.linalg.norm(np.diff(np.asarray(poses)[:, :2], axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
 def path_length(poses: np.ndarray) -> float:
     """Driven planar distance along a pose sequence, metres."""
-    if len(poses) < 2:
-        return 0.0
-    return float(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1).sum())
+    return float(distance_along(poses)[-1]) if len(poses) else 0.0

@@ -26,6 +26,7 @@ from radar2lidar.experiments.stages import (
     simulate_once,
     train_methods,
 )
+from radar2lidar.geometry import distance_along
 from radar2lidar.io_utils import write_json_atomic
 from radar2lidar.preprocessing.store import load_prepared, save_prepared
 
@@ -44,9 +45,7 @@ def crop_drives(
     drives = [load_pose_file(p)[::stride] for p in pose_files]
     ref = drives[0]
     if max_km is not None:
-        along = np.concatenate(
-            [[0.0], np.cumsum(np.linalg.norm(np.diff(ref[:, :2], axis=0), axis=1))]
-        )
+        along = distance_along(ref)
         ref = ref[: max(2, int(np.searchsorted(along, max_km * 1000.0)))]
     cropped = [ref]
     for other in drives[1:]:
@@ -112,9 +111,7 @@ def split_database_query(
     is the query. Returns (train, database, query) prepared paths."""
     ref, oth = load_prepared(reference), load_prepared(other)
     # split by distance driven, not frame count: real drives start with long stops
-    along = np.concatenate(
-        [[0.0], np.cumsum(np.linalg.norm(np.diff(ref.poses[:, :2], axis=0), axis=1))]
-    )
+    along = distance_along(ref.poses)
     is_train = along < train_fraction * along[-1]
     query_mask = matching_stretch(ref.poses, oth.poses, ~is_train, MATCH_RADIUS)
     # a query frame near any training place is dropped, so no query place was seen in training
