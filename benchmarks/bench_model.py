@@ -3,20 +3,24 @@
 Every figure is measured in the same run as its reference (the GEMM peak, or the baseline
 inference mode), so ratios stay meaningful on a shared, noisy machine.
 
-    /tmp/venv/bin/python benchmarks/bench_model.py            # everything (several minutes)
-    /tmp/venv/bin/python benchmarks/bench_model.py --quick    # fewer repeats, no paper training
-    /tmp/venv/bin/python benchmarks/bench_model.py --compile  # also try torch.compile
+    python benchmarks/bench_model.py                # everything (about 10 minutes on 2 cores)
+    python benchmarks/bench_model.py --quick        # 3 rounds, no paper-preset training
+    python benchmarks/bench_model.py --widths 64 --profile   # where the width-64 time goes
+    python benchmarks/bench_model.py --compile      # also try torch.compile
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
+import statistics
 import time
 from collections.abc import Callable
 
 import torch
 
 from radar2lidar.config import load_config
+from radar2lidar.model.fusion import fold_batchnorm
 from radar2lidar.model.losses import joint_triplet_loss
 from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.model.signature import fft_signature
@@ -24,7 +28,12 @@ from radar2lidar.model.unet import UNet, conv_flops_per_image
 from radar2lidar.training.device import pick_device
 
 
-def best_time(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
+def sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def best_time(fn: Callable[[], object], repeats: int, warmup: int = 1, device=None) -> float:
     """Best wall time of `repeats` calls (the least disturbed by other processes)."""
     for _ in range(warmup):
         fn()
@@ -32,19 +41,20 @@ def best_time(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
-        if torch.cuda.is_available():
-            torch.cuda.synchronize()
+        sync(device or torch.device("cpu"))
         times.append(time.perf_counter() - t0)
     return min(times)
 
 
-def gemm_peak(device: torch.device, n: int = 2048, repeats: int = 5) -> float:
+def gemm_rate(device: torch.device, n: int = 2048, repeats: int = 3) -> float:
+    """float32 FLOP/s of an n^3 matmul, best of `repeats`: the machine's practical peak now."""
     a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
-    return 2 * n**3 / best_time(lambda: a @ b, repeats)
+    return 2 * n**3 / best_time(lambda: a @ b, repeats, device=device)
 
 
-def inference_modes(width: int, batch: int, repeats: int, device: torch.device, compile_: bool):
-    """(mode name, seconds per batch) for the inference variants we tried."""
+def inference_modes(width: int, batch: int, device: torch.device, compile_: bool):
+    """(mode name, callable computing one batch of signatures) for the variants we tried."""
+    torch.manual_seed(0)
     net = UNet(width).to(device).eval()
     x = torch.rand(batch, 1, 40, 120, device=device)
 
@@ -55,26 +65,49 @@ def inference_modes(width: int, batch: int, repeats: int, device: torch.device, 
 
         return f
 
+    net_cl = copy.deepcopy(net).to(memory_format=torch.channels_last)
+    x_cl = x.contiguous(memory_format=torch.channels_last)
     modes = [
         ("no_grad", run(net, x, torch.no_grad)),
         ("inference_mode", run(net, x, torch.inference_mode)),
+        ("inference_mode+channels_last", run(net_cl, x_cl, torch.inference_mode)),
+        # what Embedder runs: BatchNorm folded into the convolutions
+        ("+folded_batchnorm (embedder)", run(fold_batchnorm(net_cl), x_cl, torch.inference_mode)),
     ]
-    net_cl = UNet(width).to(device).eval().to(memory_format=torch.channels_last)
-    net_cl.load_state_dict(net.state_dict())
-    x_cl = x.contiguous(memory_format=torch.channels_last)
-    modes.append(("inference_mode+channels_last", run(net_cl, x_cl, torch.inference_mode)))
     if compile_:
-        compiled = torch.compile(net)
-        modes.append(("inference_mode+compile", run(compiled, x, torch.inference_mode)))
-    # Interleave the modes (one timing of each per round) so load changes hit all alike.
-    for _, fn in modes:
+        modes.append(("inference_mode+compile", run(torch.compile(net), x, torch.inference_mode)))
+    return modes
+
+
+def paired_rates(modes, rounds: int, device: torch.device) -> dict[str, list[tuple[float, float]]]:
+    """(seconds per batch, GEMM FLOP/s) pairs per mode, each batch timed between two GEMMs.
+
+    The VM's speed drifts by +-20 % within seconds, so a fraction of the peak is only meaningful
+    against a GEMM timed right beside it; the larger of the two adjacent GEMMs is the reference
+    (conservative). Modes are interleaved, so drift hits all of them alike.
+    """
+    for _, fn in modes:  # warm-up: oneDNN primitive creation, allocator
         fn()
-        fn()
-    best = {name: float("inf") for name, _ in modes}
-    for _ in range(repeats):
+        sync(device)
+    out = {name: [] for name, _ in modes}
+    for _ in range(rounds):
         for name, fn in modes:
-            best[name] = min(best[name], best_time(fn, 1, warmup=0))
-    return [(name, best[name]) for name, _ in modes]
+            before = gemm_rate(device)
+            t = best_time(fn, 1, warmup=0, device=device)
+            out[name].append((t, max(before, gemm_rate(device))))
+    return out
+
+
+def profile_embedder(width: int, batch: int, device: torch.device) -> None:
+    """Operator table of the embedder's path: where the time goes besides the convolutions."""
+    from torch.profiler import ProfilerActivity, profile
+
+    name, fn = inference_modes(width, batch, device, False)[-1]
+    fn()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        fn()
+    print(f"profile of width {width}, batch {batch}, {name}:")
+    print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=10))
 
 
 def train_step_time(preset: str, steps: int, device: torch.device) -> float:
@@ -94,7 +127,7 @@ def train_step_time(preset: str, steps: int, device: torch.device) -> float:
         loss.backward()
         opt.step()
 
-    return best_time(step, steps, warmup=1)
+    return best_time(step, steps, warmup=1, device=device)
 
 
 def invariance(width: int = 16, shifts=(1, 3, 4, 8, 13, 16, 60)) -> None:
@@ -124,10 +157,13 @@ def invariance(width: int = 16, shifts=(1, 3, 4, 8, 13, 16, 60)) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="3 rounds, no paper-preset training")
+    ap.add_argument("--rounds", type=int, default=None, help="timing rounds (default 7, quick 3)")
     ap.add_argument("--compile", action="store_true", help="also time torch.compile")
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
     ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--widths", default=None, help="comma-separated (default: 64, 16, cpu's)")
+    ap.add_argument("--profile", action="store_true", help="operator table at width 64")
     ap.add_argument("--invariance-only", action="store_true", help="only the yaw-shift table")
     args = ap.parse_args()
     if args.threads:
@@ -136,26 +172,34 @@ def main() -> None:
         invariance()
         return
     device = pick_device()
+    rounds = args.rounds or (3 if args.quick else 7)
     repeats = 3 if args.quick else 5
-    # The peak is the best of GEMMs timed before and after each width's inference runs, so a
-    # busy moment during one GEMM does not inflate the fractions.
-    peak = gemm_peak(device, repeats=repeats)
-    print(f"device {device}, torch {torch.__version__}, threads {torch.get_num_threads()}")
-    rows = []
+    print(f"device {device}, torch {torch.__version__}, threads {torch.get_num_threads()}, "
+          f"batch {args.batch}, {rounds} rounds\n")  # fmt: skip
+    if args.profile:
+        profile_embedder(64, args.batch, device)
     cpu_width = load_config("cpu", environ={}).model.base_channels
-    for width in sorted({64, 16, cpu_width}, reverse=True):
-        rows.append((width, inference_modes(width, args.batch, repeats, device, args.compile)))
-        peak = max(peak, gemm_peak(device, repeats=repeats))
-    print(f"float32 GEMM 2048^3: {peak / 1e9:.1f} GFLOP/s (reference peak, same run)\n")
-    print("| width | mode | signatures/s | GFLOP/s | fraction of GEMM peak | vs no_grad |")
-    print("|---|---|---|---|---|---|")
-    for width, results in rows:
-        flops = conv_flops_per_image(width)
-        base = results[0][1]
-        for name, t in results:
-            rate = args.batch / t
-            print(f"| {width} | {name} | {rate:.0f} | {rate * flops / 1e9:.1f} | "
-                  f"{rate * flops / peak:.0%} | {base / t:.2f}x |")  # fmt: skip
+    widths = [int(w) for w in args.widths.split(",")] if args.widths else [64, 16, cpu_width]
+    print(
+        "Fractions: conv FLOP/s over a float32 2048^3 GEMM timed beside each batch; median "
+        "(min-max) over rounds.\n"
+    )
+    print(
+        "| width | mode | signatures/s | GFLOP/s | GEMM GFLOP/s | fraction of GEMM | vs no_grad |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for width in sorted(set(widths), reverse=True):
+        flops = args.batch * conv_flops_per_image(width)
+        modes = inference_modes(width, args.batch, device, args.compile)
+        results = paired_rates(modes, rounds, device)
+        base = statistics.median(t for t, _ in results["no_grad"])
+        for name, pairs in results.items():
+            t = statistics.median(t for t, _ in pairs)
+            gemm = statistics.median(g for _, g in pairs)
+            frac = [flops / t_ / g for t_, g in pairs]
+            print(f"| {width} | {name} | {args.batch / t:.1f} | {flops / t / 1e9:.1f} | "
+                  f"{gemm / 1e9:.0f} | {statistics.median(frac):.0%} "
+                  f"({min(frac):.0%}-{max(frac):.0%}) | {base / t:.2f}x |")  # fmt: skip
     print()
     print("| preset | width | batch (triplets) | seconds/step | images/s (fwd+bwd) |")
     print("|---|---|---|---|---|")

@@ -7,7 +7,7 @@ import torch
 from torch import nn
 
 from radar2lidar.model.signature import fft_signature
-from radar2lidar.model.unet import UNet, conv_flops_per_image, count_parameters
+from radar2lidar.model.unet import CircularConv3x3, UNet, conv_flops_per_image, count_parameters
 
 
 def test_paper_width_has_about_4_3m_parameters():
@@ -95,3 +95,23 @@ def test_zero_padding_breaks_exact_invariance():
     x = torch.rand(2, 1, 40, 120)
     a, b = _sig(net, x), _sig(net, torch.roll(x, 8, -1))
     assert float((a - b).norm() / a.norm()) > 1e-4
+
+
+def test_both_circular_conv_paths_match_circular_padding():
+    """The training path (padded copy) and the inference path (edge correction) are one conv."""
+    torch.manual_seed(0)
+    conv = CircularConv3x3(3, 5, circular=True)
+    x = torch.rand(2, 3, 8, 16)
+    ref = torch.nn.functional.conv2d(
+        torch.nn.functional.pad(x, (1, 1, 0, 0), mode="circular"), conv.weight, padding=(1, 0)
+    )
+    with torch.no_grad():
+        inference = conv(x)
+    training = conv(x)
+    assert training.requires_grad and not inference.requires_grad
+    torch.testing.assert_close(training.detach(), ref.detach())
+    torch.testing.assert_close(inference, ref.detach())
+    zero = CircularConv3x3(3, 5, circular=False)
+    with torch.no_grad():
+        zero.weight.copy_(conv.weight)
+        assert not torch.allclose(zero(x), inference)  # the edges differ without the wrap

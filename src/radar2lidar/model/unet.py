@@ -30,16 +30,27 @@ def wrap_sectors(x: torch.Tensor, n: int = 1) -> torch.Tensor:
 
 
 class CircularConv3x3(nn.Conv2d):
-    """3x3 conv padding the sector axis circularly (or with zeros) and the ring axis with zeros."""
+    """3x3 conv padding the sector axis circularly (or with zeros) and the ring axis with zeros.
+
+    Two exact ways to wrap the sectors, each the faster where it is used (docs/benchmarks.md):
+    with gradients, convolve a padded copy (its backward is a cheap slice); without them, as in
+    inference, convolve with zero padding and add the wrapped columns' share at the two edges,
+    which saves a full copy of the input per layer.
+    """
 
     def __init__(self, cin: int, cout: int, circular: bool):
-        super().__init__(cin, cout, 3, padding=(1, 0) if circular else 1, bias=False)
+        super().__init__(cin, cout, 3, padding=1, bias=False)
         self.circular = circular
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.circular:
-            x = wrap_sectors(x)
-        return super().forward(x)
+        if not self.circular:
+            return super().forward(x)
+        if torch.is_grad_enabled():
+            return F.conv2d(wrap_sectors(x), self.weight, self.bias, padding=(1, 0))
+        out = F.conv2d(x, self.weight, self.bias, padding=1)
+        out[..., :1] += F.conv2d(x[..., -1:], self.weight[..., :1], padding=(1, 0))
+        out[..., -1:] += F.conv2d(x[..., :1], self.weight[..., 2:], padding=(1, 0))
+        return out
 
 
 class DoubleConv(nn.Sequential):

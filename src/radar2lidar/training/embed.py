@@ -22,16 +22,20 @@ from radar2lidar.model.checkpoint import (
     load_weights,
     read_run_config,
 )
+from radar2lidar.model.fusion import fold_batchnorm
 from radar2lidar.model.network import PlaceNetwork, check_modality
 from radar2lidar.preprocessing.store import PreparedSequence
 from radar2lidar.training.device import pick_device
 
 
 class Embedder:
-    """A trained network in eval mode, turning float32 polar images into signatures."""
+    """A trained network in eval mode, turning float32 polar images into signatures.
+
+    It holds a copy of the network with BatchNorm folded into the convolutions (inference only).
+    """
 
     def __init__(self, network: PlaceNetwork, method: str, device: torch.device, shape: tuple):
-        self.network = network.eval().to(device)
+        self.network = fold_batchnorm(network).to(device)
         self.method = method
         self.device = device
         self.shape = tuple(shape)  # (rings, sectors) the network was trained on
