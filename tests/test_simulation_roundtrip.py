@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -149,6 +150,24 @@ def test_interrupted_session_leaves_nothing_complete(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         simulate(tiny_cfg("mulran", sessions=1), tmp_path, progress=False)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_resume_keeps_finished_sessions_with_the_same_settings(tmp_path):
+    cfg = tiny_cfg("mulran", sessions=2, max_frames=2)
+    first = simulate(cfg, tmp_path, progress=False)
+    stamp = (first[0] / "session.json").stat().st_mtime_ns
+    pose_bytes = (first[1] / "global_pose.csv").read_bytes()
+    shutil.rmtree(first[1])  # as if the run had been interrupted during session 1
+    again = simulate(cfg, tmp_path, progress=False)
+    assert again == first
+    assert (first[0] / "session.json").stat().st_mtime_ns == stamp  # kept, not redone
+    assert (first[1] / "global_pose.csv").read_bytes() == pose_bytes  # redone identically
+    world = json.loads((tmp_path / "world.json").read_text())
+    assert [s["radar_frames"] for s in world["sessions"]] == [2, 2]
+    # other settings: every session is simulated again
+    simulate(tiny_cfg("mulran", sessions=2, max_frames=3), tmp_path, progress=False)
+    assert (first[0] / "session.json").stat().st_mtime_ns != stamp
+    assert len(open_sequence(first[0], utm_origin=WRITERS["mulran"].utm_origin)) == 3
 
 
 def test_map_world_with_pose_files(tmp_path):

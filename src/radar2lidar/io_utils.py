@@ -56,7 +56,7 @@ def write_text_atomic(path: str | Path, text: str) -> None:
 
 
 def write_json_atomic(path: str | Path, obj: Any) -> None:
-    write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
+    write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=True, default=json_default) + "\n")
 
 
 def savez_atomic(path: str | Path, compressed: bool = False, **arrays: np.ndarray) -> None:
@@ -66,7 +66,7 @@ def savez_atomic(path: str | Path, compressed: bool = False, **arrays: np.ndarra
         save(f, **arrays)
 
 
-def _json_default(o: Any) -> Any:
+def json_default(o: Any) -> Any:
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, np.ndarray):

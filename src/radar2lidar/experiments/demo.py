@@ -16,7 +16,6 @@ from radar2lidar.experiments.stages import (
     StageTimer,
     model_kwargs,
     prepare_all,
-    simulate_once,
     train_methods,
 )
 from radar2lidar.io_utils import write_json_atomic
@@ -36,13 +35,14 @@ def run_demo(
     for evaluation, so no evaluated place was seen in training.
     """
     from radar2lidar.evaluation.pipeline import evaluate
+    from radar2lidar.simulation import simulate
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg.save(out / "config.yaml")
     timer = StageTimer(6, log)
     sessions = timer(
-        "simulate", lambda: simulate_once(cfg.simulation, out / "simulation", progress=progress)
+        "simulate", lambda: simulate(cfg.simulation, out / "simulation", progress=progress)
     )
     prepared = timer("prepare", lambda: prepare_all(cfg, sessions, out / "prepared", progress))
     train_paths, test_paths = split_by_region(prepared, out / "splits")

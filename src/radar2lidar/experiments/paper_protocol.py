@@ -23,7 +23,6 @@ from radar2lidar.experiments.stages import (
     StageTimer,
     model_kwargs,
     prepare_all,
-    simulate_once,
     train_methods,
 )
 from radar2lidar.geometry import distance_along
@@ -77,6 +76,8 @@ def drive_pair(
     progress: bool,
 ) -> list[Path]:
     """Simulate and prepare drives in one map; returns one prepared file per drive."""
+    from radar2lidar.simulation import simulate
+
     for p in [map_yaml, *pose_files]:
         if not Path(p).is_file():
             raise DatasetError(p, "not found")
@@ -95,7 +96,7 @@ def drive_pair(
     )
     sessions = timer(
         f"simulate {out.name}",
-        lambda: simulate_once(
+        lambda: simulate(
             sim, out / "simulation", map_yaml=map_yaml, pose_files=cropped, progress=progress
         ),
     )

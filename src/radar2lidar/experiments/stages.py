@@ -8,7 +8,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from radar2lidar.config import Radar2LidarConfig, SimulationConfig
+from radar2lidar.config import Radar2LidarConfig
 
 METHODS = ("joint", "disco-radar", "disco-lidar")
 
@@ -27,24 +27,6 @@ class StageTimer:
         self.timings[name] = round(time.perf_counter() - t0, 1)
         self.log(f"      {name}: {self.timings[name]:.1f} s")
         return result
-
-
-def simulate_once(
-    cfg: SimulationConfig,
-    sim_dir: Path,
-    *,
-    map_yaml: Path | None = None,
-    pose_files: Sequence[Path] = (),
-    progress: bool = True,
-) -> list[Path]:
-    """Simulate unless every session is already there (sessions are written atomically)."""
-    from radar2lidar.simulation import simulate
-
-    expected = len(pose_files) if pose_files else cfg.sessions
-    existing = sorted(p for p in Path(sim_dir).glob("session_*") if p.is_dir())
-    if len(existing) == expected and (Path(sim_dir) / "world.json").is_file():
-        return existing
-    return simulate(cfg, sim_dir, map_yaml=map_yaml, pose_files=pose_files, progress=progress)
 
 
 def prepare_all(

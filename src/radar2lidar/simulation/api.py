@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections import deque
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -15,7 +17,7 @@ from radar2lidar.config import SimulationConfig
 from radar2lidar.datasets.base import Mount
 from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import compose
-from radar2lidar.io_utils import atomic_directory, write_json_atomic
+from radar2lidar.io_utils import atomic_directory, json_default, write_json_atomic
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, LidarModel, simulate_lidar
 from radar2lidar.simulation.radar import RadarSimulator
 from radar2lidar.simulation.sessions import (
@@ -142,6 +144,33 @@ def simulate_session(
     }
 
 
+def _as_json(obj: dict) -> dict:
+    """obj as it reads back from a JSON file (tuples become lists), so records compare equal."""
+    return json.loads(json.dumps(obj, default=json_default))
+
+
+def _digest(*arrays: np.ndarray) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _finished_session(folder: Path, record: dict) -> dict | None:
+    """The summary of a session already in `folder` made from exactly `record`, else None.
+
+    Sessions are written atomically, so a folder with a session.json is complete; one made with
+    other settings or inputs (or an unreadable record) is simulated again.
+    """
+    try:
+        saved = json.loads((folder / "session.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(saved, dict) or any(saved.get(k) != v for k, v in record.items()):
+        return None
+    return {k: v for k, v in saved.items() if k not in record}
+
+
 def simulate(
     cfg: SimulationConfig,
     out: Path,
@@ -154,6 +183,8 @@ def simulate(
 
     Writes `out/session_00`, ... (each atomically: a crash leaves no complete-looking folder),
     `out/world.json` (everything needed to reproduce the run) and returns the session folders.
+    A session folder already made with the same settings and inputs is kept, so an interrupted
+    run resumes with the first missing session.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -166,6 +197,7 @@ def simulate(
         "base_height": writer_cls.base_height,
     }
     jobs: list[tuple[SessionSpec, World, Actors | None, Drive]] = []
+    job_inputs: list[dict] = []  # the input files each session was made from (for resuming)
     if map_yaml is not None or cfg.world == "map":
         if map_yaml is None:
             raise DatasetError(out, "world 'map' needs a map.yaml (--map)")
@@ -178,6 +210,7 @@ def simulate(
         world = map_world(
             occ, cfg.seed, cfg.map_height_median, cfg.map_height_sigma, cfg.map_vegetation_share
         )
+        map_digest = _digest(occ.occupied, occ.pixel_from_world)
         specs = session_specs(
             len(pose_files), cfg.seed, cfg.speed, cfg.weather, cfg.weather_from_session
         )
@@ -189,6 +222,7 @@ def simulate(
                 poses, cfg.radar_rate_hz / cfg.stride, SIM_EPOCH_US + spec.index * DAY_US
             )
             jobs.append((spec, world, None, drive))
+            job_inputs.append({"map": map_digest, "poses": _digest(poses)})
         description["world"] = {
             "kind": "map",
             "map": str(map_yaml),
@@ -217,6 +251,7 @@ def simulate(
                     drive,
                 )
             )
+            job_inputs.append({})
         description["world"] = {
             "kind": "town",
             "route_junctions": route.tolist(),
@@ -224,11 +259,16 @@ def simulate(
         }
     sessions = []
     paths = []
-    for spec, world, actors, drive in jobs:
+    for (spec, world, actors, drive), inputs in zip(jobs, job_inputs, strict=True):
         final = out / f"session_{spec.index:02d}"
-        with atomic_directory(final) as tmp:
-            summary = simulate_session(tmp, cfg, spec, world, actors, drive, progress=progress)
-            write_json_atomic(tmp / "session.json", {"spec": spec.describe(), **summary})
+        record = _as_json({"config": description["config"], "spec": spec.describe(), **inputs})
+        summary = _finished_session(final, record)
+        if summary is None:
+            with atomic_directory(final) as tmp:
+                summary = simulate_session(tmp, cfg, spec, world, actors, drive, progress=progress)
+                write_json_atomic(tmp / "session.json", {**record, **summary})
+        elif progress:
+            tqdm.write(f"{final.name}: already simulated with these settings, kept")
         sessions.append({"path": final.name, "spec": spec.describe(), **summary})
         paths.append(final)
     description["sessions"] = sessions
