@@ -67,12 +67,16 @@ def inference_modes(width: int, batch: int, device: torch.device, compile_: bool
 
     net_cl = copy.deepcopy(net).to(memory_format=torch.channels_last)
     x_cl = x.contiguous(memory_format=torch.channels_last)
+    folded = fold_batchnorm(net_cl).requires_grad_(False)
     modes = [
         ("no_grad", run(net, x, torch.no_grad)),
         ("inference_mode", run(net, x, torch.inference_mode)),
         ("inference_mode+channels_last", run(net_cl, x_cl, torch.inference_mode)),
-        # what Embedder runs: BatchNorm folded into the convolutions
-        ("+folded_batchnorm (embedder)", run(fold_batchnorm(net_cl), x_cl, torch.inference_mode)),
+        # grad mode on (nothing requires grad, so no graph): the convs wrap by a padded copy,
+        # as in training, instead of the inference path's edge correction
+        ("+folded_batchnorm, padded-copy wrap", run(folded, x_cl, torch.enable_grad)),
+        # what Embedder runs: BatchNorm folded into the convolutions, edge-corrected wrap
+        ("+folded_batchnorm (embedder)", run(folded, x_cl, torch.inference_mode)),
     ]
     if compile_:
         modes.append(("inference_mode+compile", run(torch.compile(net), x, torch.inference_mode)))

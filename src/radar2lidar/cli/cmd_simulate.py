@@ -75,7 +75,9 @@ def simulate_command(
 
     Each session is written atomically in the MulRan layout (or Oxford with --layout oxford),
     so the dataset readers read it unchanged; out/world.json and out/config.yaml record how to
-    reproduce it. With --compare-real, simulated and real radar scans are drawn side by side.
+    reproduce it. Re-running the same command keeps the sessions already finished with the same
+    settings, so an interrupted run resumes. With --compare-real, simulated and real radar
+    scans are drawn side by side.
 
     Examples:
 
