@@ -164,6 +164,11 @@ def test_resume_keeps_finished_sessions_with_the_same_settings(tmp_path):
     assert (first[1] / "global_pose.csv").read_bytes() == pose_bytes  # redone identically
     world = json.loads((tmp_path / "world.json").read_text())
     assert [s["radar_frames"] for s in world["sessions"]] == [2, 2]
+    # one more session: the first two are kept
+    assert (
+        len(simulate(tiny_cfg("mulran", sessions=3, max_frames=2), tmp_path, progress=False)) == 3
+    )
+    assert (first[0] / "session.json").stat().st_mtime_ns == stamp
     # other settings: every session is simulated again
     simulate(tiny_cfg("mulran", sessions=2, max_frames=3), tmp_path, progress=False)
     assert (first[0] / "session.json").stat().st_mtime_ns != stamp

@@ -197,7 +197,7 @@ def simulate(
         "base_height": writer_cls.base_height,
     }
     jobs: list[tuple[SessionSpec, World, Actors | None, Drive]] = []
-    job_inputs: list[dict] = []  # the input files each session was made from (for resuming)
+    job_inputs: list[dict] = []  # digests of each session's map and poses (for resuming)
     if map_yaml is not None or cfg.world == "map":
         if map_yaml is None:
             raise DatasetError(out, "world 'map' needs a map.yaml (--map)")
@@ -257,11 +257,13 @@ def simulate(
             "route_junctions": route.tolist(),
             **town.describe(),
         }
+    # Session k does not depend on how many follow it, so asking for more sessions keeps these.
+    settings = {k: v for k, v in description["config"].items() if k != "sessions"}
     sessions = []
     paths = []
     for (spec, world, actors, drive), inputs in zip(jobs, job_inputs, strict=True):
         final = out / f"session_{spec.index:02d}"
-        record = _as_json({"config": description["config"], "spec": spec.describe(), **inputs})
+        record = _as_json({"config": settings, "spec": spec.describe(), **inputs})
         summary = _finished_session(final, record)
         if summary is None:
             with atomic_directory(final) as tmp:
