@@ -80,6 +80,8 @@ def inference_modes(width: int, batch: int, device: torch.device, compile_: bool
     ]
     if compile_:
         modes.append(("inference_mode+compile", run(torch.compile(net), x, torch.inference_mode)))
+        compiled = torch.compile(folded)
+        modes.append(("embedder+compile", run(compiled, x_cl, torch.inference_mode)))
     return modes
 
 
