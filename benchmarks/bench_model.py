@@ -3,7 +3,7 @@
 Every figure is measured in the same run as its reference (the GEMM peak, or the baseline
 inference mode), so ratios stay meaningful on a shared, noisy machine.
 
-    python benchmarks/bench_model.py                # everything (about 10 minutes on 2 cores)
+    python benchmarks/bench_model.py                # everything (about 6 minutes on 2 cores)
     python benchmarks/bench_model.py --quick        # 3 rounds, no paper-preset training
     python benchmarks/bench_model.py --widths 64 --profile   # where the width-64 time goes
     python benchmarks/bench_model.py --compile      # also try torch.compile
