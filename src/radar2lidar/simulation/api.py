@@ -196,8 +196,8 @@ def simulate(
         "utm_origin": writer_cls.utm_origin,
         "base_height": writer_cls.base_height,
     }
-    jobs: list[tuple[SessionSpec, World, Actors | None, Drive]] = []
-    job_inputs: list[dict] = []  # digests of each session's map and poses (for resuming)
+    # (spec, world, actors, drive, digests of the map and poses it was made from, for resuming)
+    jobs: list[tuple[SessionSpec, World, Actors | None, Drive, dict]] = []
     if map_yaml is not None or cfg.world == "map":
         if map_yaml is None:
             raise DatasetError(out, "world 'map' needs a map.yaml (--map)")
@@ -221,8 +221,7 @@ def simulate(
             drive = pose_drive(
                 poses, cfg.radar_rate_hz / cfg.stride, SIM_EPOCH_US + spec.index * DAY_US
             )
-            jobs.append((spec, world, None, drive))
-            job_inputs.append({"map": map_digest, "poses": _digest(poses)})
+            jobs.append((spec, world, None, drive, {"map": map_digest, "poses": _digest(poses)}))
         description["world"] = {
             "kind": "map",
             "map": str(map_yaml),
@@ -249,9 +248,9 @@ def simulate(
                     session_world(town, spec, town.params.parking_density),
                     town_actors(town, spec),
                     drive,
+                    {},
                 )
             )
-            job_inputs.append({})
         description["world"] = {
             "kind": "town",
             "route_junctions": route.tolist(),
@@ -261,7 +260,7 @@ def simulate(
     settings = {k: v for k, v in description["config"].items() if k != "sessions"}
     sessions = []
     paths = []
-    for (spec, world, actors, drive), inputs in zip(jobs, job_inputs, strict=True):
+    for spec, world, actors, drive, inputs in jobs:
         final = out / f"session_{spec.index:02d}"
         record = _as_json({"config": settings, "spec": spec.describe(), **inputs})
         summary = _finished_session(final, record)
