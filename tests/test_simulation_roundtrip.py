@@ -207,6 +207,16 @@ def test_map_world_with_pose_files(tmp_path):
     ahead = cloud[(np.abs(cloud[:, 1]) < 1) & (cloud[:, 2] > 0.3)]
     x0 = seq.poses[0, 0]
     assert abs(ahead[:, 0].min() + x0 - 10.0) < 0.3
+    # re-running keeps both sessions; a changed pose file re-simulates only its own session
+    stamps = [(p / "session.json").stat().st_mtime_ns for p in paths]
+    np.savetxt(tmp_path / "poses_b.txt", poses + (0, 1.0, 0))
+    pose_files = [tmp_path / "poses_a.txt", tmp_path / "poses_b.txt"]
+    simulate(cfg, tmp_path / "out", map_yaml=tmp_path / "map.yaml", pose_files=pose_files,
+             progress=False)  # fmt: skip
+    assert (paths[0] / "session.json").stat().st_mtime_ns == stamps[0]
+    assert (paths[1] / "session.json").stat().st_mtime_ns != stamps[1]
+    moved = open_sequence(paths[1], utm_origin=WRITERS["mulran"].utm_origin)
+    np.testing.assert_allclose(moved.poses[:, 1], seq.poses[:, 1] + 0.5, atol=1e-3)
 
 
 def test_real_map_redrive(real_maps: Path, tmp_path: Path):
