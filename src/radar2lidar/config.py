@@ -152,7 +152,7 @@ class Radar2LidarConfig(Section):
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "cpu": {
-        # width 8, 150 steps: recall@1 0.95 on unseen real-map places (docs/bench_model.md)
+        # width 8, 150 steps: recall@1 0.95 on unseen real-map places (docs/benchmarks.md)
         "model": {"base_channels": 8},
         "training": {"epochs": 3, "triplets_per_epoch": 800, "batch_size": 16, "lr_decay": 0.8},
         "simulation": {

@@ -32,8 +32,8 @@ class PlaceNetwork(nn.Module):
         self.separate = method == "joint" and cfg.variant != "shared"
         names = MODALITIES if self.separate else ("shared",)
         self.nets = nn.ModuleDict({n: UNet(cfg.base_channels, cfg.circular_padding) for n in names})
-        # channels-last: measured 1.2-1.8x faster inference, 1.1x faster training on CPU
-        # (docs/bench_model.md); values are unchanged up to float rounding.
+        # channels-last: measured 1.3-1.9x faster inference, 1.1x faster training on CPU
+        # (docs/benchmarks.md); values are unchanged up to float rounding.
         self.to(memory_format=torch.channels_last)
 
     def net(self, modality: str) -> UNet:

@@ -24,7 +24,7 @@ def wrap_sectors(x: torch.Tensor, n: int = 1) -> torch.Tensor:
     """Circular padding of the sector axis by n columns each side.
 
     torch.cat rather than F.pad(mode="circular"): same values, but its backward is a cheap
-    slice; measured 2.4x faster forward+backward on [96, 16, 40, 120] (docs/bench_model.md).
+    slice; measured 2.4x faster forward+backward on [96, 16, 40, 120] (docs/benchmarks.md).
     """
     return torch.cat([x[..., -n:], x, x[..., :n]], dim=-1)
 
