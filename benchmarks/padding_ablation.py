@@ -4,7 +4,7 @@ Takes a finished demo (`radar2lidar demo --out DIR`). It trains a second joint m
 demo's training splits with `model.circular_padding=false`, into DIR/ablation/zero_padding
 (resumable). Both models then answer the demo's queries twice: as recorded, and with every
 query image rotated by a random yaw (a circular sector shift, as if the vehicle had faced
-another way). Prints recall@1 at the evaluation distance for L2L, R2R and R2L.
+another way). Prints recall@1 at the evaluation distance for every task.
 
     python benchmarks/padding_ablation.py --demo demo_out
 """
@@ -19,13 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from radar2lidar.config import load_config
-from radar2lidar.evaluation.metrics import recall_at_n
-from radar2lidar.evaluation.retrieval import knn
+from radar2lidar.evaluation.pipeline import TASKS, retrieve_descriptors, task_metrics
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
 from radar2lidar.training.embed import Embedder, load_embedder
 from radar2lidar.training.trainer import train
-
-TASKS = {"L2L": ("lidar", "lidar"), "R2R": ("radar", "radar"), "R2L": ("radar", "lidar")}
 
 
 def rotated(seq: PreparedSequence, seed: int) -> tuple[PreparedSequence, np.ndarray]:
@@ -42,12 +39,14 @@ def rotated(seq: PreparedSequence, seed: int) -> tuple[PreparedSequence, np.ndar
     ), shifts
 
 
-def recalls(emb: Embedder, db: PreparedSequence, query: PreparedSequence, distance: float):
+def recalls(emb: Embedder, db: PreparedSequence, query: PreparedSequence, cfg) -> dict:
+    """Recall@1 per task, retrieved and scored as `radar2lidar evaluate` does."""
     out = {}
     for task, (q_mod, db_mod) in TASKS.items():
-        _, ranking = knn(emb.signatures(db.images(db_mod), db_mod),
-                         emb.signatures(query.images(q_mod), q_mod), 1)  # fmt: skip
-        out[task] = recall_at_n(ranking, query.poses, db.poses, distance, max_n=1)["recall@1"]
+        q_sig = emb.signatures(query.images(q_mod), q_mod)
+        r = retrieve_descriptors(q_sig, emb.signatures(db.images(db_mod), db_mod), cfg,
+                                 with_pr=False)  # fmt: skip
+        out[task] = task_metrics(r, query.poses, db.poses, cfg)["recall@1"]
     return out
 
 
@@ -77,7 +76,7 @@ def main() -> None:
     print("|---|---|" + "---|" * len(TASKS))
     for name, emb in models.items():
         for label, q in (("as driven", query), ("random yaw", turned)):
-            r = recalls(emb, db, q, distance)
+            r = recalls(emb, db, q, cfg.evaluation)
             print(f"| {name} | {label} | " + " | ".join(f"{100 * r[t]:.1f}" for t in TASKS) + " |")
 
 
