@@ -12,7 +12,6 @@ re-running with both unchanged does nothing.
 from __future__ import annotations
 
 import concurrent.futures as cf
-import hashlib
 import multiprocessing as mp
 import shutil
 from collections.abc import Callable
@@ -24,6 +23,7 @@ from tqdm import tqdm
 from radar2lidar.config import RepresentationConfig
 from radar2lidar.datasets.base import Sequence
 from radar2lidar.errors import DatasetError
+from radar2lidar.fingerprint import array_digest
 from radar2lidar.io_utils import savez_atomic, write_text_atomic
 from radar2lidar.preprocessing.scan_context import (
     lidar_scan_context,
@@ -69,13 +69,10 @@ def validate_sequence(seq: Sequence) -> None:
 
 def sequence_fingerprint(seq: Sequence) -> str:
     """Hash of what decides the prepared content besides the config: times, poses, mount."""
-    h = hashlib.sha256()
-    for a in (seq.timestamps, seq.poses, seq.lidar_timestamps, seq.lidar_poses):
-        arr = np.ascontiguousarray(a)
-        h.update(str(arr.shape).encode())
-        h.update(arr.tobytes())
-    h.update(repr(seq.radar_mount).encode())
-    return h.hexdigest()[:16]
+    return array_digest(
+        seq.timestamps, seq.poses, seq.lidar_timestamps, seq.lidar_poses,
+        extra=repr(seq.radar_mount),
+    )  # fmt: skip
 
 
 # One opened dataset per worker process, so a worker that runs many chunks opens it once

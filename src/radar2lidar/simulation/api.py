@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 from collections import deque
 from collections.abc import Sequence
@@ -16,6 +15,7 @@ from tqdm import tqdm
 from radar2lidar.config import SimulationConfig
 from radar2lidar.datasets.base import Mount
 from radar2lidar.errors import DatasetError
+from radar2lidar.fingerprint import array_digest
 from radar2lidar.geometry import compose
 from radar2lidar.io_utils import atomic_directory, json_default, write_json_atomic
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, LidarModel, simulate_lidar
@@ -149,13 +149,6 @@ def _as_json(obj: dict) -> dict:
     return json.loads(json.dumps(obj, default=json_default))
 
 
-def _digest(*arrays: np.ndarray) -> str:
-    h = hashlib.sha256()
-    for a in arrays:
-        h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()[:16]
-
-
 def _finished_session(folder: Path, record: dict) -> dict | None:
     """The summary of a session already in `folder` made from exactly `record`, else None.
 
@@ -210,7 +203,7 @@ def simulate(
         world = map_world(
             occ, cfg.seed, cfg.map_height_median, cfg.map_height_sigma, cfg.map_vegetation_share
         )
-        map_digest = _digest(occ.occupied, occ.pixel_from_world)
+        map_digest = array_digest(occ.occupied, occ.pixel_from_world)
         specs = session_specs(
             len(pose_files), cfg.seed, cfg.speed, cfg.weather, cfg.weather_from_session
         )
@@ -221,7 +214,8 @@ def simulate(
             drive = pose_drive(
                 poses, cfg.radar_rate_hz / cfg.stride, SIM_EPOCH_US + spec.index * DAY_US
             )
-            jobs.append((spec, world, None, drive, {"map": map_digest, "poses": _digest(poses)}))
+            inputs = {"map": map_digest, "poses": array_digest(poses)}
+            jobs.append((spec, world, None, drive, inputs))
         description["world"] = {
             "kind": "map",
             "map": str(map_yaml),
