@@ -27,13 +27,17 @@ from radar2lidar.model.signature import fft_signature
 from radar2lidar.model.unet import UNet, conv_flops_per_image
 from radar2lidar.training.device import pick_device
 
+CPU = torch.device("cpu")
+
 
 def sync(device: torch.device) -> None:
     if device.type == "cuda":
         torch.cuda.synchronize()
 
 
-def best_time(fn: Callable[[], object], repeats: int, warmup: int = 1, device=None) -> float:
+def best_time(
+    fn: Callable[[], object], repeats: int, warmup: int = 1, device: torch.device = CPU
+) -> float:
     """Best wall time of `repeats` calls (the least disturbed by other processes)."""
     for _ in range(warmup):
         fn()
@@ -41,7 +45,7 @@ def best_time(fn: Callable[[], object], repeats: int, warmup: int = 1, device=No
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
-        sync(device or torch.device("cpu"))
+        sync(device)
         times.append(time.perf_counter() - t0)
     return min(times)
 
