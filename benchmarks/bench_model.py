@@ -20,12 +20,12 @@ from collections.abc import Callable
 import torch
 
 from radar2lidar.config import load_config
+from radar2lidar.device import pick_device
 from radar2lidar.model.fusion import fold_batchnorm
 from radar2lidar.model.losses import joint_triplet_loss
 from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.model.signature import fft_signature
 from radar2lidar.model.unet import UNet, conv_flops_per_image
-from radar2lidar.training.device import pick_device
 
 CPU = torch.device("cpu")
 

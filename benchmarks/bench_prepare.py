@@ -31,8 +31,8 @@ from preprocessing_util import open_synthetic, write_mulran, write_synthetic  # 
 from radar2lidar.config import RepresentationConfig  # noqa: E402
 from radar2lidar.datasets.factory import open_sequence  # noqa: E402
 from radar2lidar.geometry import compose  # noqa: E402
+from radar2lidar.preprocessing.polar_images import lidar_scan_context  # noqa: E402
 from radar2lidar.preprocessing.prepare import prepare_sequence  # noqa: E402
-from radar2lidar.preprocessing.scan_context import lidar_scan_context  # noqa: E402
 from radar2lidar.preprocessing.submaps import (  # noqa: E402
     SubmapAccumulator,
     plan_submaps,
@@ -92,7 +92,7 @@ def make_drive(work: Path, frames: int, source: str) -> Path:
         write_mulran(work / "KAIST_sim", frames=frames, **SCENE)
         return work / "KAIST_sim"
     from radar2lidar.config import load_config
-    from radar2lidar.simulation import simulate
+    from radar2lidar.simulation.api import simulate
 
     sets = ["simulation.sessions=1", "simulation.layout=mulran", f"simulation.max_frames={frames}"]
     sets.append(f"simulation.route_length={frames * 2.5 + 100}")

@@ -24,9 +24,9 @@ from scipy.spatial import cKDTree
 
 from radar2lidar.config import RepresentationConfig, load_config
 from radar2lidar.datasets.occupancy_map import load_occupancy_map, load_pose_file
+from radar2lidar.inference.embedder import Embedder, load_embedder
 from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.preprocessing.store import PreparedSequence, save_prepared
-from radar2lidar.training.embed import Embedder, load_embedder
 from radar2lidar.training.trainer import train
 
 

@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from radar2lidar.config import load_config
-from radar2lidar.evaluation.pipeline import TASKS, retrieve_descriptors, task_metrics
+from radar2lidar.inference.embedder import Embedder, load_embedder
+from radar2lidar.pipelines.evaluate import TASKS, retrieve_descriptors, task_metrics
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
-from radar2lidar.training.embed import Embedder, load_embedder
 from radar2lidar.training.trainer import train
 
 

@@ -82,10 +82,11 @@ def write_pair(tmp: Path, n_db: int = 80, n_q: int = 60, seed: int = 0) -> tuple
 
 
 class FakeEmbedder:
-    """Stands in for training.embed.Embedder: rotation-invariant FFT magnitudes of the image."""
+    """Stands in for inference.embedder.Embedder: rotation-invariant FFT magnitudes of the image."""
 
     def __init__(self, method: str = "joint", size: int = 32):
         self.method, self.size = method, size
+        self.shape = (RINGS, SECTORS)
 
     def signatures(self, images: np.ndarray, modality: str) -> np.ndarray:
         spec = np.abs(np.fft.fft(np.asarray(images, np.float32), axis=2))[:, :, : self.size]

@@ -9,9 +9,9 @@ from datasets_util import velodyne_bin, write_mulran, write_oxford
 from PIL import Image
 from typer.testing import CliRunner
 
-from radar2lidar.cli.cmd_show import radar_to_cartesian
 from radar2lidar.cli.main import app
 from radar2lidar.datasets.base import Mount, RadarScan
+from radar2lidar.preprocessing.cartesian import radar_to_cartesian
 
 runner = CliRunner()
 
@@ -92,16 +92,12 @@ def test_show_with_lidar(tmp_path: Path):
     assert out.is_file()
 
 
-def test_show_prepared_npz_without_figures_module(tmp_path: Path):
+def test_show_an_npz_that_is_not_prepared_is_a_clean_error(tmp_path: Path):
     f = tmp_path / "p.npz"
     np.savez(f, a=np.zeros(1))
     r = runner.invoke(app, ["show", str(f), "--out", str(tmp_path / "o.png")])
-    try:
-        import radar2lidar.preprocessing.figures  # noqa: F401
-    except ImportError:
-        assert r.exit_code == 2 and "preprocessing.figures" in " ".join(r.output.split())
-    else:  # the module exists: it must answer with a clean error or a picture, no traceback
-        assert r.exit_code in (0, 2), r.output
+    assert r.exit_code == 2 and "p.npz" in " ".join(r.output.split()), r.output
+    assert not (tmp_path / "o.png").exists()
 
 
 def test_radar_to_cartesian_geometry():

@@ -18,13 +18,9 @@ from datasets_util import (
 )
 from PIL import Image
 
-from radar2lidar.datasets import (
-    MulRanSequence,
-    OxfordSequence,
-    detect_layout,
-    iter_valid_frames,
-    open_dataset,
-)
+from radar2lidar.datasets.factory import detect_layout, open_dataset
+from radar2lidar.datasets.mulran import MulRanSequence
+from radar2lidar.datasets.oxford import OxfordSequence
 from radar2lidar.errors import DatasetError
 
 
@@ -118,7 +114,7 @@ def test_bin_not_whole_points(tmp_path: Path):
     f = tmp_path / "velodyne_left" / f"{stamps[0]}.bin"
     f.parent.mkdir()
     f.write_bytes(np.zeros(10, np.float32).tobytes())  # 40 bytes = 2.5 points
-    _raises(lambda: OxfordSequence(tmp_path).lidar(0), f, "40 bytes", "whole number")
+    _raises(lambda: OxfordSequence(tmp_path).lidar_scan(0), f, "40 bytes", "whole number")
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
@@ -128,7 +124,7 @@ def test_nonfinite_points(tmp_path: Path, bad: float):
     pts = np.ones((5, 4), np.float32)
     pts[3, 1] = bad
     ouster_bin(f, pts)
-    _raises(lambda: MulRanSequence(tmp_path).lidar(0), f, "NaN or inf", "point 3")
+    _raises(lambda: MulRanSequence(tmp_path).lidar_scan(0), f, "NaN or inf", "point 3")
 
 
 def test_nonfinite_velodyne_points(tmp_path: Path):
@@ -137,7 +133,7 @@ def test_nonfinite_velodyne_points(tmp_path: Path):
     pts = np.ones((4, 4), np.float32)
     pts[2, 3] = np.nan
     velodyne_bin(f, pts)
-    _raises(lambda: OxfordSequence(tmp_path, lidar="left").lidar(0), f, "NaN", "point 2")
+    _raises(lambda: OxfordSequence(tmp_path, lidar="left").lidar_scan(0), f, "NaN", "point 2")
 
 
 # --- pose files ----------------------------------------------------------------------------
@@ -252,18 +248,3 @@ def test_factory_detects_each_layout(tmp_path: Path):
     assert detect_layout(tmp_path / "map") == "map"
     assert isinstance(open_dataset(tmp_path / "ox", pose_source="odometry"), OxfordSequence)
     assert isinstance(open_dataset(tmp_path / "mr"), MulRanSequence)
-
-
-# --- skipping bad frames -------------------------------------------------------------------
-def test_iter_valid_frames_skips_and_counts(tmp_path: Path):
-    stamps = write_oxford(tmp_path, n=4)
-    (tmp_path / "radar" / f"{stamps[2]}.png").write_bytes(b"not a png")
-    seq = OxfordSequence(tmp_path)
-    frames = iter_valid_frames(seq, skip_bad=True)
-    got = [f.index for f in frames]
-    assert got == [0, 1, 3]
-    assert frames.skipped_count == 1
-    assert frames.skipped[0][0] == 2 and str(stamps[2]) in frames.skipped[0][1]
-    strict = iter_valid_frames(seq, skip_bad=False)
-    with pytest.raises(DatasetError):
-        list(strict)

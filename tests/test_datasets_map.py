@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from radar2lidar.datasets import MapDataset, load_occupancy_map, load_pose_file, open_dataset
+from radar2lidar.datasets.factory import open_dataset
+from radar2lidar.datasets.occupancy_map import MapDataset, load_occupancy_map, load_pose_file
 from radar2lidar.errors import DatasetError
 
 

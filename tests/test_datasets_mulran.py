@@ -67,7 +67,7 @@ def test_ouster_points_in_base_frame(tmp_path: Path):
     write_mulran(tmp_path, n=2)
     seq = MulRanSequence(tmp_path)
     assert seq.has_lidar and len(seq.lidar_timestamps) == 2
-    cloud = seq.lidar(1)
+    cloud = seq.lidar_scan(seq.nearest_lidar(1))
     assert cloud.shape == (2, 4) and cloud.dtype == np.float32
     np.testing.assert_allclose(cloud[0, :3], [1.7042, -0.021, 1.8047], atol=1e-5)
     # Ouster +x faces backwards (yaw 179.6654 deg)
@@ -84,7 +84,7 @@ def test_interleaved_not_channel_major(tmp_path: Path):
     f = next((tmp_path / "sensor_data" / "Ouster").glob("*.bin"))
     ouster_bin(f, pts)
     seq = MulRanSequence(tmp_path)
-    raw = seq.lidar(0)
+    raw = seq.lidar_scan(seq.nearest_lidar(0))
     np.testing.assert_array_equal(raw[:, 3], [3, 7, 11])  # intensity is every 4th value
 
 
@@ -93,7 +93,7 @@ def test_no_lidar_folder(tmp_path: Path):
     seq = MulRanSequence(tmp_path)
     assert not seq.has_lidar
     with pytest.raises(IndexError):
-        seq.lidar(0)
+        seq.lidar_scan(seq.nearest_lidar(0))
 
 
 def test_lidar_outside_pose_span_left_out(tmp_path: Path):
@@ -107,8 +107,8 @@ def test_lidar_outside_pose_span_left_out(tmp_path: Path):
 def test_radar_and_lidar_walls_line_up(tmp_path: Path):
     """A wall 10 m to the left: radar written as MulRan columns (clockwise from the radar's
     forward, radar yawed 0.9 deg), lidar in the Ouster frame; both read back at y = +10 m."""
-    from radar2lidar.cli.cmd_show import radar_to_cartesian
     from radar2lidar.datasets.conventions import MULRAN_OUSTER, MULRAN_RADAR, transform_matrix
+    from radar2lidar.preprocessing.cartesian import radar_to_cartesian
 
     ns = write_mulran(tmp_path, n=1, lidar=False)
     ty, yaw = MULRAN_RADAR[1], MULRAN_RADAR[5]
@@ -126,7 +126,7 @@ def test_radar_and_lidar_walls_line_up(tmp_path: Path):
     ouster_bin(tmp_path / "sensor_data" / "Ouster" / f"{ns[0] + 1000}.bin", ouster)
 
     seq = MulRanSequence(tmp_path)
-    np.testing.assert_allclose(seq.lidar(0)[:, 1], 10.0, atol=1e-4)
+    np.testing.assert_allclose(seq.lidar_scan(seq.nearest_lidar(0))[:, 1], 10.0, atol=1e-4)
     cell = 0.05
     cart = radar_to_cartesian(seq.radar(0), seq.radar_mount, max_range=20.0, cell=cell)
     rows, cols = np.nonzero(cart > 0.9)

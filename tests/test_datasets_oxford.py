@@ -85,7 +85,7 @@ def test_real_radar_mount_in_our_frame(real_seq: OxfordSequence):
 def test_real_has_no_lidar(real_seq: OxfordSequence):
     assert not real_seq.has_lidar
     with pytest.raises(IndexError):
-        real_seq.lidar(0)
+        real_seq.lidar_scan(real_seq.nearest_lidar(0))
 
 
 # --- written formats -----------------------------------------------------------------------
@@ -105,7 +105,7 @@ def test_velodyne_points_in_vehicle_frame(tmp_path: Path):
     velodyne_bin(tmp_path / "velodyne_left" / f"{stamps[1] - 1000}.bin", pts)
     seq = OxfordSequence(tmp_path, lidar="left")
     assert seq.has_lidar and len(seq.lidar_timestamps) == 2
-    cloud = seq.lidar(1)
+    cloud = seq.lidar_scan(seq.nearest_lidar(1))
     assert cloud.shape == (2, 4) and cloud.dtype == np.float32
     # extrinsics (-0.60072, -0.34077, -0.26837) in x fwd / y right / z down -> ours
     np.testing.assert_allclose(cloud[0, :3], [-0.60072, 0.34077, 0.26837], atol=1e-5)
@@ -122,9 +122,9 @@ def test_velodyne_both_merges_nearest_right_scan(tmp_path: Path):
     for t in stamps:
         velodyne_bin(tmp_path / "velodyne_left" / f"{t + 1000}.bin", left)
         velodyne_bin(tmp_path / "velodyne_right" / f"{t + 20000}.bin", right)
-    both = OxfordSequence(tmp_path).lidar(0)
+    both = OxfordSequence(tmp_path).lidar_scan(0)
     assert both.shape == (3, 4)
-    right_only = OxfordSequence(tmp_path, lidar="right").lidar(0)
+    right_only = OxfordSequence(tmp_path, lidar="right").lidar_scan(0)
     assert right_only.shape == (2, 4)
     np.testing.assert_allclose(both[1:], right_only)
     assert not OxfordSequence(tmp_path, lidar="none").has_lidar
@@ -180,8 +180,8 @@ def test_radar_and_lidar_walls_line_up(tmp_path: Path):
     reads back on the same line y = +10 m of our vehicle frame."""
     from datasets_util import oxford_radar_png
 
-    from radar2lidar.cli.cmd_show import radar_to_cartesian
     from radar2lidar.datasets.conventions import OXFORD_RADAR, transform_matrix
+    from radar2lidar.preprocessing.cartesian import radar_to_cartesian
 
     stamps = write_oxford(tmp_path, n=2, bins=600)
     res = cv.OXFORD_RANGE_RESOLUTION_SDK
@@ -204,7 +204,7 @@ def test_radar_and_lidar_walls_line_up(tmp_path: Path):
     velodyne_bin(tmp_path / "velodyne_left" / f"{stamps[0] + 500}.bin", velo)
 
     seq = OxfordSequence(tmp_path, lidar="left")
-    cloud = seq.lidar(0)
+    cloud = seq.lidar_scan(seq.nearest_lidar(0))
     np.testing.assert_allclose(cloud[:, 1], 10.0, atol=1e-4)
     np.testing.assert_allclose(cloud[:, 2], 0.5, atol=1e-4)
 

@@ -11,13 +11,13 @@ import pytest
 from evaluation_util import FakeEmbedder, landmarks, loop_poses, make_session, write_pair
 from typer.testing import CliRunner
 
-import radar2lidar.training.embed as embed_mod
+import radar2lidar.inference.embedder as embed_mod
 from radar2lidar.cli.main import app
 from radar2lidar.config import EvaluationConfig, load_config
 from radar2lidar.errors import DatasetError
-from radar2lidar.evaluation.pipeline import evaluate, load_sessions
-from radar2lidar.evaluation.report import markdown_tables
-from radar2lidar.evaluation.sweeps import sweep_distance, sweep_training
+from radar2lidar.pipelines.evaluate import evaluate, load_sessions
+from radar2lidar.pipelines.report import markdown_tables
+from radar2lidar.pipelines.sweeps import sweep_distance, sweep_training
 from radar2lidar.preprocessing.store import load_prepared, save_prepared
 
 
@@ -40,9 +40,9 @@ def test_session_against_itself_is_perfect(pair, fake_runs, tmp_path):
         db,
         tmp_path,
         EvaluationConfig(),
-        joint=fake_runs["joint"],
         progress=False,
         figures=False,
+        runs={"joint": fake_runs["joint"]},
     )
     for method in ("scan_context", "joint"):
         for task in ("L2L", "R2R"):
@@ -69,11 +69,13 @@ def test_evaluate_writes_everything(pair, two_laps, fake_runs, tmp_path):
         q,
         tmp_path,
         cfg,
-        joint=fake_runs["joint"],
-        disco_radar=fake_runs["disco-radar"],
-        disco_lidar=fake_runs["disco-lidar"],
         progress=False,
         loop_closure=True,
+        runs={
+            "joint": fake_runs["joint"],
+            "disco-radar": fake_runs["disco-radar"],
+            "disco-lidar": fake_runs["disco-lidar"],
+        },
     )
     on_disk = json.loads((tmp_path / "metrics.json").read_text())
     assert set(on_disk["results"]) == {"scan_context", "disco", "joint"}
@@ -110,13 +112,19 @@ def test_streamed_pr_matches_full_ranking(pair, fake_runs, tmp_path):
         q,
         tmp_path / "a",
         EvaluationConfig(),
-        joint=fake_runs["joint"],
         progress=False,
         figures=False,
+        runs={"joint": fake_runs["joint"]},
     )
     cfg = EvaluationConfig(full_matrix_max_pairs=1, pr_top_k=10)
     streamed = evaluate(
-        db, q, tmp_path / "b", cfg, joint=fake_runs["joint"], progress=False, figures=False
+        db,
+        q,
+        tmp_path / "b",
+        cfg,
+        progress=False,
+        figures=False,
+        runs={"joint": fake_runs["joint"]},
     )
     for method in ("scan_context", "joint"):
         a, b = full["results"][method]["R2L"], streamed["results"][method]["R2L"]
@@ -132,9 +140,9 @@ def test_disco_runs_only_where_its_models_are_given(pair, fake_runs, tmp_path):
         q,
         tmp_path,
         EvaluationConfig(),
-        disco_radar=fake_runs["disco-radar"],
         progress=False,
         figures=False,
+        runs={"disco-radar": fake_runs["disco-radar"]},
     )
     assert set(m["results"]["disco"]) == {"R2R"}
     assert "–" in markdown_tables(m)  # DiSCO's missing tasks are dashes
@@ -144,13 +152,20 @@ def test_wrong_run_role_and_bad_inputs_are_clear(pair, fake_runs, tmp_path, monk
     db, q = pair
     with pytest.raises(DatasetError, match="given as the disco-radar model"):
         evaluate(
-            db, q, tmp_path, EvaluationConfig(), disco_radar=fake_runs["joint"], progress=False
+            db,
+            q,
+            tmp_path,
+            EvaluationConfig(),
+            progress=False,
+            runs={"disco-radar": fake_runs["joint"]},
         )
     small = FakeEmbedder("joint")
     small.shape = (20, 120)
     monkeypatch.setattr(embed_mod, "load_embedder", lambda p, device=None: small)
     with pytest.raises(DatasetError, match=r"trained on \(20, 120\) polar images"):
-        evaluate(db, q, tmp_path, EvaluationConfig(), joint=fake_runs["joint"], progress=False)
+        evaluate(
+            db, q, tmp_path, EvaluationConfig(), progress=False, runs={"joint": fake_runs["joint"]}
+        )
     seq = load_prepared(q)
     seq.config = seq.config.model_copy(update={"blank_rings": 2})
     save_prepared(tmp_path / "blank.npz", seq)
@@ -235,7 +250,7 @@ def test_cli_evaluate_and_friendly_error(pair, tmp_path):
 def test_distance_sweep(pair, fake_runs, tmp_path):
     db, q = pair
     rows = sweep_distance(
-        db, q, tmp_path, EvaluationConfig(), joint=fake_runs["joint"], progress=False
+        db, q, tmp_path, EvaluationConfig(), progress=False, runs={"joint": fake_runs["joint"]}
     )
     assert len(rows) == 10 * 2 * 4  # d = 1..10, two methods, four tasks
     with open(tmp_path / "sweep_distance.csv") as f:

@@ -10,7 +10,7 @@ import numpy as np
 
 from radar2lidar.config import EvaluationConfig
 from radar2lidar.evaluation.metrics import recall_at_n
-from radar2lidar.evaluation.pipeline import retrieve_descriptors, task_metrics
+from radar2lidar.pipelines.evaluate import retrieve_descriptors, task_metrics
 
 
 def test_two_real_drives_with_noisy_position_descriptors(real_maps):

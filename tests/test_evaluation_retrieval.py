@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.distance import cdist
 
 from radar2lidar.config import EvaluationConfig
-from radar2lidar.evaluation.retrieval import knn, knn_from_config, pairwise_distances
+from radar2lidar.evaluation.knn import knn, knn_from_config, pairwise_distances
 
 
 @pytest.fixture

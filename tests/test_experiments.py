@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 
 from radar2lidar.cli.main import app
 from radar2lidar.errors import DatasetError
-from radar2lidar.experiments.paper_protocol import crop_drives, split_database_query
-from radar2lidar.experiments.splits import region_masks, split_by_region, subset
+from radar2lidar.pipelines.paper_protocol import crop_drives, split_database_query
+from radar2lidar.pipelines.splits import region_masks, split_by_region, subset
 from radar2lidar.preprocessing.store import load_prepared, save_prepared
 
 

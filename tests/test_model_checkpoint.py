@@ -12,10 +12,10 @@ import torch
 from training_util import tiny_config, write_synthetic
 
 from radar2lidar.errors import DatasetError
+from radar2lidar.inference.embedder import load_embedder
 from radar2lidar.model.checkpoint import MODEL_FILE, latest_checkpoint, load_weights
 from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.model.signature import fft_signature
-from radar2lidar.training.embed import load_embedder
 from radar2lidar.training.trainer import train
 
 

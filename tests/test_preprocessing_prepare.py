@@ -174,15 +174,13 @@ def test_cli_prepare_then_show(tmp_path, monkeypatch):
 
 
 def test_figure_with_and_without_the_source(tmp_path, monkeypatch):
-    from radar2lidar.preprocessing.figures import (
-        draw_prepared_frame,
-        prepared_frame_figure,
-        recompute_submap,
-    )
+    import radar2lidar.preprocessing.source as source_mod
+    from radar2lidar.plotting.prepared import draw_prepared_frame, prepared_frame_figure
+    from radar2lidar.preprocessing.source import recompute_submap
 
     src = write_synthetic(tmp_path / "drive", frames=6)
     path, _ = run(src, tmp_path / "out")
-    monkeypatch.setattr(prep, "open_dataset_default", open_synthetic)
+    monkeypatch.setattr(source_mod, "open_dataset_default", open_synthetic)
     p = load_prepared(path)
     submap, note = recompute_submap(p, 2)
     assert submap is not None and len(submap) > 100 and note == ""
@@ -225,7 +223,7 @@ def test_real_oxford_sample_has_no_lidar(oxford_partial, tmp_path):
 def test_end_to_end_on_a_tiny_simulated_drive(tmp_path, layout):
     """simulate -> the real reader -> prepare: radar and lidar agree, a mirror or turn does not."""
     from radar2lidar.config import load_config
-    from radar2lidar.simulation import simulate
+    from radar2lidar.simulation.api import simulate
 
     sets = [f"simulation.layout={layout}", "simulation.sessions=1", "simulation.route_length=150"]
     sets += ["simulation.max_frames=8", "simulation.lidar_columns=900"]

@@ -8,7 +8,7 @@ import pytest
 from radar2lidar.config import RepresentationConfig
 from radar2lidar.datasets.base import RadarScan
 from radar2lidar.preprocessing.polar_grid import PolarGrid
-from radar2lidar.preprocessing.scan_context import (
+from radar2lidar.preprocessing.polar_images import (
     lidar_cell_counts,
     lidar_scan_context,
     quantise,
@@ -146,7 +146,7 @@ def test_resolution_comes_from_the_config():
 )
 def test_ring_means_match_a_dense_overlap_reference(rings, max_range, resolution, n_bins):
     """Rings wider or narrower than bins, scans shorter than max_range: overlap-weighted means."""
-    from radar2lidar.preprocessing.scan_context import _ring_means
+    from radar2lidar.preprocessing.polar_images import _ring_means
 
     grid = PolarGrid(rings, 8, max_range)
     power = np.random.default_rng(rings).uniform(0, 1, (5, n_bins)).astype(np.float32)

@@ -120,7 +120,7 @@ def real_radar_sc(oxford_partial):
     """The 11 real Oxford scans (about 2 m apart) as radar scan contexts."""
     from radar2lidar.config import RepresentationConfig
     from radar2lidar.datasets.factory import open_sequence
-    from radar2lidar.preprocessing.scan_context import radar_scan_context
+    from radar2lidar.preprocessing.polar_images import radar_scan_context
 
     seq = open_sequence(oxford_partial)
     cfg = RepresentationConfig()

@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from radar2lidar.config import load_config
 from radar2lidar.datasets.factory import open_sequence
-from radar2lidar.simulation import simulate
+from radar2lidar.simulation.api import simulate
 from radar2lidar.simulation.writers import WRITERS
 
 
@@ -94,7 +94,7 @@ def test_radar_strong_returns_lie_on_lidar_surfaces(drive):
     seq = open_sequence(paths[0], utm_origin=WRITERS[layout].utm_origin)
     base = WRITERS[layout].base_height
     i = 2
-    scan, cloud = seq.radar(i), seq.lidar(i)
+    scan, cloud = seq.radar(i), seq.lidar_scan(seq.nearest_lidar(i))
     assert scan.power.shape[0] == 400
     walls = cloud[(cloud[:, 2] > 0.5 - base) & (cloud[:, 2] < 3.0 - base)]
     ground = cloud[np.abs(cloud[:, 2] + base) < 0.1]
@@ -203,7 +203,7 @@ def test_map_world_with_pose_files(tmp_path):
     assert len(seq) == 3
     np.testing.assert_allclose(seq.poses[:, :2], (poses[::2] + (0, 0.5, 0))[:3, :2], atol=1e-3)
     # the building spans x = 10..15 m (rows 40-60), a wall across the path ahead
-    cloud = seq.lidar(0)
+    cloud = seq.lidar_scan(seq.nearest_lidar(0))
     ahead = cloud[(np.abs(cloud[:, 1]) < 1) & (cloud[:, 2] > 0.3)]
     x0 = seq.poses[0, 0]
     assert abs(ahead[:, 0].min() + x0 - 10.0) < 0.3
@@ -233,4 +233,4 @@ def test_real_map_redrive(real_maps: Path, tmp_path: Path):
     seq = open_sequence(paths[0], utm_origin=WRITERS["mulran"].utm_origin)
     real = np.loadtxt(pose_file)[::20][:2]
     np.testing.assert_allclose(seq.poses[:, :2], real[:, :2], atol=1e-3)
-    assert len(seq.lidar(1)) > 1000 and seq.radar(1).power.max() > 0.3
+    assert len(seq.lidar_scan(seq.nearest_lidar(1))) > 1000 and seq.radar(1).power.max() > 0.3

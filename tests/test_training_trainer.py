@@ -14,8 +14,8 @@ from typer.testing import CliRunner
 
 from radar2lidar.cli.main import app
 from radar2lidar.errors import ConfigError
+from radar2lidar.inference.embedder import load_embedder
 from radar2lidar.model.checkpoint import MODEL_FILE, latest_checkpoint
-from radar2lidar.training.embed import load_embedder
 from radar2lidar.training.trainer import train
 
 

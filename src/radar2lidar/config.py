@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from radar2lidar.errors import ConfigError
 from radar2lidar.io_utils import write_text_atomic
+from radar2lidar.vocabulary import TASKS, TRAINING_METHODS, VARIANTS
 
 ENV_PREFIX = "RADAR2LIDAR__"
 
@@ -80,13 +81,13 @@ class ModelConfig(Section):
 
     base_channels: int = Field(64, gt=0, description="encoder widths are 1x, 2x, 4x this")
     circular_padding: bool = Field(True, description="pad the sector axis circularly, not zeros")
-    variant: Literal["shared", "separate", "separate-transform"] = "shared"
+    variant: Literal[VARIANTS] = "shared"
     signature_size: int = Field(32, gt=0, description="side of the low-frequency FFT crop")
     transform_loss_weight: float = Field(0.2, ge=0, description="weight of L2 (Fig. 4C)")
 
 
 class TrainingConfig(Section):
-    method: Literal["joint", "disco-radar", "disco-lidar"] = "joint"
+    method: Literal[TRAINING_METHODS] = "joint"
     lr: float = Field(1e-3, gt=0)
     lr_decay: float = Field(0.9, gt=0, le=1, description="exponential decay per epoch")
     batch_size: int = Field(16, gt=0)
@@ -111,8 +112,8 @@ class EvaluationConfig(Section):
     max_n: int = Field(25, gt=0, description="recall@N for N = 1..max_n")
     loop_exclusion_frames: int = Field(50, ge=0, description="recent frames ignored in loops")
     sc_candidate_fraction: float = Field(0.01, gt=0, le=1, description="ring-key candidates")
-    tasks: tuple[Literal["L2L", "R2R", "R2L", "L2R"], ...] = Field(
-        ("L2L", "R2R", "R2L", "L2R"), min_length=1, description="query->database tasks to run"
+    tasks: tuple[Literal[tuple(TASKS)], ...] = Field(
+        tuple(TASKS), min_length=1, description="query->database tasks to run"
     )
     backend: Literal["faiss", "kdtree", "numpy"] = Field(
         "faiss", description="nearest-neighbour search: FAISS, scipy KD-tree, or numpy brute force"

@@ -16,11 +16,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-
-def _device(device: str | torch.device | None) -> torch.device:
-    if device is not None:
-        return torch.device(device)
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+from radar2lidar.device import pick_device
 
 
 def _check(sc: np.ndarray, name: str) -> np.ndarray:
@@ -58,7 +54,7 @@ def sc_distance_pairs(
     a, b = _check(a, "a"), _check(b, "b")
     if a.shape != b.shape:
         raise ValueError(f"paired scan contexts differ in shape: {a.shape} vs {b.shape}")
-    dev, sectors = _device(device), a.shape[2]
+    dev, sectors = pick_device(device), a.shape[2]
     fa, ma = _spectra(a, dev)
     fb, mb = _spectra(b, dev)
     corr = torch.fft.irfft((fa.conj() * fb).sum(dim=1), n=sectors, dim=-1)
@@ -72,7 +68,7 @@ def _matrix_chunks(query: np.ndarray, database: np.ndarray, device, budget_bytes
     query, database = _check(query, "query"), _check(database, "database")
     if query.shape[1:] != database.shape[1:]:
         raise ValueError(f"query {query.shape[1:]} and database {database.shape[1:]} differ")
-    dev, sectors = _device(device), query.shape[2]
+    dev, sectors = pick_device(device), query.shape[2]
     fd, md = _spectra(database, dev)  # [M, R, K], [M, K]
     # conj(a) * b summed over rings, as two real batched products per frequency (much faster
     # than a complex bmm on CPU): Re = ar.br + ai.bi, Im = ar.bi - ai.br.
@@ -170,7 +166,7 @@ def sc_distance_candidates(
     """
     query, database = _check(query, "query"), _check(database, "database")
     candidates = np.asarray(candidates, np.int64).reshape(len(query), -1)
-    dev, sectors = _device(device), query.shape[2]
+    dev, sectors = pick_device(device), query.shape[2]
     fq, mq = _spectra(query, dev)
     fd, md = _spectra(database, dev)
     cand = torch.as_tensor(candidates, device=dev)

@@ -30,7 +30,7 @@ Stride = Annotated[int, typer.Option("--stride", help="Use every k-th pose of th
 
 
 def _print(metrics: dict, title: str) -> None:
-    from radar2lidar.evaluation.report import rich_tables
+    from radar2lidar.pipelines.report import rich_tables
 
     console.rule(f"[bold]{title}")
     for table in rich_tables(metrics):
@@ -61,7 +61,7 @@ def paper(
 
         radar2lidar benchmark paper --maps ../shared/real/maps --out paper_bench --preset cpu
     """
-    from radar2lidar.experiments.paper_protocol import run_paper_protocol
+    from radar2lidar.pipelines.paper_protocol import run_paper_protocol
 
     cfg = build_config(preset, config, [f"simulation.stride={stride}", *(overrides or [])])
     res = run_paper_protocol(
@@ -94,7 +94,7 @@ def map_benchmark(
         radar2lidar benchmark map --map kaist/map.yaml --database kaist/poses_kaist02.txt
         --query kaist/poses_kaist01.txt --checkpoint runs/joint
     """
-    from radar2lidar.experiments.paper_protocol import run_map_benchmark
+    from radar2lidar.pipelines.paper_protocol import run_map_benchmark
 
     cfg = build_config(preset, config, [f"simulation.stride={stride}", *(overrides or [])])
     metrics = run_map_benchmark(

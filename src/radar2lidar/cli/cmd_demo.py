@@ -34,8 +34,8 @@ def demo(
 
     [bold]Example[/]: radar2lidar demo --out demo_out
     """
-    from radar2lidar.evaluation.report import rich_tables
-    from radar2lidar.experiments.demo import run_demo
+    from radar2lidar.pipelines.demo import run_demo
+    from radar2lidar.pipelines.report import rich_tables
 
     cfg = build_config(preset, config_file, overrides)
     t0 = time.perf_counter()

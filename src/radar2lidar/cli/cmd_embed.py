@@ -35,8 +35,8 @@ def embed_command(
 
         radar2lidar embed --checkpoint runs/joint --prepared prep/s2.npz --out sigs/s2.npz
     """
+    from radar2lidar.inference.embedder import embed_sequence, load_embedder, save_signatures
     from radar2lidar.preprocessing.store import load_prepared
-    from radar2lidar.training.embed import embed_sequence, load_embedder, save_signatures
 
     embedder = load_embedder(checkpoint, device)
     seq = load_prepared(prepared)

@@ -67,8 +67,8 @@ def evaluate_command(
 
         radar2lidar evaluate --checkpoint runs/joint --database s1.npz --query s2.npz --out res
     """
-    from radar2lidar.evaluation.pipeline import evaluate
-    from radar2lidar.evaluation.report import rich_tables
+    from radar2lidar.pipelines.evaluate import evaluate
+    from radar2lidar.pipelines.report import rich_tables
 
     cfg = build_config(preset, config, overrides)
     metrics = evaluate(
@@ -76,12 +76,10 @@ def evaluate_command(
         query,
         out,
         cfg.evaluation,
-        joint=checkpoint,
-        disco_radar=disco_radar,
-        disco_lidar=disco_lidar,
         progress=progress,
         loop_closure=loop_closure,
         figures=figures,
+        runs={"joint": checkpoint, "disco-radar": disco_radar, "disco-lidar": disco_lidar},
     )
     cfg.save(out / "config.yaml")  # the full settings this evaluation ran with
     for table in rich_tables(metrics):

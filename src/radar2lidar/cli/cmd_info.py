@@ -98,14 +98,13 @@ def register(app: typer.Typer) -> None:
         """
         from radar2lidar.datasets.base import Sequence
         from radar2lidar.datasets.factory import detect_layout, open_dataset
-        from radar2lidar.datasets.fileio import summary_without_failing
 
         check_pose_source(pose_source)
         layout = detect_layout(dataset_dir)
         options = {"pose_source": pose_source} if layout == "oxford" else {}
         ds = open_dataset(dataset_dir, **options)
         if isinstance(ds, Sequence):
-            tables = [sequence_table(summary_without_failing(ds))]
+            tables = [sequence_table(ds.summary_without_poses_if_broken())]
         else:
             tables = map_tables(ds.summary())
         for t in tables:

@@ -112,7 +112,7 @@ def simulate_command(
         raise ConfigError("--world map needs --map path/to/map.yaml and --poses")
     if pose_files and map_yaml is None:
         raise ConfigError("--poses needs --map (the world the poses are driven in)")
-    from radar2lidar.simulation import simulate
+    from radar2lidar.simulation.api import simulate
 
     out.mkdir(parents=True, exist_ok=True)
     cfg.save(out / "config.yaml")
@@ -126,9 +126,10 @@ def simulate_command(
 
 
 def _compare(real_dir: Path, out: Path, seed: int, sub_rays: int) -> None:
+    from radar2lidar.datasets.conventions import OXFORD_RANGE_RESOLUTION_SDK
+    from radar2lidar.plotting.realism import compare_figure
     from radar2lidar.simulation.realism import (
         REAL_BANDS,
-        compare_figure,
         real_oxford_scans,
         town_scan_sample,
         widened,
@@ -136,7 +137,6 @@ def _compare(real_dir: Path, out: Path, seed: int, sub_rays: int) -> None:
 
     real = real_oxford_scans(real_dir)
     sim, res = town_scan_sample(tuple(range(seed, seed + 4)), n_each=8, sub_rays=sub_rays)
-    from radar2lidar.datasets.conventions import OXFORD_RANGE_RESOLUTION_SDK
 
     stats = compare_figure(sim, res, real, OXFORD_RANGE_RESOLUTION_SDK, out)
     table = Table(title="radar intensity / 255 within 80 m")

@@ -42,7 +42,7 @@ ValuesOption = Annotated[
 
 def _print(rows: list[dict], key: str) -> None:
     """Recall@1 (%) with methods and tasks as rows and the swept values as columns."""
-    from radar2lidar.evaluation.report import METHOD_NAMES
+    from radar2lidar.pipelines.report import METHOD_NAMES
 
     values = list(dict.fromkeys(r[key] for r in rows))
     table = Table(title=f"recall@1 (%), all queries, against {key}", title_justify="left")
@@ -82,7 +82,7 @@ def distance_command(
 
         radar2lidar sweep distance --checkpoint runs/joint --database s1.npz --query s2.npz --out sw
     """
-    from radar2lidar.evaluation.sweeps import sweep_distance
+    from radar2lidar.pipelines.sweeps import sweep_distance
 
     cfg = build_config(preset, config, overrides)
     dists = [float(v) for v in values.split(",")] if values else None
@@ -91,11 +91,9 @@ def distance_command(
         query,
         out,
         cfg.evaluation,
-        joint=checkpoint,
-        disco_radar=disco_radar,
-        disco_lidar=disco_lidar,
         distances=dists,
         progress=progress,
+        runs={"joint": checkpoint, "disco-radar": disco_radar, "disco-lidar": disco_lidar},
     )
     cfg.save(out / "config.yaml")
     _print(rows, "distance_m")
@@ -104,7 +102,7 @@ def distance_command(
 def _training_sweep(
     parameter, train, database, query, out, values, preset, config, overrides, progress
 ) -> None:
-    from radar2lidar.evaluation.sweeps import sweep_training
+    from radar2lidar.pipelines.sweeps import sweep_training
 
     cfg = build_config(preset, config, overrides)
     parsed = None

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import path_length
 
 
@@ -94,10 +95,6 @@ class Sequence(ABC):
         """Lidar scan k as float32 [M, 4] (x, y, z, intensity) in the vehicle frame."""
         raise IndexError(f"{self.root}: this sequence has no lidar")
 
-    def lidar(self, i: int) -> np.ndarray:
-        """The lidar scan nearest in time to radar frame i, in the vehicle frame."""
-        return self.lidar_scan(self.nearest_lidar(i))
-
     def nearest_lidar(self, i: int) -> int:
         lt = self.lidar_timestamps
         if len(lt) == 0:
@@ -121,8 +118,7 @@ class Sequence(ABC):
         t = self.timestamps
         return float(t[-1] - t[0]) / 1e6 if len(t) > 1 else 0.0
 
-    def summary(self) -> dict[str, object]:
-        """What `radar2lidar info` prints."""
+    def _summary(self, length_km: float | None) -> dict[str, object]:
         t = self.timestamps
         return {
             "layout": self.layout,
@@ -130,7 +126,19 @@ class Sequence(ABC):
             "radar_frames": len(t),
             "lidar_frames": len(self.lidar_timestamps),
             "duration_s": self.duration_s,
-            "length_km": self.length_m / 1000.0,
+            "length_km": length_km,
             "start_us": int(t[0]) if len(t) else None,
             "end_us": int(t[-1]) if len(t) else None,
         }
+
+    def summary(self) -> dict[str, object]:
+        """What `radar2lidar info` prints."""
+        return self._summary(self.length_m / 1000.0)
+
+    def summary_without_poses_if_broken(self) -> dict[str, object]:
+        """summary(), except that unreadable poses become `pose_problem` and no km, so `info`
+        still describes a folder whose pose file is missing or broken."""
+        try:
+            return self.summary()
+        except DatasetError as e:
+            return {**self._summary(None), "pose_problem": str(e)}

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from radar2lidar.datasets.base import Mount, Sequence
+from radar2lidar.datasets.base import Mount
 from radar2lidar.errors import DatasetError
 
 
@@ -148,27 +148,6 @@ def check_covered(path: Path, pose_times: np.ndarray, query: np.ndarray, what: s
             f"timestamps missing: {int(outside.sum())} {what} (first {first}) lie outside the "
             f"pose span {int(pose_times[0])}..{int(pose_times[-1])}",
         )
-
-
-def summary_without_failing(seq: Sequence) -> dict[str, object]:
-    """Sequence.summary(), except that unreadable poses become `poses: <problem>` and no km,
-    so `info` still describes a folder whose pose file is missing or broken."""
-    try:
-        return seq.summary()
-    except DatasetError as e:
-        problem = str(e)
-    t = seq.timestamps
-    return {
-        "layout": seq.layout,
-        "path": str(seq.root),
-        "radar_frames": len(t),
-        "lidar_frames": len(seq.lidar_timestamps),
-        "duration_s": seq.duration_s,
-        "length_km": None,
-        "start_us": int(t[0]) if len(t) else None,
-        "end_us": int(t[-1]) if len(t) else None,
-        "pose_problem": problem,
-    }
 
 
 def within_pose_span(stamps_us: np.ndarray, pose_times_us: np.ndarray) -> np.ndarray:

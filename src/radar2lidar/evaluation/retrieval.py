@@ -1,133 +1,90 @@
-"""Nearest-neighbour retrieval of database descriptors for each query (Euclidean distance).
+"""Retrieval of one method on one task (paper Sec. 4.1): a ranking of database frames per query.
 
-FAISS is the default because it is exact, fast and scales to approximate indexes (IVF, HNSW) on
-large maps; the scipy KD-tree and the numpy brute-force paths exist so results can be checked
-against an independent implementation and used where FAISS is unavailable.
+Learned descriptors are compared by Euclidean distance; Scan Context by its own shift-searched
+distance with ring-key candidates for top-1, as the paper runs it. Similarity is always minus the
+distance (higher = more alike). Everything here works on plain arrays, without a model.
 """
 
 from __future__ import annotations
 
-import math
-from typing import Literal
+from dataclasses import dataclass
 
 import numpy as np
 
-Backend = Literal["faiss", "kdtree", "numpy"]
-IndexKind = Literal["flat", "ivf", "hnsw"]
+from radar2lidar.baselines.scan_context import (
+    candidate_count,
+    sc_distance_matrix,
+    sc_distance_topk,
+    scan_context_retrieve,
+)
+from radar2lidar.config import EvaluationConfig
+from radar2lidar.evaluation.knn import knn_from_config, pairwise_distances
+from radar2lidar.evaluation.metrics import one_percent_n
 
 
-def _as_f32(x: np.ndarray, name: str) -> np.ndarray:
-    x = np.ascontiguousarray(np.asarray(x, dtype=np.float32))
-    if x.ndim != 2:
-        raise ValueError(f"{name} must be 2-D [N, D], got shape {x.shape}")
-    return x
+@dataclass
+class Retrieval:
+    ranking: np.ndarray  # [Q, K] database indices, best first
+    distances: np.ndarray  # [Q, K] descriptor distances of the ranking
+    similarity: np.ndarray | None = None  # full [Q, M] similarity when it fits in memory
+    top_similarity: np.ndarray | None = None  # [Q, k] for the streamed PR otherwise
+    top_index: np.ndarray | None = None
 
 
-def build_faiss_index(
+def ranking_length(n_db: int, cfg: EvaluationConfig) -> int:
+    return min(n_db, max(cfg.max_n, one_percent_n(n_db)))
+
+
+def fits_in_memory(n_q: int, n_db: int, cfg: EvaluationConfig) -> bool:
+    """Whether the full [Q, M] similarity matrix is kept (else PR is streamed top-k)."""
+    return n_q * n_db <= cfg.full_matrix_max_pairs
+
+
+def retrieve_descriptors(
+    query: np.ndarray, database: np.ndarray, cfg: EvaluationConfig, *, with_pr: bool = True
+) -> Retrieval:
+    """Nearest signatures through the configured index, plus what the PR curve needs."""
+    k = ranking_length(len(database), cfg)
+    streamed = with_pr and not fits_in_memory(len(query), len(database), cfg)
+    dist, idx = knn_from_config(database, query, max(k, cfg.pr_top_k) if streamed else k, cfg)
+    r = Retrieval(idx[:, :k], dist[:, :k])
+    if streamed:
+        r.top_similarity, r.top_index = -dist, idx
+    elif with_pr:
+        r.similarity = -pairwise_distances(database, query)
+    return r
+
+
+def _fill_ranking(cand, cand_dist, order, order_dist, k: int):
+    """Candidates first (the paper's top-1), then the best remaining frames by full distance."""
+    is_cand = (order[:, :, None] == cand[:, None, :]).any(axis=2)
+    perm = np.argsort(is_cand, axis=1, kind="stable")[:, : max(0, k - cand.shape[1])]
+    ranking = np.concatenate([cand, np.take_along_axis(order, perm, 1)], axis=1)[:, :k]
+    dist = np.concatenate([cand_dist, np.take_along_axis(order_dist, perm, 1)], axis=1)[:, :k]
+    return ranking, dist
+
+
+def retrieve_scan_context(
+    query: np.ndarray,
     database: np.ndarray,
-    kind: IndexKind = "flat",
+    cfg: EvaluationConfig,
     *,
-    nlist: int | None = None,
-    nprobe: int = 8,
-    hnsw_m: int = 32,
-    ef_search: int = 64,
-    seed: int = 0,
-):
-    """A FAISS L2 index over `database`: exact flat, or IVF / HNSW for large maps."""
-    import faiss
-
-    db = _as_f32(database, "database")
-    n, dim = db.shape
-    if kind == "flat":
-        index = faiss.IndexFlatL2(dim)
-    elif kind == "ivf":
-        cells = nlist or max(1, int(round(math.sqrt(n))))
-        cells = max(1, min(cells, n))
-        quantizer = faiss.IndexFlatL2(dim)
-        index = faiss.IndexIVFFlat(quantizer, dim, cells, faiss.METRIC_L2)
-        index.cp.seed = seed
-        index.cp.min_points_per_centroid = 1  # small maps: do not warn, just train
-        index.train(db)
-        index.nprobe = min(nprobe, cells)
-    elif kind == "hnsw":
-        index = faiss.IndexHNSWFlat(dim, hnsw_m)
-        index.hnsw.efSearch = ef_search
-    else:
-        raise ValueError(f"unknown index kind {kind!r}")
-    index.add(db)
-    return index
-
-
-def _knn_numpy(db: np.ndarray, q: np.ndarray, k: int, chunk: int = 1024):
-    db_sq = np.einsum("ij,ij->i", db, db, dtype=np.float64)
-    dist = np.empty((len(q), k), np.float32)
-    idx = np.empty((len(q), k), np.int64)
-    for s in range(0, len(q), chunk):
-        qc = q[s : s + chunk].astype(np.float64)
-        d2 = np.einsum("ij,ij->i", qc, qc)[:, None] + db_sq[None, :] - 2.0 * qc @ db.T
-        np.maximum(d2, 0.0, out=d2)
-        part = np.argpartition(d2, k - 1, axis=1)[:, :k] if k < db.shape[0] else None
-        if part is None:
-            part = np.broadcast_to(np.arange(db.shape[0]), d2.shape)
-        pd = np.take_along_axis(d2, part, axis=1)
-        order = np.lexsort((part, pd), axis=1)  # ties broken by index, like FAISS
-        idx[s : s + chunk] = np.take_along_axis(part, order, axis=1)
-        dist[s : s + chunk] = np.sqrt(np.take_along_axis(pd, order, axis=1))
-    return dist, idx
-
-
-def knn(
-    database: np.ndarray,
-    queries: np.ndarray,
-    k: int,
-    *,
-    backend: Backend = "faiss",
-    index: IndexKind = "flat",
-    **index_options,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The k nearest database rows of each query: (distances [Q, k] float32, indices [Q, k]).
-
-    Distances are Euclidean (not squared), sorted ascending. `k` is clipped to the database size.
-    `index` (flat/ivf/hnsw) applies to the FAISS backend only; the others are always exact.
-    """
-    db = _as_f32(database, "database")
-    q = _as_f32(queries, "queries")
-    if db.shape[1] != q.shape[1]:
-        raise ValueError(f"database has {db.shape[1]} dims but queries have {q.shape[1]}")
-    if len(db) == 0:
-        raise ValueError("the database is empty")
-    k = max(1, min(int(k), len(db)))
-    if backend == "faiss":
-        faiss_index = build_faiss_index(db, index, **index_options)
-        d2, idx = faiss_index.search(q, k)
-        return np.sqrt(np.maximum(d2, 0.0)).astype(np.float32), idx.astype(np.int64)
-    if backend == "kdtree":
-        from scipy.spatial import cKDTree
-
-        dist, idx = cKDTree(db).query(q, k=k)
-        dist, idx = dist.reshape(len(q), k), idx.reshape(len(q), k)
-        return dist.astype(np.float32), idx.astype(np.int64)
-    if backend == "numpy":
-        return _knn_numpy(db, q, k)
-    raise ValueError(f"unknown backend {backend!r}")
-
-
-def knn_from_config(database: np.ndarray, queries: np.ndarray, k: int, cfg) -> tuple:
-    """`knn` with the backend and index options of an `EvaluationConfig`."""
-    opts = {}
-    if cfg.backend == "faiss":
-        opts = {
-            "nlist": cfg.ivf_nlist,
-            "nprobe": cfg.ivf_nprobe,
-            "hnsw_m": cfg.hnsw_m,
-            "ef_search": cfg.hnsw_ef_search,
-        }
-    return knn(database, queries, k, backend=cfg.backend, index=cfg.index, **opts)
-
-
-def pairwise_distances(database: np.ndarray, queries: np.ndarray) -> np.ndarray:
-    """Full Euclidean distance matrix [Q, M] float32, for PR curves where it fits in memory."""
-    db = _as_f32(database, "database").astype(np.float64)
-    q = _as_f32(queries, "queries").astype(np.float64)
-    d2 = (q * q).sum(1)[:, None] + (db * db).sum(1)[None, :] - 2.0 * q @ db.T
-    return np.sqrt(np.maximum(d2, 0.0)).astype(np.float32)
+    with_pr: bool = True,
+    device: str | None = None,
+) -> Retrieval:
+    """Scan Context: ring-key candidates re-ranked for top-1, all pairs for recall@N and PR."""
+    sc = scan_context_retrieve(query, database, cfg.sc_candidate_fraction, device=device)
+    if not with_pr:
+        return Retrieval(sc.candidates, sc.distances)
+    k = ranking_length(len(database), cfg)
+    c = candidate_count(len(database), cfg.sc_candidate_fraction)
+    if fits_in_memory(len(query), len(database), cfg):
+        full = sc_distance_matrix(query, database, device=device)
+        order = np.argsort(full, axis=1, kind="stable")[:, : min(len(database), k + c)]
+        ranking, dist = _fill_ranking(
+            sc.candidates, sc.distances, order, np.take_along_axis(full, order, 1), k
+        )
+        return Retrieval(ranking, dist, similarity=-full)
+    top_d, top_i = sc_distance_topk(query, database, max(cfg.pr_top_k, k + c), device=device)
+    ranking, dist = _fill_ranking(sc.candidates, sc.distances, top_i, top_d, k)
+    return Retrieval(ranking, dist, top_similarity=-top_d, top_index=top_i)

@@ -13,14 +13,7 @@ from torch import nn
 from radar2lidar.config import ModelConfig
 from radar2lidar.model.signature import fft_signature
 from radar2lidar.model.unet import UNet
-
-MODALITIES = ("radar", "lidar")
-
-
-def check_modality(modality: str) -> str:
-    if modality not in MODALITIES:
-        raise ValueError(f"modality must be 'radar' or 'lidar', not {modality!r}")
-    return modality
+from radar2lidar.vocabulary import MODALITIES, check_modality
 
 
 class PlaceNetwork(nn.Module):

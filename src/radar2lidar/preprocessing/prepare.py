@@ -23,12 +23,16 @@ from tqdm import tqdm
 from radar2lidar.config import RepresentationConfig
 from radar2lidar.datasets.base import Sequence
 from radar2lidar.errors import DatasetError
-from radar2lidar.fingerprint import array_digest
 from radar2lidar.io_utils import savez_atomic, write_text_atomic
-from radar2lidar.preprocessing.scan_context import (
+from radar2lidar.preprocessing.polar_images import (
     lidar_scan_context,
     quantise,
     radar_scan_context,
+)
+from radar2lidar.preprocessing.source import (
+    open_dataset_default,
+    sequence_fingerprint,
+    validate_sequence,
 )
 from radar2lidar.preprocessing.store import PreparedSequence, save_prepared
 from radar2lidar.preprocessing.submaps import SubmapAccumulator, SubmapPlan, plan_submaps
@@ -36,43 +40,6 @@ from radar2lidar.preprocessing.submaps import SubmapAccumulator, SubmapPlan, pla
 CHUNK_FRAMES = 128
 Opener = Callable[[Path], Sequence]
 Log = Callable[[str], None]
-
-
-def open_dataset_default(path: Path) -> Sequence:
-    """The readers' factory, imported late so preprocessing does not depend on every reader."""
-    from radar2lidar.datasets.factory import open_sequence
-
-    return open_sequence(path)
-
-
-def validate_sequence(seq: Sequence) -> None:
-    """Fail early, naming the dataset, on what would otherwise break deep inside a worker."""
-    t = np.asarray(seq.timestamps)
-    if len(t) == 0:
-        raise DatasetError(seq.root, "has no radar frames")
-    poses = np.asarray(seq.poses)
-    if poses.size == 0:
-        raise DatasetError(seq.root, "has no poses; submaps and evaluation need ground truth")
-    if poses.ndim != 2 or poses.shape[1] != 3:
-        raise DatasetError(seq.root, f"poses have shape {poses.shape}, expected ({len(t)}, 3)")
-    if len(poses) < len(t):
-        raise DatasetError(
-            seq.root, f"the pose file is shorter than the scans: {len(poses)} poses, {len(t)} scans"
-        )
-    if len(poses) != len(t):
-        raise DatasetError(seq.root, f"{len(poses)} poses for {len(t)} radar scans")
-    if not np.isfinite(poses).all():
-        raise DatasetError(seq.root, "poses contain NaN or infinite values")
-    if np.any(np.diff(t) <= 0):
-        raise DatasetError(seq.root, "radar timestamps are not strictly increasing")
-
-
-def sequence_fingerprint(seq: Sequence) -> str:
-    """Hash of what decides the prepared content besides the config: times, poses, mount."""
-    return array_digest(
-        seq.timestamps, seq.poses, seq.lidar_timestamps, seq.lidar_poses,
-        extra=repr(seq.radar_mount),
-    )  # fmt: skip
 
 
 # One opened dataset per worker process, so a worker that runs many chunks opens it once

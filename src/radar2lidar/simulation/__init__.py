@@ -1,5 +1,2 @@
-"""Multi-session radar and lidar simulation written in the real datasets' layouts."""
-
-from radar2lidar.simulation.api import simulate
-
-__all__ = ["simulate"]
+"""Multi-session radar and lidar simulation written in the real datasets' layouts
+(`simulation.api.simulate`). Nothing is imported here: numba loads only when a sensor runs."""

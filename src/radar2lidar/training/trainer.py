@@ -7,9 +7,7 @@ continues a run exactly where its last finished epoch left it.
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import io
 import json
 import time
 from collections.abc import Sequence
@@ -22,8 +20,9 @@ import torch
 from tqdm import tqdm
 
 from radar2lidar.config import Radar2LidarConfig
+from radar2lidar.device import setup
 from radar2lidar.errors import ConfigError, DatasetError
-from radar2lidar.io_utils import atomic_path, write_json_atomic, write_text_atomic
+from radar2lidar.io_utils import write_csv_atomic, write_json_atomic
 from radar2lidar.model.checkpoint import (
     CONFIG_NAME,
     latest_checkpoint,
@@ -34,7 +33,6 @@ from radar2lidar.model.checkpoint import (
 from radar2lidar.model.losses import joint_triplet_loss, quadruplet_loss, transformation_loss
 from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
-from radar2lidar.training.device import setup
 from radar2lidar.training.sampling import TupleSampler
 
 RUN_INFO = "run.json"
@@ -156,35 +154,6 @@ def _check_resumable(out: Path, cfg: Radar2LidarConfig, sources: list[dict[str, 
             raise ConfigError(f"{info_path}: cannot resume on different training data")
 
 
-def write_metrics(path: Path, history: list[dict[str, Any]]) -> None:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=["epoch", "step", "loss", "lr", "seconds"])
-    writer.writeheader()
-    writer.writerows(history)
-    write_text_atomic(path, buf.getvalue())
-
-
-def plot_loss(path: Path, history: list[dict[str, Any]]) -> None:
-    """Per-step loss and its per-epoch mean; Figure() avoids pyplot's global state."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(6, 3.5), dpi=120)
-    ax = fig.add_subplot()
-    steps = np.array([h["step"] for h in history])
-    loss = np.array([h["loss"] for h in history])
-    ax.plot(steps, loss, lw=0.6, alpha=0.5, label="batch")
-    epochs = np.array([h["epoch"] for h in history])
-    for e in np.unique(epochs):
-        m = epochs == e
-        ax.plot(steps[m], np.full(m.sum(), loss[m].mean()), color="C1", lw=2)
-    ax.set_xlabel("step")
-    ax.set_ylabel("loss")
-    ax.set_title("training loss (orange: epoch mean)")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-
-
 def train(
     cfg: Radar2LidarConfig,
     train_paths: Sequence[Path],
@@ -243,7 +212,9 @@ def train(
         scheduler.step()
         recalibrate_batchnorm(net, data, tuples, cfg)
         save_checkpoint(out, epoch + 1, net, optimizer, scheduler, cfg, history)
-        write_metrics(out / "metrics.csv", history)
+        write_csv_atomic(out / "metrics.csv", history)
     if history:
+        from radar2lidar.plotting.training import plot_loss
+
         plot_loss(out / "loss_curve.png", history)
     return out

@@ -9,8 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from radar2lidar.config import Radar2LidarConfig
-
-METHODS = ("joint", "disco-radar", "disco-lidar")
+from radar2lidar.vocabulary import TRAINING_METHODS
 
 
 class StageTimer:
@@ -48,7 +47,7 @@ def train_methods(
     runs_dir: Path,
     timer: StageTimer,
     *,
-    methods: Sequence[str] = METHODS,
+    methods: Sequence[str] = TRAINING_METHODS,
     progress: bool = True,
 ) -> dict[str, Path]:
     """Train (or resume, or reuse a finished run of) each method into runs_dir/<method>."""
@@ -67,6 +66,11 @@ def train_methods(
     return runs
 
 
-def model_kwargs(runs: dict[str, Path]) -> dict[str, Path]:
-    """Training runs keyed by method -> the keyword arguments of `evaluation.evaluate`."""
-    return {method.replace("-", "_"): path for method, path in runs.items()}
+def make_logger(progress: bool) -> Callable[[str], None]:
+    """Timestamped step lines on stderr, or nothing."""
+    if not progress:
+        return lambda s: None
+    from rich.console import Console
+
+    console = Console(stderr=True, log_path=False)
+    return lambda s: console.log(s)

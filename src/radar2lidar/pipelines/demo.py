@@ -11,14 +11,13 @@ from pathlib import Path
 from typing import Any
 
 from radar2lidar.config import Radar2LidarConfig
-from radar2lidar.experiments.splits import split_by_region
-from radar2lidar.experiments.stages import (
+from radar2lidar.io_utils import write_json_atomic
+from radar2lidar.pipelines.splits import split_by_region
+from radar2lidar.pipelines.stages import (
     StageTimer,
-    model_kwargs,
     prepare_all,
     train_methods,
 )
-from radar2lidar.io_utils import write_json_atomic
 
 
 def run_demo(
@@ -34,8 +33,8 @@ def run_demo(
     models, and the other side (beyond a gap) is the database (session 0) and query (session 1)
     for evaluation, so no evaluated place was seen in training.
     """
-    from radar2lidar.evaluation.pipeline import evaluate
-    from radar2lidar.simulation import simulate
+    from radar2lidar.pipelines.evaluate import evaluate
+    from radar2lidar.simulation.api import simulate
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -55,7 +54,7 @@ def run_demo(
             out / "results",
             cfg.evaluation,
             progress=progress,
-            **model_kwargs(runs),
+            runs=runs,
         ),
     )
     metrics["timings_s"] = timer.timings

@@ -9,34 +9,17 @@ CSV and a PNG.
 
 from __future__ import annotations
 
-import csv
-import io
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from radar2lidar.config import EvaluationConfig, Radar2LidarConfig
 from radar2lidar.evaluation.metrics import recall_at_n
-from radar2lidar.evaluation.pipeline import (
-    METHODS,
-    DescriptorBank,
-    load_embedders,
-    load_sessions,
-    make_logger,
-    run_tasks,
-)
-from radar2lidar.io_utils import write_text_atomic
-
-VARIANTS = ("shared", "separate", "separate-transform")
-
-
-def write_rows_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
-    """Rows of one sweep as CSV, written atomically."""
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["empty"])
-    writer.writeheader()
-    writer.writerows(rows)
-    write_text_atomic(path, buf.getvalue())
+from radar2lidar.io_utils import write_csv_atomic
+from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders, load_sessions
+from radar2lidar.pipelines.evaluate import run_tasks
+from radar2lidar.pipelines.stages import make_logger
+from radar2lidar.vocabulary import METHODS, VARIANTS
 
 
 def _score(bank: DescriptorBank, cfg: EvaluationConfig, distances, methods, log) -> list[dict]:
@@ -76,9 +59,7 @@ def sweep_distance(
     out: Path,
     cfg: EvaluationConfig,
     *,
-    joint: Path | None = None,
-    disco_radar: Path | None = None,
-    disco_lidar: Path | None = None,
+    runs: Mapping[str, Path | None] | None = None,
     distances: Sequence[float] | None = None,
     progress: bool = True,
 ) -> list[dict]:
@@ -86,15 +67,16 @@ def sweep_distance(
 
     Writes OUT/sweep_distance.csv and OUT/sweep_distance.png; returns the CSV rows.
     """
-    from radar2lidar.evaluation.figures import plot_sweep
+    from radar2lidar.plotting.evaluation import plot_sweep
 
     out = Path(out)
     distances = list(cfg.sweep_distances if distances is None else distances)
     db, q = load_sessions(Path(database), Path(query))
-    embedders = load_embedders(joint, disco_radar, disco_lidar, db.radar_sc.shape[1:])
+    runs = {k: v for k, v in (runs or {}).items() if v is not None}
+    embedders = load_embedders(runs, db.radar_sc.shape[1:])
     bank = DescriptorBank({"database": db, "query": q}, embedders)
     rows = _score(bank, cfg, distances, tuple(METHODS), make_logger(progress))
-    write_rows_csv(out / "sweep_distance.csv", rows)
+    write_csv_atomic(out / "sweep_distance.csv", rows)
     plot_sweep(
         out / "sweep_distance.png",
         distances,
@@ -120,7 +102,7 @@ def sweep_training(
 
     Writes OUT/sweep_<parameter>.csv and .png, and the runs under OUT/runs/; returns the rows.
     """
-    from radar2lidar.evaluation.figures import plot_sweep
+    from radar2lidar.plotting.evaluation import plot_sweep
     from radar2lidar.training.trainer import train
 
     if parameter == "margin":
@@ -145,12 +127,12 @@ def sweep_training(
         log(f"training {parameter} = {value} -> {run_dir}")
         run = train(run_cfg, list(train_paths), run_dir, resume=True, progress=progress)
         bank = DescriptorBank(
-            {"database": db, "query": q}, load_embedders(run, None, None, db.radar_sc.shape[1:])
+            {"database": db, "query": q}, load_embedders({"joint": run}, db.radar_sc.shape[1:])
         )
         d = cfg.evaluation.distance_threshold
         for r in _score(bank, cfg.evaluation, [d], ("joint",), log):
             rows.append({parameter: value, **r, "run": str(run)})
-    write_rows_csv(out / f"sweep_{parameter}.csv", rows)
+    write_csv_atomic(out / f"sweep_{parameter}.csv", rows)
     label = "triplet margin m" if parameter == "margin" else "architecture variant"
     plot_sweep(
         out / f"sweep_{parameter}.png",

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 
-def pick_device(device: str | None = None) -> torch.device:
+def pick_device(device: str | torch.device | None = None) -> torch.device:
     """The requested device, else CUDA when present, else CPU."""
     if device:
         return torch.device(device)

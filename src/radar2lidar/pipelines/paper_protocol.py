@@ -18,15 +18,14 @@ from scipy.spatial import cKDTree
 from radar2lidar.config import Radar2LidarConfig
 from radar2lidar.datasets.occupancy_map import load_pose_file
 from radar2lidar.errors import DatasetError
-from radar2lidar.experiments.splits import matching_stretch, subset
-from radar2lidar.experiments.stages import (
+from radar2lidar.geometry import distance_along
+from radar2lidar.io_utils import write_json_atomic
+from radar2lidar.pipelines.splits import matching_stretch, subset
+from radar2lidar.pipelines.stages import (
     StageTimer,
-    model_kwargs,
     prepare_all,
     train_methods,
 )
-from radar2lidar.geometry import distance_along
-from radar2lidar.io_utils import write_json_atomic
 from radar2lidar.preprocessing.store import load_prepared, save_prepared
 
 MATCH_RADIUS = 10.0  # metres: a query frame belongs to the database stretch within this
@@ -76,7 +75,7 @@ def drive_pair(
     progress: bool,
 ) -> list[Path]:
     """Simulate and prepare drives in one map; returns one prepared file per drive."""
-    from radar2lidar.simulation import simulate
+    from radar2lidar.simulation.api import simulate
 
     for p in [map_yaml, *pose_files]:
         if not Path(p).is_file():
@@ -141,7 +140,7 @@ def run_paper_protocol(
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Oxford seq01/seq07 (trained) and KAIST 02/01 (not retrained); returns both metric sets."""
-    from radar2lidar.evaluation.pipeline import evaluate
+    from radar2lidar.pipelines.evaluate import evaluate
 
     maps, out = Path(maps), Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -158,8 +157,7 @@ def run_paper_protocol(
         progress=progress,
     )
     train, database, query = split_database_query(seq01, seq07, out / "oxford", train_fraction)
-    runs = train_methods(cfg, [train], out / "runs", timer, progress=progress)
-    models = model_kwargs(runs)
+    models = train_methods(cfg, [train], out / "runs", timer, progress=progress)
     results = {
         "oxford": timer(
             "evaluate oxford",
@@ -169,7 +167,7 @@ def run_paper_protocol(
                 out / "oxford" / "results",
                 cfg.evaluation,
                 progress=progress,
-                **models,
+                runs=models,
             ),
         ),
     }
@@ -186,7 +184,7 @@ def run_paper_protocol(
     results["kaist"] = timer(
         "evaluate kaist",
         lambda: evaluate(
-            k02, k01, out / "kaist" / "results", cfg.evaluation, progress=progress, **models
+            k02, k01, out / "kaist" / "results", cfg.evaluation, progress=progress, runs=models
         ),
     )
     results["timings_s"] = timer.timings
@@ -214,7 +212,7 @@ def run_map_benchmark(
 ) -> dict[str, Any]:
     """Any map and pair of drives. Without a checkpoint, trains all methods on the database
     drive first (so the database places were seen in training: the caller says so)."""
-    from radar2lidar.evaluation.pipeline import evaluate
+    from radar2lidar.pipelines.evaluate import evaluate
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -230,13 +228,12 @@ def run_map_benchmark(
         progress=progress,
     )
     if checkpoint is not None:
-        models: dict[str, Path | None] = {"joint": Path(checkpoint)}
+        models = {"joint": Path(checkpoint)}
     else:
-        runs = train_methods(cfg, [db], out / "runs", timer, progress=progress)
-        models = model_kwargs(runs)
+        models = train_methods(cfg, [db], out / "runs", timer, progress=progress)
     metrics = timer(
         "evaluate",
-        lambda: evaluate(db, q, out / "results", cfg.evaluation, progress=progress, **models),
+        lambda: evaluate(db, q, out / "results", cfg.evaluation, progress=progress, runs=models),
     )
     metrics["trained_on_database"] = checkpoint is None
     metrics["timings_s"] = timer.timings

@@ -1,34 +1,21 @@
 """PNG figures of an evaluation (paper Figs. 3-6): PR curves, similarity matrices, matches on
-the trajectory, detected loops, a radar-query case study and sweep plots. Headless (Agg)."""
+the trajectory, detected loops, a radar-query case study and sweep plots."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.collections import LineCollection
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.collections import LineCollection  # noqa: E402
-
-from radar2lidar.io_utils import atomic_path  # noqa: E402
-
-GOOD, BAD, GREY = "#2a9d3f", "#d62728", "#9a9a9a"
-
-
-def _save(fig, path: Path) -> Path:
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    return path
+from radar2lidar.plotting.common import BAD, GOOD, GREY, new_figure, save_figure
 
 
 def plot_pr_curves(path: Path, task: str, curves: Mapping[str, Mapping]) -> Path:
     """One task's PR curves, one line per method; `curves` maps a name to a PR summary."""
-    fig, ax = plt.subplots(figsize=(4.5, 4), layout="constrained")
+    fig = new_figure(4.5, 4)
+    ax = fig.subplots()
     for name, pr in curves.items():
         if pr.get("recall"):
             ax.plot(pr["recall"], pr["precision"], label=f"{name} (F1 {pr['max_f1']:.2f})")
@@ -41,7 +28,7 @@ def plot_pr_curves(path: Path, task: str, curves: Mapping[str, Mapping]) -> Path
     )
     ax.grid(alpha=0.3)
     ax.legend(loc="lower left", fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _thin(m: np.ndarray, side: int = 800) -> np.ndarray:
@@ -51,7 +38,8 @@ def _thin(m: np.ndarray, side: int = 800) -> np.ndarray:
 
 def plot_similarity(path: Path, gt: np.ndarray, similarity: np.ndarray, title: str) -> Path:
     """Ground-truth and predicted query-database similarity side by side."""
-    fig, axes = plt.subplots(1, 2, figsize=(9, 4.2), layout="constrained")
+    fig = new_figure(9, 4.2)
+    axes = fig.subplots(1, 2)
     axes[0].imshow(_thin(gt.astype(np.float32)), cmap="gray_r", aspect="auto")
     axes[0].set_title("ground truth (within d)")
     im = axes[1].imshow(_thin(similarity), cmap="viridis", aspect="auto")
@@ -59,7 +47,7 @@ def plot_similarity(path: Path, gt: np.ndarray, similarity: np.ndarray, title: s
     fig.colorbar(im, ax=axes[1], fraction=0.046, label="similarity = -distance")
     for ax in axes:
         ax.set(xlabel="database frame", ylabel="query frame")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_matches(
@@ -71,7 +59,8 @@ def plot_matches(
     title: str,
 ) -> Path:
     """Database trajectory with each query coloured by its top-1 outcome; wrong ones linked."""
-    fig, ax = plt.subplots(figsize=(6, 6), layout="constrained")
+    fig = new_figure(6, 6)
+    ax = fig.subplots()
     ax.plot(db_poses[:, 0], db_poses[:, 1], color=GREY, lw=1, label="database")
     wrong = ~correct
     seg = np.stack([query_poses[wrong, :2], db_poses[top1[wrong], :2]], axis=1)
@@ -80,7 +69,7 @@ def plot_matches(
     ax.scatter(*query_poses[wrong, :2].T, s=5, c=BAD, label=f"wrong ({wrong.sum()})")
     ax.set(title=title, xlabel="x (m)", ylabel="y (m)", aspect="equal")
     ax.legend(loc="best", fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_loops(
@@ -92,7 +81,8 @@ def plot_loops(
     title: str,
 ) -> Path:
     """One session's trajectory with every detected loop drawn to its matched earlier frame."""
-    fig, ax = plt.subplots(figsize=(6, 6), layout="constrained")
+    fig = new_figure(6, 6)
+    ax = fig.subplots()
     ax.plot(poses[:, 0], poses[:, 1], color=GREY, lw=1)
     for ok, colour, label in ((True, GOOD, "true loop"), (False, BAD, "false loop")):
         sel = detected & (correct == ok) & (top1 >= 0)
@@ -101,7 +91,7 @@ def plot_loops(
         ax.scatter(*poses[sel, :2].T, s=6, c=colour, label=f"{label} ({sel.sum()})")
     ax.set(title=title, xlabel="x (m)", ylabel="y (m)", aspect="equal")
     ax.legend(loc="best", fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _square(sig: np.ndarray) -> np.ndarray:
@@ -114,9 +104,8 @@ def _square(sig: np.ndarray) -> np.ndarray:
 
 def plot_case_study(path: Path, rows: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray]]):
     """Rows of (label, scan context, embedding, signature): a query, its match, a wrong one."""
-    fig, axes = plt.subplots(
-        len(rows), 3, figsize=(11, 2.3 * len(rows)), squeeze=False, layout="constrained"
-    )
+    fig = new_figure(11, 2.3 * len(rows))
+    axes = fig.subplots(len(rows), 3, squeeze=False)
     names = ("scan context", "embedding", "signature (log magnitude)")
     for r, (label, sc, emb, sig) in enumerate(rows):
         for c, img in enumerate((sc, emb, _square(sig))):
@@ -127,7 +116,7 @@ def plot_case_study(path: Path, rows: Sequence[tuple[str, np.ndarray, np.ndarray
             if r == 0:
                 ax.set_title(names[c])
         axes[r, 0].set_ylabel(label, fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 _METHOD_COLOURS = {"Scan Context": "#7f7f7f", "DiSCO": "#1f77b4", "Joint": "#d62728"}
@@ -149,7 +138,8 @@ def plot_sweep(
     path: Path, x: Sequence, series: Mapping[str, Sequence[float]], xlabel: str, title: str
 ) -> Path:
     """Recall@1 (%) against a swept parameter, one line (or bar group) per series."""
-    fig, ax = plt.subplots(figsize=(5, 4), layout="constrained")
+    fig = new_figure(5, 4)
+    ax = fig.subplots()
     numeric = all(isinstance(v, (int, float)) for v in x)
     if numeric:
         for name, ys in series.items():
@@ -163,4 +153,4 @@ def plot_sweep(
     ax.set(xlabel=xlabel, ylabel="recall@1 (%)", title=title, ylim=(0, 100))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)

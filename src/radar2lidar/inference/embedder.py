@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from safetensors import SafetensorError, safe_open
 
+from radar2lidar.device import pick_device
 from radar2lidar.errors import DatasetError
 from radar2lidar.io_utils import savez_atomic
 from radar2lidar.model.checkpoint import (
@@ -23,9 +24,9 @@ from radar2lidar.model.checkpoint import (
     read_run_config,
 )
 from radar2lidar.model.fusion import fold_batchnorm
-from radar2lidar.model.network import PlaceNetwork, check_modality
+from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.preprocessing.store import PreparedSequence
-from radar2lidar.training.device import pick_device
+from radar2lidar.vocabulary import check_modality
 
 
 class Embedder:

@@ -1,0 +1,133 @@
+"""Nearest-neighbour retrieval of database descriptors for each query (Euclidean distance).
+
+FAISS is the default because it is exact, fast and scales to approximate indexes (IVF, HNSW) on
+large maps; the scipy KD-tree and the numpy brute-force paths exist so results can be checked
+against an independent implementation and used where FAISS is unavailable.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+
+Backend = Literal["faiss", "kdtree", "numpy"]
+IndexKind = Literal["flat", "ivf", "hnsw"]
+
+
+def _as_f32(x: np.ndarray, name: str) -> np.ndarray:
+    x = np.ascontiguousarray(np.asarray(x, dtype=np.float32))
+    if x.ndim != 2:
+        raise ValueError(f"{name} must be 2-D [N, D], got shape {x.shape}")
+    return x
+
+
+def build_faiss_index(
+    database: np.ndarray,
+    kind: IndexKind = "flat",
+    *,
+    nlist: int | None = None,
+    nprobe: int = 8,
+    hnsw_m: int = 32,
+    ef_search: int = 64,
+    seed: int = 0,
+):
+    """A FAISS L2 index over `database`: exact flat, or IVF / HNSW for large maps."""
+    import faiss
+
+    db = _as_f32(database, "database")
+    n, dim = db.shape
+    if kind == "flat":
+        index = faiss.IndexFlatL2(dim)
+    elif kind == "ivf":
+        cells = nlist or max(1, int(round(math.sqrt(n))))
+        cells = max(1, min(cells, n))
+        quantizer = faiss.IndexFlatL2(dim)
+        index = faiss.IndexIVFFlat(quantizer, dim, cells, faiss.METRIC_L2)
+        index.cp.seed = seed
+        index.cp.min_points_per_centroid = 1  # small maps: do not warn, just train
+        index.train(db)
+        index.nprobe = min(nprobe, cells)
+    elif kind == "hnsw":
+        index = faiss.IndexHNSWFlat(dim, hnsw_m)
+        index.hnsw.efSearch = ef_search
+    else:
+        raise ValueError(f"unknown index kind {kind!r}")
+    index.add(db)
+    return index
+
+
+def _knn_numpy(db: np.ndarray, q: np.ndarray, k: int, chunk: int = 1024):
+    db_sq = np.einsum("ij,ij->i", db, db, dtype=np.float64)
+    dist = np.empty((len(q), k), np.float32)
+    idx = np.empty((len(q), k), np.int64)
+    for s in range(0, len(q), chunk):
+        qc = q[s : s + chunk].astype(np.float64)
+        d2 = np.einsum("ij,ij->i", qc, qc)[:, None] + db_sq[None, :] - 2.0 * qc @ db.T
+        np.maximum(d2, 0.0, out=d2)
+        part = np.argpartition(d2, k - 1, axis=1)[:, :k] if k < db.shape[0] else None
+        if part is None:
+            part = np.broadcast_to(np.arange(db.shape[0]), d2.shape)
+        pd = np.take_along_axis(d2, part, axis=1)
+        order = np.lexsort((part, pd), axis=1)  # ties broken by index, like FAISS
+        idx[s : s + chunk] = np.take_along_axis(part, order, axis=1)
+        dist[s : s + chunk] = np.sqrt(np.take_along_axis(pd, order, axis=1))
+    return dist, idx
+
+
+def knn(
+    database: np.ndarray,
+    queries: np.ndarray,
+    k: int,
+    *,
+    backend: Backend = "faiss",
+    index: IndexKind = "flat",
+    **index_options,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The k nearest database rows of each query: (distances [Q, k] float32, indices [Q, k]).
+
+    Distances are Euclidean (not squared), sorted ascending. `k` is clipped to the database size.
+    `index` (flat/ivf/hnsw) applies to the FAISS backend only; the others are always exact.
+    """
+    db = _as_f32(database, "database")
+    q = _as_f32(queries, "queries")
+    if db.shape[1] != q.shape[1]:
+        raise ValueError(f"database has {db.shape[1]} dims but queries have {q.shape[1]}")
+    if len(db) == 0:
+        raise ValueError("the database is empty")
+    k = max(1, min(int(k), len(db)))
+    if backend == "faiss":
+        faiss_index = build_faiss_index(db, index, **index_options)
+        d2, idx = faiss_index.search(q, k)
+        return np.sqrt(np.maximum(d2, 0.0)).astype(np.float32), idx.astype(np.int64)
+    if backend == "kdtree":
+        from scipy.spatial import cKDTree
+
+        dist, idx = cKDTree(db).query(q, k=k)
+        dist, idx = dist.reshape(len(q), k), idx.reshape(len(q), k)
+        return dist.astype(np.float32), idx.astype(np.int64)
+    if backend == "numpy":
+        return _knn_numpy(db, q, k)
+    raise ValueError(f"unknown backend {backend!r}")
+
+
+def knn_from_config(database: np.ndarray, queries: np.ndarray, k: int, cfg) -> tuple:
+    """`knn` with the backend and index options of an `EvaluationConfig`."""
+    opts = {}
+    if cfg.backend == "faiss":
+        opts = {
+            "nlist": cfg.ivf_nlist,
+            "nprobe": cfg.ivf_nprobe,
+            "hnsw_m": cfg.hnsw_m,
+            "ef_search": cfg.hnsw_ef_search,
+        }
+    return knn(database, queries, k, backend=cfg.backend, index=cfg.index, **opts)
+
+
+def pairwise_distances(database: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """Full Euclidean distance matrix [Q, M] float32, for PR curves where it fits in memory."""
+    db = _as_f32(database, "database").astype(np.float64)
+    q = _as_f32(queries, "queries").astype(np.float64)
+    d2 = (q * q).sum(1)[:, None] + (db * db).sum(1)[None, :] - 2.0 * q @ db.T
+    return np.sqrt(np.maximum(d2, 0.0)).astype(np.float32)

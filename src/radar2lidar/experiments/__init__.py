@@ -1,1 +1,0 @@
-"""End-to-end experiments that chain every stage: the demo and the paper's protocol."""

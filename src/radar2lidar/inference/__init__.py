@@ -1,0 +1,1 @@
+"""Signatures from trained runs: the inference side of the model."""

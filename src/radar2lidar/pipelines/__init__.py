@@ -1,0 +1,1 @@
+"""What chains stages and writes a results folder: evaluate, sweeps, demo, benchmarks."""

@@ -1,0 +1,95 @@
+"""From prepared files and trained runs to each method's descriptors, computed once."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from radar2lidar.errors import DatasetError
+from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
+from radar2lidar.vocabulary import METHODS, TASKS, TRAINING_METHODS, training_run
+
+
+def load_sessions(database: Path, query: Path) -> tuple[PreparedSequence, PreparedSequence]:
+    """Both prepared sessions, checked to share one polar grid (else retrieval is meaningless)."""
+    db, q = load_prepared(database), load_prepared(query)
+    if db.radar_sc.shape[1:] != q.radar_sc.shape[1:]:
+        raise DatasetError(
+            query,
+            f"polar grid {q.radar_sc.shape[1:]} differs from the database's "
+            f"{db.radar_sc.shape[1:]} ({database})",
+        )
+    if len(db) == 0 or len(q) == 0:
+        raise DatasetError(database if len(db) == 0 else query, "holds no frames")
+    return db, q
+
+
+def settings_warnings(db: PreparedSequence, q: PreparedSequence) -> list[str]:
+    """Representation settings that differ between the sessions (allowed, rarely intended)."""
+    a, b = db.config.model_dump(), q.config.model_dump()
+    return [
+        f"representation.{k} differs: database {a[k]!r}, query {b[k]!r}" for k in a if a[k] != b[k]
+    ]
+
+
+def load_embedders(
+    runs: Mapping[str, Path | None], grid: tuple[int, int] | None = None
+) -> dict[str, Any]:
+    """Trained runs keyed by training method ('joint', 'disco-radar', ...), each checked to be of
+    that method and, when `grid` (rings, sectors) is given, to have been trained on that size."""
+    from radar2lidar.inference.embedder import load_embedder  # lazy: pulls in torch models
+
+    out = {}
+    for role, run in runs.items():
+        if role not in TRAINING_METHODS:
+            raise ValueError(f"unknown training method {role!r}; choose from {TRAINING_METHODS}")
+        if run is None:
+            continue
+        emb = load_embedder(Path(run))
+        if emb.method != role:
+            raise DatasetError(run, f"is a {emb.method!r} run, but was given as the {role} model")
+        if grid is not None and emb.shape != tuple(grid):
+            raise DatasetError(
+                run, f"was trained on {emb.shape} polar images, the sessions hold {tuple(grid)}"
+            )
+        out[role] = emb
+    return out
+
+
+class DescriptorBank:
+    """Each method's descriptors per (session, modality), computed once and reused."""
+
+    def __init__(
+        self,
+        sessions: Mapping[str, PreparedSequence],
+        embedders: Mapping[str, Any],
+        log: Callable[[str], None] = lambda s: None,
+    ):
+        self.sessions, self.embedders, self.log = sessions, embedders, log
+        self._cache: dict[tuple[str, str, str], np.ndarray] = {}
+
+    def embedder(self, method: str, modality: str) -> Any | None:
+        run = training_run(method, modality)
+        return None if run is None else self.embedders.get(run)
+
+    def can_run(self, method: str, task: str) -> bool:
+        return all(
+            training_run(method, m) is None or self.embedder(method, m) is not None
+            for m in TASKS[task]
+        )
+
+    def get(self, method: str, session: str, modality: str) -> np.ndarray:
+        key = (method, session, modality)
+        if key not in self._cache:
+            seq = self.sessions[session]
+            emb = self.embedder(method, modality)
+            if emb is None:
+                # Scan Context: uint8 as stored; the cosine ignores scale, chunks convert
+                self._cache[key] = seq.radar_sc if modality == "radar" else seq.lidar_sc
+            else:
+                self.log(f"{METHODS[method]} signatures of the {session} {modality} frames")
+                self._cache[key] = emb.signatures(seq.images(modality), modality)
+        return self._cache[key]

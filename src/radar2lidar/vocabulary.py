@@ -1,0 +1,47 @@
+"""The project's words, spelled once: modalities, tasks, methods, training runs and variants.
+
+Everything that lists methods or tasks (the config's allowed values, evaluation, reports, the CLI)
+reads them from here, so adding a method means adding it here and teaching one module to run it.
+"""
+
+from __future__ import annotations
+
+MODALITIES = ("radar", "lidar")
+
+# task -> (query modality, database modality); R2L (radar queries against the lidar-submap
+# database) is the paper's main task
+TASKS: dict[str, tuple[str, str]] = {
+    "L2L": ("lidar", "lidar"),
+    "R2R": ("radar", "radar"),
+    "R2L": ("radar", "lidar"),
+    "L2R": ("lidar", "radar"),
+}
+
+# evaluated methods, in the order reports list them, with their display names
+METHODS: dict[str, str] = {
+    "scan_context": "Scan Context",
+    "disco": "DiSCO",
+    "joint": "Joint",
+}
+
+# what `train` makes: one joint run serves both sensors, a DiSCO run serves one
+TRAINING_METHODS = ("joint", "disco-radar", "disco-lidar")
+
+# architecture variants of the joint model (paper Fig. 4C)
+VARIANTS = ("shared", "separate", "separate-transform")
+
+
+def training_run(method: str, modality: str) -> str | None:
+    """The training run whose network embeds `modality` for an evaluated `method` (None: the
+    method needs no trained network)."""
+    if method == "joint":
+        return "joint"
+    if method == "disco":
+        return f"disco-{modality}"
+    return None
+
+
+def check_modality(modality: str) -> str:
+    if modality not in MODALITIES:
+        raise ValueError(f"modality must be 'radar' or 'lidar', not {modality!r}")
+    return modality
