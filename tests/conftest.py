@@ -16,17 +16,18 @@ def real_dir() -> Path:
     return REAL
 
 
-@pytest.fixture
-def oxford_partial(real_dir: Path) -> Path:
-    p = real_dir / "oxford-radar-partial"
+def _real_subdir(real_dir: Path, name: str) -> Path:
+    p = real_dir / name
     if not p.is_dir():
         pytest.skip(f"{p} not found")
     return p
+
+
+@pytest.fixture
+def oxford_partial(real_dir: Path) -> Path:
+    return _real_subdir(real_dir, "oxford-radar-partial")
 
 
 @pytest.fixture
 def real_maps(real_dir: Path) -> Path:
-    p = real_dir / "maps"
-    if not p.is_dir():
-        pytest.skip(f"{p} not found")
-    return p
+    return _real_subdir(real_dir, "maps")

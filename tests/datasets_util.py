@@ -106,9 +106,28 @@ def write_ins(root: Path, times: np.ndarray, north: np.ndarray, east: np.ndarray
     (root / "gps" / "ins.csv").write_text("\n".join(lines) + "\n")
 
 
-def mulran_polar_png(path: Path, img: np.ndarray) -> None:
+def mulran_polar_png(path: Path, img: np.ndarray, compress_level: int = 6) -> None:
+    """MulRan polar radar PNG: uint8 [range bins, azimuths], one column per azimuth."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(np.asarray(img, np.uint8), mode="L").save(path)
+    Image.fromarray(np.asarray(img, np.uint8), mode="L").save(path, compress_level=compress_level)
+
+
+def mulran_global_pose(root: Path, stamps_ns: np.ndarray, x, y, yaw=0.0, z=0.0) -> None:
+    """MulRan global_pose.csv: per row the ns stamp, then the base pose in UTM metres as the
+    row-major 3 x 4 [R | t], R a yaw about +z. x, y, yaw and z broadcast to the stamps."""
+    stamps = np.asarray(stamps_ns, np.int64)
+    x, y, yaw, z = (
+        np.broadcast_to(np.asarray(v, np.float64), stamps.shape) for v in (x, y, yaw, z)
+    )
+    c, s = np.cos(yaw), np.sin(yaw)
+    zero, one = np.zeros(stamps.shape), np.ones(stamps.shape)
+    m = np.column_stack([c, -s, zero, x, s, c, zero, y, zero, zero, one, z]) + 0.0  # no "-0.0"
+    lines = [
+        ",".join([str(int(t))] + [repr(float(v)) for v in row])
+        for t, row in zip(stamps, m, strict=True)
+    ]
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "global_pose.csv").write_text("\n".join(lines) + "\n")
 
 
 def write_mulran(
@@ -133,10 +152,5 @@ def write_mulran(
             ouster_bin(root / "sensor_data" / "Ouster" / f"{t + 1_000_000}.bin", pts)
     # poses at 10 Hz covering the radar span with margin
     pt = np.arange(stamps[0] - 200_000_000, stamps[-1] + 300_000_000, 100_000_000)
-    lines = []
-    for t in pt:
-        dx = speed * (t - stamps[0]) / 1e9
-        m = [1, 0, 0, utm[0] + dx, 0, 1, 0, utm[1], 0, 0, 1, 19.0]
-        lines.append(",".join([str(int(t))] + [repr(float(v)) for v in m]))
-    (root / "global_pose.csv").write_text("\n".join(lines) + "\n")
+    mulran_global_pose(root, pt, utm[0] + speed * (pt - stamps[0]) / 1e9, utm[1], z=19.0)
     return stamps

@@ -10,9 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from training_util import polar_bins, write_prepared
 
 from radar2lidar.config import RepresentationConfig
-from radar2lidar.preprocessing.store import PreparedSequence, save_prepared
+from radar2lidar.preprocessing.store import PreparedSequence
 
 RINGS, SECTORS, MAX_RANGE = 40, 120, 80.0
 
@@ -39,16 +40,9 @@ def loop_poses(
 def scan_contexts(poses: np.ndarray, points: np.ndarray, radar: bool, seed: int = 0):
     """uint8 [N, R, S] polar images of `points` seen from each pose (vectorised)."""
     rng = np.random.default_rng(seed)
-    rel = points[None, :, :] - poses[:, None, :2]
-    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
-    x, y = c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]
-    r, a = np.hypot(x, y), np.mod(np.arctan2(y, x), 2 * np.pi)
-    ring = (r / MAX_RANGE * RINGS).astype(int)
-    sector = (a / (2 * np.pi) * SECTORS).astype(int) % SECTORS
-    keep = ring < RINGS
+    frame, ring, sector, keep = polar_bins(poses, points, RINGS, SECTORS, MAX_RANGE)
     if radar:
         keep &= rng.random(keep.shape) < 0.7  # radar misses some structure
-    frame = np.broadcast_to(np.arange(len(poses))[:, None], keep.shape)
     img = np.zeros((len(poses), RINGS, SECTORS), np.float32)
     np.add.at(img, (frame[keep], ring[keep], sector[keep]), 1.0)
     if not radar:
@@ -75,10 +69,8 @@ def write_pair(tmp: Path, n_db: int = 80, n_q: int = 60, seed: int = 0) -> tuple
     pts = landmarks(seed)
     db = make_session(loop_poses(n_db, seed=seed), pts, "db", seed)
     q = make_session(loop_poses(n_q, phase=0.02, jitter=0.5, seed=seed + 7), pts, "q", seed + 3)
-    paths = tmp / "db.npz", tmp / "q.npz"
-    save_prepared(paths[0], db)
-    save_prepared(paths[1], q)
-    return paths
+    db_path, q_path = write_prepared(tmp, [db, q])
+    return db_path, q_path
 
 
 class FakeEmbedder:

@@ -181,8 +181,11 @@ class PoseSequence(Sequence):
 
 def write_mulran(root: Path, utm=(350_000.0, 4_020_000.0), **spec: object) -> SyntheticSequence:
     """Write a synthetic drive in the MulRan layout (radar PNGs, Ouster .bin, global_pose.csv),
-    so the real reader, and its file-reading cost, sit in the loop. Returns the generator."""
-    from PIL import Image
+    so the real reader, and its file-reading cost, sit in the loop. Returns the generator.
+
+    Not `datasets_util.write_mulran`, which writes a few frames of noise with a straight drive
+    for the reader tests; this one writes the synthetic scene, through the same format writers."""
+    from datasets_util import mulran_global_pose, mulran_polar_png, ouster_bin
 
     from radar2lidar.datasets import conventions as cv
     from radar2lidar.datasets.mulran import OUSTER_TO_BASE, MulRanSequence
@@ -198,26 +201,16 @@ def write_mulran(root: Path, utm=(350_000.0, 4_020_000.0), **spec: object) -> Sy
     seq = SyntheticSequence(root, **spec)
     radar_dir = root / "sensor_data" / "radar" / "polar"
     lidar_dir = root / "sensor_data" / "Ouster"
-    radar_dir.mkdir(parents=True, exist_ok=True)
-    lidar_dir.mkdir(parents=True, exist_ok=True)
     for i, t in enumerate(seq.timestamps):
         img = np.round(seq.radar(i).power.T * 255).astype(np.uint8)
-        Image.fromarray(img).save(radar_dir / f"{int(t) * 1000}.png", compress_level=1)
+        mulran_polar_png(radar_dir / f"{int(t) * 1000}.png", img, compress_level=1)
     to_sensor = np.linalg.inv(OUSTER_TO_BASE)
     for k, t in enumerate(seq.lidar_timestamps):
         pts = seq.lidar_scan(k).astype(np.float64)
         xyz = pts[:, :3] @ to_sensor[:3, :3].T + to_sensor[:3, 3]
-        np.column_stack([xyz, pts[:, 3]]).astype(np.float32).tofile(
-            lidar_dir / f"{int(t) * 1000}.bin"
-        )
+        ouster_bin(lidar_dir / f"{int(t) * 1000}.bin", np.column_stack([xyz, pts[:, 3]]))
     t0, t1 = seq.lidar_timestamps[0] - 100_000, seq.lidar_timestamps[-1] + 100_000
     t = np.arange(t0, t1, 50_000)
     p = seq._poses_at(t)
-    c, s_ = np.cos(p[:, 2]), np.sin(p[:, 2])
-    z, o = np.zeros_like(c), np.ones_like(c)
-    rows = np.column_stack(
-        [t * 1000, c, -s_, z, p[:, 0] + utm[0], s_, c, z, p[:, 1] + utm[1], z, z, o, z]
-    )
-    lines = [",".join([str(int(r[0]))] + [f"{v:.6f}" for v in r[1:]]) for r in rows]
-    (root / "global_pose.csv").write_text("\n".join(lines) + "\n")
+    mulran_global_pose(root, t * 1000, p[:, 0] + utm[0], p[:, 1] + utm[1], p[:, 2])
     return seq

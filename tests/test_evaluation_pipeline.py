@@ -78,7 +78,7 @@ def test_evaluate_writes_everything(pair, two_laps, fake_runs, tmp_path):
         },
     )
     on_disk = json.loads((tmp_path / "metrics.json").read_text())
-    assert set(on_disk["results"]) == {"scan_context", "disco", "joint"}
+    assert set(on_disk["results"]) == {"scan_context", "scan_context_exhaustive", "disco", "joint"}
     for per in on_disk["results"].values():
         assert set(per) == {"L2L", "R2R", "R2L", "L2R"}
         for r in per.values():
@@ -86,7 +86,9 @@ def test_evaluate_writes_everything(pair, two_laps, fake_runs, tmp_path):
             assert r["pr_mode"] == "full" and 0 <= r["max_f1"] <= 1
             assert len(r["recall@n"]) == cfg.max_n
     assert set(on_disk["loop_closure"]["joint"]) == {"L2L", "R2R", "R2L", "L2R"}
-    sc_loops = on_disk["loop_closure"]["scan_context"]["L2L"]
+    # Scan Context's loop closure always searches every frame: it is reported once, exhaustive
+    assert "scan_context" not in on_disk["loop_closure"]
+    sc_loops = on_disk["loop_closure"]["scan_context_exhaustive"]["L2L"]
     assert sc_loops["frames_with_loop"] == 60  # the whole second lap
     assert sc_loops["detector"]["max_f1"] > 0.6 and sc_loops["detected_correct"] > 30
     for name in m["figures"]:
@@ -102,7 +104,12 @@ def test_evaluate_writes_everything(pair, two_laps, fake_runs, tmp_path):
     md = (tmp_path / "results.md").read_text()
     assert "| Method | L2L | R2R | R2L | L2R |" in md
     rows = [line.split(" | ")[0] for line in md.splitlines() if line.startswith("| ")]
-    assert rows[1:4] == ["| Scan Context", "| DiSCO", "| Joint"]
+    assert rows[1:5] == [
+        "| Scan Context (paper: 1 % ring-key candidates)",
+        "| Scan Context (exhaustive)",
+        "| DiSCO",
+        "| Joint",
+    ]
 
 
 def test_streamed_pr_matches_full_ranking(pair, fake_runs, tmp_path):
@@ -252,7 +259,7 @@ def test_distance_sweep(pair, fake_runs, tmp_path):
     rows = sweep_distance(
         db, q, tmp_path, EvaluationConfig(), progress=False, runs={"joint": fake_runs["joint"]}
     )
-    assert len(rows) == 10 * 2 * 4  # d = 1..10, two methods, four tasks
+    assert len(rows) == 10 * 3 * 4  # d = 1..10, Scan Context twice and Joint, four tasks
     with open(tmp_path / "sweep_distance.csv") as f:
         assert len(list(csv.DictReader(f))) == len(rows)
     assert (tmp_path / "sweep_distance.png").stat().st_size > 1000
@@ -300,7 +307,8 @@ def test_long_sessions_stream_loop_closure(pair, two_laps, tmp_path):
         for n, c in (("a", cfg), ("b", big))
     )
     assert a["loop_closure_pr_mode"] == "full" and b["loop_closure_pr_mode"] == "top-1000"
-    la, lb = a["loop_closure"]["scan_context"]["R2L"], b["loop_closure"]["scan_context"]["R2L"]
+    la = a["loop_closure"]["scan_context_exhaustive"]["R2L"]
+    lb = b["loop_closure"]["scan_context_exhaustive"]["R2L"]
     assert la["detector"]["max_f1"] > 0.6
     assert lb["detector"]["max_f1"] == pytest.approx(la["detector"]["max_f1"])
     assert lb["pairs"]["max_f1"] == pytest.approx(la["pairs"]["max_f1"])

@@ -11,7 +11,8 @@ from typer.testing import CliRunner
 
 from radar2lidar.cli.main import app
 from radar2lidar.errors import DatasetError
-from radar2lidar.pipelines.paper_protocol import crop_drives, split_database_query
+from radar2lidar.pipelines.map_drives import crop_drives
+from radar2lidar.pipelines.paper_protocol import split_database_query
 from radar2lidar.pipelines.splits import region_masks, split_by_region, subset
 from radar2lidar.preprocessing.store import load_prepared, save_prepared
 
@@ -169,4 +170,4 @@ def test_map_benchmark_trains_on_the_database_drive_and_says_so(tmp_path):
     assert r.exit_code == 0, r.output
     assert "trained on the database drive" in r.output
     metrics = json.loads((tmp_path / "bench" / "results" / "metrics.json").read_text())
-    assert set(metrics["results"]) == {"scan_context", "disco", "joint"}
+    assert set(metrics["results"]) == {"scan_context", "scan_context_exhaustive", "disco", "joint"}

@@ -15,17 +15,25 @@ from radar2lidar.config import RepresentationConfig
 from radar2lidar.preprocessing.store import PreparedSequence, save_prepared
 
 
-def polar_occupancy(
+def polar_bins(
     poses: np.ndarray, points: np.ndarray, rings: int, sectors: int, max_range: float
-) -> np.ndarray:
-    """uint8 [N, rings, sectors] occupancy of `points` [L, 2] seen from `poses` [N, 3]."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where each of `points` [L, 2] falls in the polar image of each of `poses` [N, 3]: frame,
+    ring and sector indices [N, L] (sector 0 ahead, counter-clockwise) and whether in range."""
     d = points[None, :, :] - poses[:, None, :2]
     r = np.hypot(d[..., 0], d[..., 1])
     bearing = np.mod(np.arctan2(d[..., 1], d[..., 0]) - poses[:, None, 2], 2 * np.pi)
     ring = (r / max_range * rings).astype(np.int64)
     sector = np.minimum((bearing / (2 * np.pi) * sectors).astype(np.int64), sectors - 1)
     frame = np.broadcast_to(np.arange(len(poses))[:, None], r.shape)
-    ok = ring < rings
+    return frame, ring, sector, ring < rings
+
+
+def polar_occupancy(
+    poses: np.ndarray, points: np.ndarray, rings: int, sectors: int, max_range: float
+) -> np.ndarray:
+    """uint8 [N, rings, sectors] occupancy of `points` [L, 2] seen from `poses` [N, 3]."""
+    frame, ring, sector, ok = polar_bins(poses, points, rings, sectors, max_range)
     img = np.zeros((len(poses), rings, sectors), np.uint8)
     img[frame[ok], ring[ok], sector[ok]] = 1
     return img
@@ -68,13 +76,20 @@ def synthetic_sessions(
     return seqs
 
 
-def write_synthetic(tmp: Path, **kw) -> list[Path]:
+def write_prepared(tmp: Path, seqs: list[PreparedSequence]) -> list[Path]:
+    """Save each sequence as `tmp/<name>.npz`; returns the paths in order."""
     paths = []
-    for seq in synthetic_sessions(**kw):
+    for seq in seqs:
         p = Path(tmp) / f"{seq.name}.npz"
         save_prepared(p, seq)
         paths.append(p)
     return paths
+
+
+def write_synthetic(tmp: Path, **kw) -> list[Path]:
+    """`synthetic_sessions(**kw)` saved as prepared .npz files (not the raw synthetic dataset
+    directory that `preprocessing_util.write_synthetic` writes)."""
+    return write_prepared(tmp, synthetic_sessions(**kw))
 
 
 def tiny_config(method: str = "joint", *extra: str):

@@ -111,7 +111,12 @@ class EvaluationConfig(Section):
     index: Literal["flat", "ivf", "hnsw"] = "flat"
     max_n: int = Field(25, gt=0, description="recall@N for N = 1..max_n")
     loop_exclusion_frames: int = Field(50, ge=0, description="recent frames ignored in loops")
-    sc_candidate_fraction: float = Field(0.01, gt=0, le=1, description="ring-key candidates")
+    sc_candidate_fraction: float = Field(
+        0.01, gt=0, le=1, description="ring-key candidates of the paper's Scan Context row"
+    )
+    recall_distances: tuple[float, ...] = Field(
+        (1.0, 3.0, 5.0, 10.0), description="metres: recall@1 is also reported at each of these"
+    )
     tasks: tuple[Literal[tuple(TASKS)], ...] = Field(
         tuple(TASKS), min_length=1, description="query->database tasks to run"
     )

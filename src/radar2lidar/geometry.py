@@ -96,3 +96,23 @@ def distance_along(poses: np.ndarray) -> np.ndarray:
 def path_length(poses: np.ndarray) -> float:
     """Driven planar distance along a pose sequence, metres."""
     return float(distance_along(poses)[-1]) if len(poses) else 0.0
+
+
+def fit_rigid_2d(
+    source: np.ndarray, target: np.ndarray, weights: np.ndarray | None = None
+) -> np.ndarray:
+    """The rotation and translation (no scale, no reflection) that best map `source` points
+    onto corresponding `target` points in the least-squares sense, as a pose (x, y, yaw):
+    target ≈ transform_points(pose, source). Closed form (2-D Kabsch)."""
+    src, dst = np.asarray(source, np.float64)[:, :2], np.asarray(target, np.float64)[:, :2]
+    if len(src) != len(dst) or len(src) < 2:
+        raise ValueError(f"need two or more corresponding points, got {len(src)} and {len(dst)}")
+    w = np.ones(len(src)) if weights is None else np.asarray(weights, np.float64)
+    w = w / w.sum()
+    mu_s, mu_d = w @ src, w @ dst
+    a, b = src - mu_s, dst - mu_d
+    # the angle maximising sum w (b . R a): atan2 of the summed cross and dot products
+    yaw = np.arctan2(w @ (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), w @ (a * b).sum(1))
+    c, s = np.cos(yaw), np.sin(yaw)
+    t = mu_d - np.array([c * mu_s[0] - s * mu_s[1], s * mu_s[0] + c * mu_s[1]])
+    return np.array([t[0], t[1], float(wrap_angle(yaw))])

@@ -17,12 +17,16 @@ TASKS: dict[str, tuple[str, str]] = {
     "L2R": ("lidar", "radar"),
 }
 
-# evaluated methods, in the order reports list them, with their display names
+# evaluated methods, in the order reports list them, with their display names. Scan Context
+# runs twice: as the paper runs it (top-1 among 1 % ring-key candidates) and exhaustively (every
+# database frame at every shift), the stronger baseline a practitioner would run.
 METHODS: dict[str, str] = {
-    "scan_context": "Scan Context",
+    "scan_context": "Scan Context (paper: 1 % ring-key candidates)",
+    "scan_context_exhaustive": "Scan Context (exhaustive)",
     "disco": "DiSCO",
     "joint": "Joint",
 }
+SCAN_CONTEXT_METHODS = ("scan_context", "scan_context_exhaustive")  # no trained network
 
 # what `train` makes: one joint run serves both sensors, a DiSCO run serves one
 TRAINING_METHODS = ("joint", "disco-radar", "disco-lidar")

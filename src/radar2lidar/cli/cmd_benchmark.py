@@ -1,4 +1,4 @@
-"""radar2lidar benchmark: the paper's protocol on real maps and real multi-session drives."""
+"""radar2lidar benchmark: the paper's protocol, any map, and real radar in a real lidar map."""
 
 from __future__ import annotations
 
@@ -8,48 +8,49 @@ from typing import Annotated
 import typer
 
 from radar2lidar.cli.common import (
-    ConfigFileOption,
+    CheckpointOption,
+    ConfigOption,
+    DiscoLidarOption,
+    DiscoRadarOption,
     PresetOption,
     SetOption,
     build_config,
+    command_group,
     console,
+    fields,
     friendly_errors,
+    print_results,
     reflow,
+    training_runs,
 )
 
-benchmark_app = typer.Typer(
-    help="The paper's protocol on real maps and real drives, with simulated sensors.",
-    no_args_is_help=True,
-)
-
-MaxKm = Annotated[
+OutOption = Annotated[Path, typer.Option("--out", help="Output directory.")]
+MaxKmOption = Annotated[
     float | None,
     typer.Option("--max-km", help="Drive only the first KM of each trajectory (all: omit)."),
 ]
-Stride = Annotated[int, typer.Option("--stride", help="Use every k-th pose of the drives.")]
+StrideOption = Annotated[int, typer.Option("--stride", help="Use every k-th pose of the drives.")]
+OXFORD_SEQ01 = Path("../shared/real/maps/oxford/poses_seq01.txt")
 
 
-def _print(metrics: dict, title: str) -> None:
-    from radar2lidar.pipelines.report import rich_tables
-
-    console.rule(f"[bold]{title}")
-    for table in rich_tables(metrics):
-        console.print(table)
+def _default_train_routes(route: Path) -> list[Path]:
+    """Oxford seq07 beside the default route (seq01); no second drive for a route of one's own."""
+    return [route.with_name("poses_seq07.txt")] if route == OXFORD_SEQ01 else []
 
 
 @friendly_errors
-def paper(
+def paper_command(
     maps: Annotated[
         Path, typer.Option("--maps", help="Folder with oxford/ and kaist/ maps.", exists=True)
     ] = Path("../shared/real/maps"),
-    out: Annotated[Path, typer.Option("--out", help="Output directory.")] = Path("paper_bench"),
-    max_km: MaxKm = 2.0,
-    stride: Stride = 2,
+    out: OutOption = Path("paper_bench"),
+    max_km: MaxKmOption = 2.0,
+    stride: StrideOption = 2,
     train_fraction: Annotated[
         float, typer.Option(help="Share of seq01 (from its start) used for training.")
     ] = 0.5,
     preset: PresetOption = "cpu",
-    config: ConfigFileOption = None,
+    config: ConfigOption = None,
     overrides: SetOption = None,
 ) -> None:
     """Re-drive real Oxford seq01 and seq07 in the real Oxford lidar map with simulated radar
@@ -63,27 +64,29 @@ def paper(
     """
     from radar2lidar.pipelines.paper_protocol import run_paper_protocol
 
-    cfg = build_config(preset, config, [f"simulation.stride={stride}", *(overrides or [])])
+    cfg = build_config(preset, config, [*fields("simulation", stride=stride), *(overrides or [])])
     res = run_paper_protocol(
         maps, out, cfg, max_km=max_km, train_fraction=train_fraction, log=console.print
     )
-    _print(res["oxford"], f"Table 3: Oxford seq01 (database) vs seq07 (query), preset {preset}")
-    _print(res["kaist"], f"Table 4: KAIST 02 (database) vs 01 (query), not retrained, {preset}")
+    print_results(
+        res["oxford"], f"Table 3: Oxford seq01 (database) vs seq07 (query), preset {preset}"
+    )
+    print_results(
+        res["kaist"], f"Table 4: KAIST 02 (database) vs 01 (query), not retrained, {preset}"
+    )
 
 
 @friendly_errors
-def map_benchmark(
+def map_command(
     map_yaml: Annotated[Path, typer.Option("--map", help="map.yaml of the world.", exists=True)],
     database: Annotated[Path, typer.Option("--database", help="Pose file of the map drive.")],
     query: Annotated[Path, typer.Option("--query", help="Pose file of the query drive.")],
-    out: Annotated[Path, typer.Option("--out", help="Output directory.")] = Path("map_bench"),
-    checkpoint: Annotated[
-        Path | None, typer.Option("--checkpoint", help="Joint run to evaluate.", exists=True)
-    ] = None,
-    max_km: MaxKm = None,
-    stride: Stride = 2,
+    out: OutOption = Path("map_bench"),
+    checkpoint: CheckpointOption = None,
+    max_km: MaxKmOption = None,
+    stride: StrideOption = 2,
     preset: PresetOption = "cpu",
-    config: ConfigFileOption = None,
+    config: ConfigOption = None,
     overrides: SetOption = None,
 ) -> None:
     """Any map and pair of drives: simulate both, prepare, evaluate every method. Without
@@ -94,9 +97,9 @@ def map_benchmark(
         radar2lidar benchmark map --map kaist/map.yaml --database kaist/poses_kaist02.txt
         --query kaist/poses_kaist01.txt --checkpoint runs/joint
     """
-    from radar2lidar.pipelines.paper_protocol import run_map_benchmark
+    from radar2lidar.pipelines.map_benchmark import run_map_benchmark
 
-    cfg = build_config(preset, config, [f"simulation.stride={stride}", *(overrides or [])])
+    cfg = build_config(preset, config, [*fields("simulation", stride=stride), *(overrides or [])])
     metrics = run_map_benchmark(
         map_yaml,
         database,
@@ -110,14 +113,113 @@ def map_benchmark(
     title = f"{database.stem} (database) vs {query.stem} (query), preset {preset}"
     if metrics["trained_on_database"]:
         title = "trained on the database drive (its places were seen in training): " + title
-    _print(metrics, title)
+    print_results(metrics, title)
 
 
-paper.__doc__ = reflow(paper.__doc__)
-map_benchmark.__doc__ = reflow(map_benchmark.__doc__)
-benchmark_app.command("paper")(paper)
-benchmark_app.command("map")(map_benchmark)
+@friendly_errors
+def real_command(
+    queries: Annotated[
+        Path,
+        typer.Option(
+            "--queries", help="Real radar drive (Oxford layout) to localise.", exists=True
+        ),
+    ] = Path("../shared/real/oxford-radar-partial"),
+    map_yaml: Annotated[
+        Path, typer.Option("--map", help="map.yaml of the lidar map.", exists=True)
+    ] = Path("../shared/real/maps/oxford/map.yaml"),
+    route: Annotated[
+        Path,
+        typer.Option(
+            "--route", help="Poses of a drive through the map: the database.", exists=True
+        ),
+    ] = OXFORD_SEQ01,
+    gps: Annotated[
+        Path | None,
+        typer.Option("--gps", help="The query drive's UTM track (default: QUERIES/gps/gps.csv)."),
+    ] = None,
+    route_frames: Annotated[
+        int, typer.Option("--route-frames", help="Database: the route's first N poses.", min=2)
+    ] = 1500,
+    train_routes: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--train-route",
+            help="Another drive of the route (poses), simulated for training (repeatable).",
+            exists=True,
+        ),
+    ] = None,
+    out: OutOption = Path("real_bench"),
+    checkpoint: CheckpointOption = None,
+    disco_radar: DiscoRadarOption = None,
+    disco_lidar: DiscoLidarOption = None,
+    stride: StrideOption = 2,
+    preset: PresetOption = "cpu",
+    config: ConfigOption = None,
+    overrides: SetOption = None,
+) -> None:
+    """Real radar scans against a real lidar map: each scan is placed in the map by fitting its
+    drive's GPS track to the route, then retrieved (R2L) among lidar scan contexts rendered from
+    the map along the route's first --route-frames poses (every --stride-th).
+
+    Methods: Scan Context both ways (the paper's 1 % ring-key candidates, and exhaustive), DiSCO
+    and Joint. Models not given are trained on simulated drives: the database drive and each
+    --train-route (default with the default route: Oxford seq07) cut to the same stretch.
+    Nothing real is trained on.
+
+    Prints recall@1 at 3, 5 and 10 m (10 m is the headline: the GPS fit's along-track error is
+    metres), recall@1 % and the median rank of the true place; writes OUT/real_radar.json and
+    one figure of queries and matches per method. Re-runs reuse the database and the models.
+
+    [bold]Example[/]:
+
+        radar2lidar benchmark real --out real_bench
+    """
+    from rich.table import Table
+
+    from radar2lidar.pipelines.real_radar import query_table, run_real_benchmark
+
+    cfg = build_config(preset, config, [*fields("simulation", stride=stride), *(overrides or [])])
+    res = run_real_benchmark(
+        queries,
+        map_yaml,
+        route,
+        out,
+        cfg,
+        gps=gps,
+        route_frames=route_frames,
+        train_routes=_default_train_routes(route) if train_routes is None else train_routes,
+        runs=training_runs(checkpoint, disco_radar, disco_lidar),
+        log=console.print,
+    )
+    fit = res["alignment"]
+    console.print(
+        f"GPS track fitted to {route.name}: median residual {fit['median_residual_m']:.2f} m, "
+        f"{100 * fit['inlier_share']:.0f} % of fixes on the route"
+    )
+    cols, rows = query_table(res)
+    table = Table(
+        title=f"{res['queries']['scans']} real radar scans vs {res['database']['frames']} "
+        f"route poses, R2L",
+        title_justify="left",
+    )
+    for c in cols:
+        table.add_column(c, justify="left" if c == "Method" else "right")
+    for r in rows:
+        table.add_row(*r)
+    console.print(table)
+    if res["trained"]["methods"]:
+        console.print(
+            f"{', '.join(res['trained']['methods'])} trained on simulated drives (no real data): "
+            + ", ".join(Path(p).name for p in res["trained"]["on"])
+        )
+    console.print(f"wrote {out / 'real_radar.json'} and {', '.join(res['figures'])}")
 
 
 def register(app: typer.Typer) -> None:
-    app.add_typer(benchmark_app, name="benchmark")
+    benchmark = command_group(
+        "The paper's protocol on real maps and real drives, with simulated sensors."
+    )
+    benchmark.command("paper", help=reflow(paper_command.__doc__))(paper_command)
+    benchmark.command("map", help=reflow(map_command.__doc__))(map_command)
+    benchmark.command("real", help=reflow(real_command.__doc__))(real_command)
+    app.add_typer(benchmark, name="benchmark")

@@ -7,14 +7,14 @@ from typing import Annotated
 
 import typer
 
-from radar2lidar.cli.common import console, friendly_errors
+from radar2lidar.cli.common import console, friendly_errors, reflow
 
 
 @friendly_errors
 def embed_command(
     checkpoint: Annotated[
         Path,
-        typer.Option("--checkpoint", help="Training run directory (or one epoch directory)."),
+        typer.Option("--checkpoint", help="Training run (or one of its epoch directories)."),
     ],
     prepared: Annotated[
         Path, typer.Option("--prepared", help="Prepared sequence (.npz) to embed.", exists=True)
@@ -54,4 +54,4 @@ def embed_command(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("embed")(embed_command)
+    app.command("embed", help=reflow(embed_command.__doc__))(embed_command)

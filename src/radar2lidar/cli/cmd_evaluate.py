@@ -8,35 +8,32 @@ from typing import Annotated
 import typer
 
 from radar2lidar.cli.common import (
-    ConfigFileOption,
+    CheckpointOption,
+    ConfigOption,
+    DatabaseOption,
+    DiscoLidarOption,
+    DiscoRadarOption,
     PresetOption,
+    ProgressOption,
+    QueryOption,
     SetOption,
     build_config,
     console,
     friendly_errors,
+    print_results,
     reflow,
+    training_runs,
 )
 
 
 @friendly_errors
 def evaluate_command(
-    database: Annotated[
-        Path, typer.Option("--database", help="Prepared map session (.npz).", exists=True)
-    ],
-    query: Annotated[
-        Path, typer.Option("--query", help="Prepared query session (.npz).", exists=True)
-    ],
+    database: DatabaseOption,
+    query: QueryOption,
     out: Annotated[Path, typer.Option("--out", help="Results directory.")],
-    checkpoint: Annotated[
-        Path | None,
-        typer.Option("--checkpoint", help="Joint training run (row 'Joint').", exists=True),
-    ] = None,
-    disco_radar: Annotated[
-        Path | None, typer.Option("--disco-radar", help="DiSCO radar run.", exists=True)
-    ] = None,
-    disco_lidar: Annotated[
-        Path | None, typer.Option("--disco-lidar", help="DiSCO lidar run.", exists=True)
-    ] = None,
+    checkpoint: CheckpointOption = None,
+    disco_radar: DiscoRadarOption = None,
+    disco_lidar: DiscoLidarOption = None,
     loop_closure: Annotated[
         bool,
         typer.Option(
@@ -45,9 +42,9 @@ def evaluate_command(
     ] = False,
     figures: Annotated[bool, typer.Option(help="Write the PNG figures.")] = True,
     preset: PresetOption = "paper",
-    config: ConfigFileOption = None,
+    config: ConfigOption = None,
     overrides: SetOption = None,
-    progress: Annotated[bool, typer.Option(help="Log each step.")] = True,
+    progress: ProgressOption = True,
 ) -> None:
     """Place recognition of a query session against a database session, paper-style.
 
@@ -68,7 +65,6 @@ def evaluate_command(
         radar2lidar evaluate --checkpoint runs/joint --database s1.npz --query s2.npz --out res
     """
     from radar2lidar.pipelines.evaluate import evaluate
-    from radar2lidar.pipelines.report import rich_tables
 
     cfg = build_config(preset, config, overrides)
     metrics = evaluate(
@@ -79,11 +75,10 @@ def evaluate_command(
         progress=progress,
         loop_closure=loop_closure,
         figures=figures,
-        runs={"joint": checkpoint, "disco-radar": disco_radar, "disco-lidar": disco_lidar},
+        runs=training_runs(checkpoint, disco_radar, disco_lidar),
     )
     cfg.save(out / "config.yaml")  # the full settings this evaluation ran with
-    for table in rich_tables(metrics):
-        console.print(table)
+    print_results(metrics)
     console.print(f"[green]wrote[/] {out / 'metrics.json'}, {out / 'results.md'}")
 
 

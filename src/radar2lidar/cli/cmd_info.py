@@ -9,7 +9,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from radar2lidar.cli.common import console, friendly_errors
+from radar2lidar.cli.common import check_choice, console, friendly_errors, reflow
 
 
 def _utc(us: int | None) -> str:
@@ -71,41 +71,36 @@ def map_tables(summary: dict[str, Any]) -> list[Table]:
 POSE_SOURCES = ("auto", "ins", "odometry")
 
 
-def check_pose_source(value: str) -> None:
-    if value not in POSE_SOURCES:
-        raise typer.BadParameter(
-            f"{value!r} is not one of {', '.join(POSE_SOURCES)}", param_hint="--pose-source"
-        )
+@friendly_errors
+def info_command(
+    dataset_dir: Annotated[
+        Path, typer.Argument(help="An Oxford Radar RobotCar, MulRan or map-with-poses folder.")
+    ],
+    pose_source: Annotated[
+        str,
+        typer.Option(help="Oxford only: auto (INS if present), ins or odometry."),
+    ] = "auto",
+) -> None:
+    """Detect a dataset's layout and print frame counts, duration, driven km and time span.
+
+    [bold]Example[/]:
+
+        radar2lidar info ../shared/real/oxford-radar-partial
+    """
+    from radar2lidar.datasets.base import Sequence
+    from radar2lidar.datasets.factory import detect_layout, open_dataset
+
+    check_choice(pose_source, POSE_SOURCES, "--pose-source")
+    layout = detect_layout(dataset_dir)
+    options = {"pose_source": pose_source} if layout == "oxford" else {}
+    ds = open_dataset(dataset_dir, **options)
+    if isinstance(ds, Sequence):
+        tables = [sequence_table(ds.summary_without_poses_if_broken())]
+    else:
+        tables = map_tables(ds.summary())
+    for t in tables:
+        console.print(t)
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("info")
-    @friendly_errors
-    def info(
-        dataset_dir: Annotated[
-            Path, typer.Argument(help="An Oxford Radar RobotCar, MulRan or map-with-poses folder.")
-        ],
-        pose_source: Annotated[
-            str,
-            typer.Option(help="Oxford only: auto (INS if present), ins or odometry."),
-        ] = "auto",
-    ) -> None:
-        """Detect a dataset's layout and print frame counts, duration, driven km and time span.
-
-        Example:
-
-            radar2lidar info ../shared/real/oxford-radar-partial
-        """
-        from radar2lidar.datasets.base import Sequence
-        from radar2lidar.datasets.factory import detect_layout, open_dataset
-
-        check_pose_source(pose_source)
-        layout = detect_layout(dataset_dir)
-        options = {"pose_source": pose_source} if layout == "oxford" else {}
-        ds = open_dataset(dataset_dir, **options)
-        if isinstance(ds, Sequence):
-            tables = [sequence_table(ds.summary_without_poses_if_broken())]
-        else:
-            tables = map_tables(ds.summary())
-        for t in tables:
-            console.print(t)
+    app.command("info", help=reflow(info_command.__doc__))(info_command)

@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 
 from radar2lidar.cli.common import console, friendly_errors, reflow
@@ -30,7 +29,7 @@ def show_command(
     """Draw radar frame I in Cartesian (vehicle frame, x forward up, y left) with that
     frame's lidar points over it in red. If the conventions are right, walls line up.
 
-    Example:
+    [bold]Example[/]:
 
         radar2lidar show ../shared/real/oxford-radar-partial --frame 3 --out frame3.png
     """
@@ -40,6 +39,8 @@ def show_command(
         draw_prepared_frame(dataset_dir, frame, out)
         console.print(f"wrote {out}")
         return
+    import numpy as np
+
     from radar2lidar.datasets.factory import open_sequence
     from radar2lidar.plotting.frames import draw_frame
     from radar2lidar.preprocessing.cartesian import radar_to_cartesian

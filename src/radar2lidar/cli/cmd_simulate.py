@@ -9,11 +9,13 @@ import typer
 from rich.table import Table
 
 from radar2lidar.cli.common import (
-    ConfigFileOption,
+    ConfigOption,
     PresetOption,
+    ProgressOption,
     SetOption,
     build_config,
     console,
+    fields,
     friendly_errors,
     reflow,
 )
@@ -66,10 +68,10 @@ def simulate_command(
             file_okay=False,
         ),
     ] = None,
-    progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
     preset: PresetOption = "paper",
-    config: ConfigFileOption = None,
+    config: ConfigOption = None,
     overrides: SetOption = None,
+    progress: ProgressOption = True,
 ) -> None:
     """Simulate multi-session drives with a Navtech-like radar and a spinning lidar.
 
@@ -79,7 +81,7 @@ def simulate_command(
     settings, so an interrupted run resumes. With --compare-real, simulated and real radar
     scans are drawn side by side.
 
-    Examples:
+    [bold]Examples[/]:
 
         radar2lidar simulate --world town --sessions 2 --seed 0 --out sim/town
 
@@ -89,20 +91,18 @@ def simulate_command(
 
         radar2lidar simulate --compare-real real/oxford-radar-partial --out cmp.png
     """
-    sets = list(overrides or [])
-    for name, value in (
-        ("world", world),
-        ("sessions", sessions),
-        ("seed", seed),
-        ("layout", layout),
-        ("max_frames", max_frames),
-        ("stride", stride),
-    ):
-        if value is not None:
-            sets.append(f"simulation.{name}={value}")
     if map_yaml is not None and world is None:
-        sets.append("simulation.world=map")
-    cfg = build_config(preset, config, sets)
+        world = "map"
+    sets = fields(
+        "simulation",
+        world=world,
+        sessions=sessions,
+        seed=seed,
+        layout=layout,
+        max_frames=max_frames,
+        stride=stride,
+    )
+    cfg = build_config(preset, config, [*(overrides or []), *sets])
     sim = cfg.simulation
     if compare_real is not None:
         _compare(compare_real, out, sim.seed, sim.radar_sub_rays)

@@ -3,47 +3,47 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.table import Table
 
 from radar2lidar.cli.common import (
-    ConfigFileOption,
+    CheckpointOption,
+    ConfigOption,
+    DatabaseOption,
+    DiscoLidarOption,
+    DiscoRadarOption,
     PresetOption,
+    ProgressOption,
+    QueryOption,
     SetOption,
+    TrainOption,
     build_config,
+    command_group,
     console,
     friendly_errors,
     reflow,
+    training_runs,
 )
+from radar2lidar.vocabulary import METHODS
 
-sweep_app = typer.Typer(
-    help="Parameter sweeps of the paper's Fig. 4: distance threshold, margin, variant.",
-    rich_markup_mode="rich",
-    no_args_is_help=True,
-)
+if TYPE_CHECKING:
+    from radar2lidar.config import Radar2LidarConfig
 
-DatabaseOption = Annotated[
-    Path, typer.Option("--database", help="Prepared map session (.npz).", exists=True)
-]
-QueryOption = Annotated[
-    Path, typer.Option("--query", help="Prepared query session (.npz).", exists=True)
-]
 OutOption = Annotated[Path, typer.Option("--out", help="Directory for the CSV and PNG.")]
-TrainOption = Annotated[
-    list[Path],
-    typer.Option("--train", help="Prepared training sequence(s); repeat it.", exists=True),
-]
 ValuesOption = Annotated[
     str | None, typer.Option("--values", help="Comma-separated values (default: the paper's).")
 ]
 
 
+def _values(text: str | None) -> list[str] | None:
+    """The --values list, or None for the paper's values."""
+    return [v.strip() for v in text.split(",") if v.strip()] if text else None
+
+
 def _print(rows: list[dict], key: str) -> None:
     """Recall@1 (%) with methods and tasks as rows and the swept values as columns."""
-    from radar2lidar.pipelines.report import METHOD_NAMES
-
     values = list(dict.fromkeys(r[key] for r in rows))
     table = Table(title=f"recall@1 (%), all queries, against {key}", title_justify="left")
     table.add_column("method / task", style="bold")
@@ -51,7 +51,7 @@ def _print(rows: list[dict], key: str) -> None:
         table.add_column(f"{v:g}" if isinstance(v, float) else str(v), justify="right")
     cells: dict[str, dict] = {}
     for r in rows:
-        name = f"{METHOD_NAMES.get(r['method'], r['method'])} {r['task']}"
+        name = f"{METHODS.get(r['method'], r['method'])} {r['task']}"
         cells.setdefault(name, {})[r[key]] = f"{100 * r['recall_at_1']:.1f}"
     for name, by_value in cells.items():
         table.add_row(name, *(by_value.get(v, "–") for v in values))
@@ -63,16 +63,14 @@ def distance_command(
     database: DatabaseOption,
     query: QueryOption,
     out: OutOption,
-    checkpoint: Annotated[
-        Path | None, typer.Option("--checkpoint", help="Joint training run.", exists=True)
-    ] = None,
-    disco_radar: Annotated[Path | None, typer.Option("--disco-radar", exists=True)] = None,
-    disco_lidar: Annotated[Path | None, typer.Option("--disco-lidar", exists=True)] = None,
+    checkpoint: CheckpointOption = None,
+    disco_radar: DiscoRadarOption = None,
+    disco_lidar: DiscoLidarOption = None,
     values: ValuesOption = None,
     preset: PresetOption = "paper",
-    config: ConfigFileOption = None,
+    config: ConfigOption = None,
     overrides: SetOption = None,
-    progress: Annotated[bool, typer.Option(help="Log each step.")] = True,
+    progress: ProgressOption = True,
 ) -> None:
     """Recall@1 of every method and task for d from 1 to 10 m (Fig. 4A); no training needed.
 
@@ -85,30 +83,35 @@ def distance_command(
     from radar2lidar.pipelines.sweeps import sweep_distance
 
     cfg = build_config(preset, config, overrides)
-    dists = [float(v) for v in values.split(",")] if values else None
+    items = _values(values)
     rows = sweep_distance(
         database,
         query,
         out,
         cfg.evaluation,
-        distances=dists,
+        distances=None if items is None else [float(v) for v in items],
         progress=progress,
-        runs={"joint": checkpoint, "disco-radar": disco_radar, "disco-lidar": disco_lidar},
+        runs=training_runs(checkpoint, disco_radar, disco_lidar),
     )
     cfg.save(out / "config.yaml")
     _print(rows, "distance_m")
 
 
 def _training_sweep(
-    parameter, train, database, query, out, values, preset, config, overrides, progress
+    parameter: str,
+    cfg: Radar2LidarConfig,
+    train: list[Path],
+    database: Path,
+    query: Path,
+    out: Path,
+    values: str | None,
+    progress: bool,
 ) -> None:
+    """Train and score one joint model per value of `parameter` ('margin' or 'variant')."""
     from radar2lidar.pipelines.sweeps import sweep_training
 
-    cfg = build_config(preset, config, overrides)
-    parsed = None
-    if values:
-        items = [v.strip() for v in values.split(",") if v.strip()]
-        parsed = [float(v) for v in items] if parameter == "margin" else items
+    items = _values(values)
+    parsed = [float(v) for v in items] if items and parameter == "margin" else items
     rows = sweep_training(
         parameter, cfg, train, database, query, out, values=parsed, progress=progress
     )
@@ -124,9 +127,9 @@ def margin_command(
     out: OutOption,
     values: ValuesOption = None,
     preset: PresetOption = "paper",
-    config: ConfigFileOption = None,
+    config: ConfigOption = None,
     overrides: SetOption = None,
-    progress: Annotated[bool, typer.Option(help="Show training progress.")] = True,
+    progress: ProgressOption = True,
 ) -> None:
     """Train a joint model for each triplet margin m in {0.5, 1, 1.5, 2} and score it (Fig. 4B).
 
@@ -138,9 +141,8 @@ def margin_command(
 
         radar2lidar sweep margin --preset cpu --train a.npz --database b.npz --query c.npz --out sw
     """
-    _training_sweep(
-        "margin", train, database, query, out, values, preset, config, overrides, progress
-    )
+    cfg = build_config(preset, config, overrides)
+    _training_sweep("margin", cfg, train, database, query, out, values, progress)
 
 
 @friendly_errors
@@ -151,9 +153,9 @@ def variant_command(
     out: OutOption,
     values: ValuesOption = None,
     preset: PresetOption = "paper",
-    config: ConfigFileOption = None,
+    config: ConfigOption = None,
     overrides: SetOption = None,
-    progress: Annotated[bool, typer.Option(help="Show training progress.")] = True,
+    progress: ProgressOption = True,
 ) -> None:
     """Train the shared, separate and separate-transform variants and score each (Fig. 4C).
 
@@ -165,18 +167,15 @@ def variant_command(
 
         radar2lidar sweep variant --preset cpu --train a.npz --database b.npz --query c.npz --out sw
     """
-    _training_sweep(
-        "variant", train, database, query, out, values, preset, config, overrides, progress
-    )
-
-
-for _name, _fn in (
-    ("distance", distance_command),
-    ("margin", margin_command),
-    ("variant", variant_command),
-):
-    sweep_app.command(_name, help=reflow(_fn.__doc__))(_fn)
+    cfg = build_config(preset, config, overrides)
+    _training_sweep("variant", cfg, train, database, query, out, values, progress)
 
 
 def register(app: typer.Typer) -> None:
-    app.add_typer(sweep_app, name="sweep")
+    sweep = command_group(
+        "Parameter sweeps of the paper's Fig. 4: distance threshold, margin, variant."
+    )
+    sweep.command("distance", help=reflow(distance_command.__doc__))(distance_command)
+    sweep.command("margin", help=reflow(margin_command.__doc__))(margin_command)
+    sweep.command("variant", help=reflow(variant_command.__doc__))(variant_command)
+    app.add_typer(sweep, name="sweep")

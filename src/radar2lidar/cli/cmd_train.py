@@ -8,35 +8,36 @@ from typing import Annotated
 import typer
 
 from radar2lidar.cli.common import (
-    ConfigFileOption,
+    ConfigOption,
     PresetOption,
+    ProgressOption,
     SetOption,
+    TrainOption,
     build_config,
+    check_choice,
     console,
+    fields,
     friendly_errors,
+    reflow,
 )
-
-METHODS = ("joint", "disco-radar", "disco-lidar")
+from radar2lidar.vocabulary import TRAINING_METHODS
 
 
 @friendly_errors
 def train_command(
-    train: Annotated[
-        list[Path],
-        typer.Option("--train", help="Prepared sequence(s) of one place; repeat it.", exists=True),
-    ],
+    train: TrainOption,
     out: Annotated[Path, typer.Option("--out", help="Run directory to create (or resume).")],
     method: Annotated[
         str | None,
-        typer.Option("--method", help="joint | disco-radar | disco-lidar (default: config)."),
+        typer.Option("--method", help=f"{' | '.join(TRAINING_METHODS)} (default: config)."),
     ] = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue the run in --out from its last epoch.")
     ] = False,
     preset: PresetOption = "paper",
-    config: ConfigFileOption = None,
+    config: ConfigOption = None,
     overrides: SetOption = None,
-    progress: Annotated[bool, typer.Option(help="Show a progress bar with the loss.")] = True,
+    progress: ProgressOption = True,
 ) -> None:
     """Train the shared U-Net with the joint triplet loss, or a single-sensor DiSCO baseline.
 
@@ -50,12 +51,9 @@ def train_command(
     """
     from radar2lidar.training.trainer import train as run_training
 
-    items = list(overrides or [])
     if method is not None:
-        if method not in METHODS:
-            raise typer.BadParameter(f"choose one of {', '.join(METHODS)}", param_hint="--method")
-        items.append(f"training.method={method}")
-    cfg = build_config(preset, config, items)
+        check_choice(method, TRAINING_METHODS, "--method")
+    cfg = build_config(preset, config, [*(overrides or []), *fields("training", method=method)])
     console.print(
         f"training [bold]{cfg.training.method}[/] ({cfg.model.variant}, width "
         f"{cfg.model.base_channels}) on {len(train)} sequence(s) -> {out}"
@@ -65,4 +63,4 @@ def train_command(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("train")(train_command)
+    app.command("train", help=reflow(train_command.__doc__))(train_command)

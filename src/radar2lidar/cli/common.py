@@ -1,40 +1,123 @@
-"""Shared CLI plumbing: the console, config options and friendly error reporting."""
+"""Shared CLI plumbing: the console, the options several commands share, config building and
+friendly error reporting.
+
+Kept cheap to import (no config, numpy or torch here): `radar2lidar --help` imports every
+command module, and each command imports what it needs inside its function.
+"""
 
 from __future__ import annotations
 
 import functools
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
 
-from radar2lidar.config import Radar2LidarConfig, load_config
 from radar2lidar.errors import Radar2LidarError
+
+if TYPE_CHECKING:
+    from radar2lidar.config import Radar2LidarConfig
 
 console = Console()
 err_console = Console(stderr=True)
 
 F = TypeVar("F", bound=Callable[..., Any])
 
+# --- options shared by two or more commands (defaults stay with each command) ---
+
 PresetOption = Annotated[
     str, typer.Option("--preset", help="Settings preset: 'paper' (published) or 'cpu' (2 cores).")
 ]
-ConfigFileOption = Annotated[
+ConfigOption = Annotated[
     Path | None, typer.Option("--config", help="YAML file overriding the preset.", exists=True)
 ]
 SetOption = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override one field, e.g. --set training.epochs=3 (repeatable)."),
 ]
+ProgressOption = Annotated[
+    bool,
+    typer.Option("--progress/--no-progress", help="Show progress on stderr."),
+]
+TrainOption = Annotated[
+    list[Path],
+    typer.Option(
+        "--train", help="Prepared training sequence(s) of one place; repeat it.", exists=True
+    ),
+]
+DatabaseOption = Annotated[
+    Path, typer.Option("--database", help="Prepared map session (.npz).", exists=True)
+]
+QueryOption = Annotated[
+    Path, typer.Option("--query", help="Prepared query session (.npz).", exists=True)
+]
+CheckpointOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--checkpoint", help="Joint training run (or one of its epoch directories).", exists=True
+    ),
+]
+DiscoRadarOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--disco-radar",
+        help="DiSCO radar training run (or one of its epoch directories).",
+        exists=True,
+    ),
+]
+DiscoLidarOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--disco-lidar",
+        help="DiSCO lidar training run (or one of its epoch directories).",
+        exists=True,
+    ),
+]
+
+
+def training_runs(
+    checkpoint: Path | None, disco_radar: Path | None, disco_lidar: Path | None
+) -> dict[str, Path | None]:
+    """The --checkpoint, --disco-radar and --disco-lidar runs keyed by training method."""
+    return {"joint": checkpoint, "disco-radar": disco_radar, "disco-lidar": disco_lidar}
+
+
+def fields(section: str, **values: Any) -> list[str]:
+    """`--set`-style overrides `section.name=value` for the options that were given (not None)."""
+    return [f"{section}.{name}={value}" for name, value in values.items() if value is not None]
 
 
 def build_config(
-    preset: str, config_file: Path | None, overrides: list[str] | None
+    preset: str, config: Path | None, overrides: Iterable[str] | None
 ) -> Radar2LidarConfig:
-    return load_config(preset, config_file, overrides or [])
+    from radar2lidar.config import load_config
+
+    return load_config(preset, config, list(overrides or []))
+
+
+def check_choice(value: str, choices: Iterable[str], option: str) -> None:
+    """Reject a value outside `choices` as a bad `option` (exit code 2, no traceback)."""
+    choices = tuple(choices)
+    if value not in choices:
+        raise typer.BadParameter(f"{value!r} is not one of {', '.join(choices)}", param_hint=option)
+
+
+def print_results(metrics: dict, title: str | None = None) -> None:
+    """The paper-style result tables of an evaluation, under a rule with `title` if given."""
+    from radar2lidar.pipelines.report import rich_tables
+
+    if title is not None:
+        console.rule(f"[bold]{title}")
+    for table in rich_tables(metrics):
+        console.print(table)
+
+
+def command_group(help: str) -> typer.Typer:
+    """A sub-app (`radar2lidar GROUP COMMAND`) with the same help settings as the main app."""
+    return typer.Typer(help=help, rich_markup_mode="rich", no_args_is_help=True)
 
 
 def friendly_errors(fn: F) -> F:
@@ -51,14 +134,9 @@ def friendly_errors(fn: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
-def coming(name: str, what: str) -> Callable[..., None]:
-    """A reserved command that says what it will do once implemented."""
-
-    def command() -> None:
-        console.print(f"[yellow]radar2lidar {name}[/] is coming: {what}")
-
-    command.__doc__ = f"(coming) {what}"
-    return command
+def coming(name: str, what: str) -> None:
+    """What a reserved command will do once implemented."""
+    console.print(f"[yellow]radar2lidar {name}[/] is coming: {what}")
 
 
 def reflow(doc: str | None) -> str:
@@ -69,4 +147,10 @@ def reflow(doc: str | None) -> str:
     for para in paragraphs:
         lines = para.splitlines()
         out.append("\n".join(lines) if lines and lines[0].startswith(" ") else " ".join(lines))
-    return "\n\n".join(out)
+    summary, *rest = out
+    if not rest:
+        return summary
+    # Typer dedents the paragraphs after the summary as one docstring, whose first line does not
+    # count: with only "Example:" unindented, the examples would lose their indent. A leading
+    # blank line (which typer drops) makes "Example:" count.
+    return summary + "\n\n\n" + "\n\n".join(rest)

@@ -2,11 +2,23 @@
 
 from __future__ import annotations
 
-import importlib
-
 import typer
 
 from radar2lidar import __version__
+from radar2lidar.cli import (
+    cmd_align,
+    cmd_benchmark,
+    cmd_demo,
+    cmd_embed,
+    cmd_evaluate,
+    cmd_info,
+    cmd_localize,
+    cmd_prepare,
+    cmd_show,
+    cmd_simulate,
+    cmd_sweep,
+    cmd_train,
+)
 
 app = typer.Typer(
     name="radar2lidar",
@@ -18,22 +30,18 @@ app = typer.Typer(
 )
 
 # Pipeline order: data -> simulation -> preprocessing -> model -> evaluation -> demo.
-COMMAND_MODULES = [
-    "info",
-    "show",
-    "simulate",
-    "prepare",
-    "train",
-    "embed",
-    "evaluate",
-    "localize",
-    "sweep",
-    "benchmark",
-    "demo",
-]
-
-for _name in COMMAND_MODULES:
-    importlib.import_module(f"radar2lidar.cli.cmd_{_name}").register(app)
+cmd_info.register(app)
+cmd_show.register(app)
+cmd_align.register(app)
+cmd_simulate.register(app)
+cmd_prepare.register(app)
+cmd_train.register(app)
+cmd_embed.register(app)
+cmd_evaluate.register(app)
+cmd_localize.register(app)
+cmd_sweep.register(app)
+cmd_benchmark.register(app)
+cmd_demo.register(app)
 
 
 def _version(value: bool) -> None:

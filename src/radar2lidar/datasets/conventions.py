@@ -21,6 +21,7 @@ OXFORD_INS = (-1.7132, 0.1181, 1.1948, -0.0125, 0.0400, 0.0050)
 OXFORD_RANGE_RESOLUTION_SDK = 0.0432  # metres per bin, as the official SDK uses
 OXFORD_RANGE_RESOLUTION_DOC = 0.0438  # as the dataset's documentation states
 OXFORD_ENCODER_SIZE = 5600
+NAVTECH_SWEEP_US = 250_000  # one turn of the Navtech CTS350-X at 4 Hz
 
 # MulRan calibration: base frame x forward, y left, z up.
 MULRAN_RADAR = (1.50, -0.04, 1.97, 0.0, 0.0, np.deg2rad(0.9))

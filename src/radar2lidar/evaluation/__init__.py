@@ -1,1 +1,2 @@
-"""Retrieval, metrics, loop closure and reports (paper Sec. 4)."""
+"""Array-level evaluation, testable without a model: nearest-neighbour search, retrieval per
+method, recall, precision-recall and loop closure (paper Sec. 4)."""

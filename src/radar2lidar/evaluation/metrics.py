@@ -94,3 +94,18 @@ def top1_correct(
     """Bool [Q]: whether each query's top-1 lies within `distance` metres."""
     d = retrieved_distances(query_poses, db_poses, np.asarray(ranking)[:, :1])[:, 0]
     return d <= distance
+
+
+def true_place_rank(
+    similarity: np.ndarray, query_poses: np.ndarray, db_poses: np.ndarray, distance: float
+) -> np.ndarray:
+    """float [Q]: the 1-based rank of each query's best-scoring database frame within
+    `distance` metres among all frames (NaN where no frame is that close). Ties count against
+    the true place."""
+    sim = np.asarray(similarity, np.float64)
+    gap = np.linalg.norm(_xy(query_poses)[:, None, :] - _xy(db_poses)[None, :, :], axis=-1)
+    true = gap <= distance
+    best_true = np.where(true, sim, -np.inf).max(axis=1)
+    rank = 1.0 + (np.where(true, -np.inf, sim) >= best_true[:, None]).sum(axis=1)
+    rank[~true.any(axis=1)] = np.nan
+    return rank

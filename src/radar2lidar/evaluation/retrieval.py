@@ -70,9 +70,13 @@ def retrieve_scan_context(
     cfg: EvaluationConfig,
     *,
     with_pr: bool = True,
+    exhaustive: bool = False,
     device: str | None = None,
 ) -> Retrieval:
-    """Scan Context: ring-key candidates re-ranked for top-1, all pairs for recall@N and PR."""
+    """Scan Context: ring-key candidates re-ranked for top-1 (the paper's form) or, when
+    `exhaustive`, every database frame at every shift; all pairs for recall@N and PR."""
+    if exhaustive:
+        return _retrieve_scan_context_exhaustive(query, database, cfg, with_pr, device)
     sc = scan_context_retrieve(query, database, cfg.sc_candidate_fraction, device=device)
     if not with_pr:
         return Retrieval(sc.candidates, sc.distances)
@@ -88,3 +92,20 @@ def retrieve_scan_context(
     top_d, top_i = sc_distance_topk(query, database, max(cfg.pr_top_k, k + c), device=device)
     ranking, dist = _fill_ranking(sc.candidates, sc.distances, top_i, top_d, k)
     return Retrieval(ranking, dist, top_similarity=-top_d, top_index=top_i)
+
+
+def _retrieve_scan_context_exhaustive(
+    query: np.ndarray, database: np.ndarray, cfg: EvaluationConfig, with_pr: bool, device
+) -> Retrieval:
+    k = ranking_length(len(database), cfg)
+    if with_pr and fits_in_memory(len(query), len(database), cfg):
+        full = sc_distance_matrix(query, database, device=device)
+        ranking = np.argsort(full, axis=1, kind="stable")[:, :k]
+        return Retrieval(ranking, np.take_along_axis(full, ranking, 1), similarity=-full)
+    top_d, top_i = sc_distance_topk(
+        query, database, max(cfg.pr_top_k, k) if with_pr else k, device=device
+    )
+    r = Retrieval(top_i[:, :k], top_d[:, :k])
+    if with_pr:
+        r.top_similarity, r.top_index = -top_d, top_i
+    return r

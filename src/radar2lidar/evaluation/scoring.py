@@ -7,7 +7,12 @@ import math
 import numpy as np
 
 from radar2lidar.config import EvaluationConfig
-from radar2lidar.evaluation.metrics import nearest_database_distance, recall_at_n, top1_correct
+from radar2lidar.evaluation.metrics import (
+    nearest_database_distance,
+    recall_at_n,
+    top1_correct,
+    true_place_rank,
+)
 from radar2lidar.evaluation.precision_recall import ground_truth_matrix, pr_full, pr_top1, pr_topk
 from radar2lidar.evaluation.retrieval import Retrieval
 
@@ -19,9 +24,14 @@ def task_metrics(
     cfg: EvaluationConfig,
     distance: float | None = None,
 ) -> dict:
-    """Recall@N under both denominators and, when similarities were kept, PR / max F1 / AUC."""
+    """Recall@N under both denominators, recall@1 at each of `cfg.recall_distances` and, when
+    similarities were kept, PR / max F1 / AUC and the median rank of the true place."""
     d = cfg.distance_threshold if distance is None else distance
     out = recall_at_n(r.ranking, query_poses, db_poses, d, cfg.max_n)
+    out["recall@1_by_distance"] = {
+        f"{x:g}": recall_at_n(r.ranking[:, :1], query_poses, db_poses, x, 1)["recall@1"]
+        for x in cfg.recall_distances
+    }
     # the per-query form many place-recognition papers plot: accept each top-1 above a threshold
     matchable = nearest_database_distance(query_poses, db_poses) <= d
     top1 = pr_top1(-r.distances[:, 0], top1_correct(r.ranking, query_poses, db_poses, d), matchable)
@@ -30,6 +40,8 @@ def task_metrics(
     if r.similarity is not None:
         pr = pr_full(r.similarity, ground_truth_matrix(query_poses, db_poses, d))
         out["pr_mode"] = "full"
+        rank = true_place_rank(r.similarity, query_poses, db_poses, d)
+        out["median_true_rank"] = float(np.nanmedian(rank)) if np.isfinite(rank).any() else None
     elif r.top_similarity is not None:
         pr = pr_topk(r.top_similarity, r.top_index, query_poses, db_poses, d)
         out["pr_mode"] = f"top-{r.top_index.shape[1]}"

@@ -37,7 +37,7 @@ from radar2lidar.pipelines.descriptors import (
 from radar2lidar.pipelines.report import write_report
 from radar2lidar.pipelines.stages import make_logger
 from radar2lidar.preprocessing.store import PreparedSequence
-from radar2lidar.vocabulary import METHODS, TASKS
+from radar2lidar.vocabulary import METHODS, SCAN_CONTEXT_METHODS, TASKS
 
 Log = Callable[[str], None]
 
@@ -67,14 +67,18 @@ def run_tasks(
         log(f"{METHODS[method]} {task}")
         q = bank.get(method, query_session, q_mod)
         db = bank.get(method, db_session, db_mod)
-        fn = retrieve_scan_context if method == "scan_context" else retrieve_descriptors
-        out.setdefault(method, {})[task] = fn(q, db, cfg, with_pr=with_pr)
+        if method in SCAN_CONTEXT_METHODS:
+            exhaustive = method == "scan_context_exhaustive"
+            r = retrieve_scan_context(q, db, cfg, with_pr=with_pr, exhaustive=exhaustive)
+        else:
+            r = retrieve_descriptors(q, db, cfg, with_pr=with_pr)
+        out.setdefault(method, {})[task] = r
     return out
 
 
 def _self_similarity_rows(method: str, q: np.ndarray, db: np.ndarray, chunk: int = 512):
     """Yield (start, similarity rows) of one session against itself, chunk by chunk."""
-    if method == "scan_context":
+    if method in SCAN_CONTEXT_METHODS:
         for s, dist in sc_distance_rows(q, db):
             yield s, -dist
         return
@@ -88,14 +92,16 @@ def run_loop_closure(
     """Single-session loop closure of every runnable method on every task, one session.
 
     Scan Context ranks by its full distance here (no ring-key stage): the detector must see
-    every earlier frame, and the matrix is needed for the pair-wise PR anyway. Sessions whose
-    self-pairs exceed evaluation.full_matrix_max_pairs are streamed in row blocks.
+    every earlier frame, and the matrix is needed for the pair-wise PR anyway, so it runs once,
+    as the exhaustive method. Sessions whose self-pairs exceed
+    evaluation.full_matrix_max_pairs are streamed in row blocks.
     """
     poses = bank.sessions[session].poses
     full = fits_in_memory(len(poses), len(poses), cfg)
     d, w = cfg.distance_threshold, cfg.loop_exclusion_frames
     out: dict[str, dict[str, LoopClosureResult]] = {}
-    for method, task in _runnable(bank, cfg, METHODS):
+    methods = [m for m in METHODS if m != "scan_context"]
+    for method, task in _runnable(bank, cfg, methods):
         q_mod, db_mod = TASKS[task]
         log(f"loop closure {METHODS[method]} {task}")
         q = bank.get(method, session, q_mod)

@@ -14,10 +14,7 @@ from typing import Any
 from rich.table import Table
 
 from radar2lidar.io_utils import write_json_atomic, write_text_atomic
-
-METHOD_ORDER = ("scan_context", "disco", "joint")
-METHOD_NAMES = {"scan_context": "Scan Context", "disco": "DiSCO", "joint": "Joint"}
-TASK_ORDER = ("L2L", "R2R", "R2L", "L2R")
+from radar2lidar.vocabulary import METHODS, TASKS
 
 
 def _cell(value: Any, percent: bool) -> str:
@@ -29,13 +26,13 @@ def _cell(value: Any, percent: bool) -> str:
 def _grid(results: dict, key: str, percent: bool, section: str = "results") -> tuple:
     """(tasks, rows) for one metric: rows are (method name, cells...)."""
     block = results.get(section, {})
-    tasks = [t for t in TASK_ORDER if any(t in block.get(m, {}) for m in block)]
+    tasks = [t for t in TASKS if any(t in block.get(m, {}) for m in block)]
     rows = []
-    for m in METHOD_ORDER:
+    for m in METHODS:
         if m not in block:
             continue
         cells = [_cell(_lookup(block[m].get(t), key), percent) for t in tasks]
-        rows.append((METHOD_NAMES.get(m, m), *cells))
+        rows.append((METHODS[m], *cells))
     return tasks, rows
 
 

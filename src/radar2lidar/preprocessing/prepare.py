@@ -150,6 +150,109 @@ def _stored_header(path: Path) -> tuple[str, str, int] | None:
         return None
 
 
+def _is_up_to_date(
+    out: Path, digest: str, fingerprint: str, n: int, skip_bad_frames: bool, say: Log
+) -> bool:
+    """Whether `out` already holds this config's preparation of this source; otherwise says why
+    it is recomputed. A file that skipped bad frames is redone when skipping is not allowed."""
+    header = _stored_header(out) if out.exists() else None
+    if header is not None and header[:2] == (digest, fingerprint):
+        if skip_bad_frames or header[2] == n:
+            say(f"{out} is up to date (config {digest}); nothing to do")
+            return True
+        say(f"{out} lacks {n - header[2]} skipped bad frames; recomputing without skipping")
+    elif header is None and out.exists():
+        say(f"{out} is unreadable or not a prepared file; recomputing it")
+    elif header is not None:
+        what = "config" if header[0] != digest else "source data"
+        say(f"{out} was prepared with a different {what} ({header[0]}); recomputing with {digest}")
+    return False
+
+
+def _fresh_chunk_dir(chunk_root: Path, key: str, say: Log) -> Path:
+    """`chunk_root/key`, created, after deleting chunks kept under any other key: they were made
+    with another config, source or chunk size and must never be mixed in."""
+    chunk_dir = chunk_root / key
+    if chunk_root.is_dir():
+        for stale in sorted(p for p in chunk_root.iterdir() if p != chunk_dir):
+            say(f"discarding chunks made with another config or source: {stale.name}")
+            shutil.rmtree(stale, ignore_errors=True)
+    chunk_dir.mkdir(parents=True, exist_ok=True)
+    return chunk_dir
+
+
+def _compute_missing_chunks(
+    opener: Opener,
+    dataset_dir: Path,
+    seq: Sequence,
+    plan: SubmapPlan,
+    cfg: RepresentationConfig,
+    spans: list[tuple[int, int]],
+    chunk_dir: Path,
+    *,
+    skip_bad_frames: bool,
+    workers: int,
+    progress: bool,
+    say: Log,
+) -> None:
+    """Compute every chunk of `spans` not already finished in `chunk_dir` (resuming a run)."""
+    n = len(seq)
+    done = {sp for sp in spans if _load_chunk(chunk_dir / _chunk_name(*sp), sp[1] - sp[0], cfg)}
+    todo = [sp for sp in spans if sp not in done]
+    if done:
+        say(f"resuming {seq.name}: reusing {len(done)} of {len(spans)} finished chunks")
+    bar = tqdm(
+        total=n,
+        initial=sum(e - s for s, e in done),
+        unit="frame",
+        desc=f"prepare {seq.name}",
+        disable=not progress,
+    )
+    try:
+        _run_chunks(
+            opener, dataset_dir, seq, plan, cfg, todo, chunk_dir, skip_bad_frames, workers, bar
+        )
+    finally:
+        bar.close()
+
+
+def _assemble(
+    dataset_dir: Path,
+    seq: Sequence,
+    cfg: RepresentationConfig,
+    spans: list[tuple[int, int]],
+    chunk_dir: Path,
+    fingerprint: str,
+    skip_bad_frames: bool,
+) -> tuple[PreparedSequence, list[str]]:
+    """The prepared sequence from its finished chunks, bad frames dropped, and their problems.
+
+    Bad frames are an error unless skipped, and always when no frame is left.
+    """
+    parts = [_load_chunk(chunk_dir / _chunk_name(s, e), e - s, cfg) for s, e in spans]
+    if any(p is None for p in parts):
+        raise DatasetError(chunk_dir, "a finished chunk could not be read back; run again")
+    valid = np.concatenate([p["valid"] for p in parts])  # type: ignore[index]
+    problems = [str(m) for p in parts for m in p["problems"] if str(m)]  # type: ignore[index]
+    if not valid.all() and not skip_bad_frames:
+        raise DatasetError(dataset_dir, f"{(~valid).sum()} bad frames, first: {problems[0]}")
+    if not valid.any():
+        raise DatasetError(dataset_dir, f"every frame is bad, first: {problems[0]}")
+    keep = np.flatnonzero(valid)
+    prepared = PreparedSequence(
+        name=seq.name,
+        source=str(dataset_dir.resolve()),
+        timestamps=np.asarray(seq.timestamps, np.int64)[keep],
+        poses=np.asarray(seq.poses, np.float64)[keep],
+        radar_sc=np.concatenate([p["radar_sc"] for p in parts])[keep],  # type: ignore[index]
+        lidar_sc=np.concatenate([p["lidar_sc"] for p in parts])[keep],  # type: ignore[index]
+        config=cfg,
+        frame_index=keep.astype(np.int64),
+        source_digest=fingerprint,
+    )
+    return prepared, problems
+
+
 def prepare_sequence(
     dataset_dir: Path,
     out_dir: Path,
@@ -175,74 +278,35 @@ def prepare_sequence(
     name, n = seq.name, len(seq)
     out = out_dir / f"{name}.npz"
     digest, fingerprint = cfg.digest(), sequence_fingerprint(seq)
-
-    header = _stored_header(out) if out.exists() else None
-    if header is not None and header[:2] == (digest, fingerprint):
-        if skip_bad_frames or header[2] == n:
-            say(f"{out} is up to date (config {digest}); nothing to do")
-            return out
-        say(f"{out} lacks {n - header[2]} skipped bad frames; recomputing without skipping")
-    elif header is None and out.exists():
-        say(f"{out} is unreadable or not a prepared file; recomputing it")
-    elif header is not None:
-        what = "config" if header[0] != digest else "source data"
-        say(f"{out} was prepared with a different {what} ({header[0]}); recomputing with {digest}")
+    if _is_up_to_date(out, digest, fingerprint, n, skip_bad_frames, say):
+        return out
 
     plan = plan_submaps(seq, cfg)  # cheap; fails early on missing or inconsistent lidar
     chunk_root = out_dir / f".{name}.chunks"
-    chunk_dir = chunk_root / f"{digest}-{fingerprint}-c{chunk_frames}"
-    if chunk_root.is_dir():
-        for stale in sorted(p for p in chunk_root.iterdir() if p != chunk_dir):
-            say(f"discarding chunks made with another config or source: {stale.name}")
-            shutil.rmtree(stale, ignore_errors=True)
-    chunk_dir.mkdir(parents=True, exist_ok=True)
-
+    chunk_dir = _fresh_chunk_dir(chunk_root, f"{digest}-{fingerprint}-c{chunk_frames}", say)
     spans = [(s, min(s + chunk_frames, n)) for s in range(0, n, chunk_frames)]
-    done = {sp for sp in spans if _load_chunk(chunk_dir / _chunk_name(*sp), sp[1] - sp[0], cfg)}
-    todo = [sp for sp in spans if sp not in done]
-    if done:
-        say(f"resuming {name}: reusing {len(done)} of {len(spans)} finished chunks")
-    bar = tqdm(
-        total=n,
-        initial=sum(e - s for s, e in done),
-        unit="frame",
-        desc=f"prepare {name}",
-        disable=not progress,
+    _compute_missing_chunks(
+        opener,
+        dataset_dir,
+        seq,
+        plan,
+        cfg,
+        spans,
+        chunk_dir,
+        skip_bad_frames=skip_bad_frames,
+        workers=workers,
+        progress=progress,
+        say=say,
     )
-    try:
-        _run_chunks(
-            opener, dataset_dir, seq, plan, cfg, todo, chunk_dir, skip_bad_frames, workers, bar
-        )
-    finally:
-        bar.close()
-
-    parts = [_load_chunk(chunk_dir / _chunk_name(s, e), e - s, cfg) for s, e in spans]
-    if any(p is None for p in parts):
-        raise DatasetError(chunk_dir, "a finished chunk could not be read back; run again")
-    valid = np.concatenate([p["valid"] for p in parts])  # type: ignore[index]
-    problems = [str(m) for p in parts for m in p["problems"] if str(m)]  # type: ignore[index]
-    if not valid.all() and not skip_bad_frames:
-        raise DatasetError(dataset_dir, f"{(~valid).sum()} bad frames, first: {problems[0]}")
-    if not valid.any():
-        raise DatasetError(dataset_dir, f"every frame is bad, first: {problems[0]}")
-    keep = np.flatnonzero(valid)
-    prepared = PreparedSequence(
-        name=name,
-        source=str(dataset_dir.resolve()),
-        timestamps=np.asarray(seq.timestamps, np.int64)[keep],
-        poses=np.asarray(seq.poses, np.float64)[keep],
-        radar_sc=np.concatenate([p["radar_sc"] for p in parts])[keep],  # type: ignore[index]
-        lidar_sc=np.concatenate([p["lidar_sc"] for p in parts])[keep],  # type: ignore[index]
-        config=cfg,
-        frame_index=keep.astype(np.int64),
-        source_digest=fingerprint,
+    prepared, problems = _assemble(
+        dataset_dir, seq, cfg, spans, chunk_dir, fingerprint, skip_bad_frames
     )
     save_prepared(out, prepared)
     write_text_atomic(out_dir / f"{name}.yaml", _config_yaml(cfg))
     shutil.rmtree(chunk_root, ignore_errors=True)
     if problems:
         say(f"skipped {len(problems)} bad frames of {name}; first: {problems[0]}")
-    say(f"wrote {out}: {len(keep)} frames")
+    say(f"wrote {out}: {len(prepared.frame_index)} frames")
     return out
 
 

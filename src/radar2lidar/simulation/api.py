@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import json
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -15,24 +16,18 @@ from tqdm import tqdm
 from radar2lidar.config import SimulationConfig
 from radar2lidar.datasets.base import Mount
 from radar2lidar.errors import DatasetError
-from radar2lidar.fingerprint import array_digest
 from radar2lidar.geometry import compose
 from radar2lidar.io_utils import atomic_directory, json_default, write_json_atomic
+from radar2lidar.simulation.jobs import map_jobs, town_jobs
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, LidarModel, simulate_lidar
 from radar2lidar.simulation.radar import RadarSimulator
-from radar2lidar.simulation.sessions import (
-    Actors,
-    SessionSpec,
-    session_specs,
-    session_world,
-    town_actors,
-)
-from radar2lidar.simulation.town import TownParams, generate_town, random_route
-from radar2lidar.simulation.trajectory import DAY_US, SIM_EPOCH_US, Drive, pose_drive, route_drive
+from radar2lidar.simulation.sessions import Actors, SessionSpec
+from radar2lidar.simulation.trajectory import Drive
 from radar2lidar.simulation.world import World
-from radar2lidar.simulation.writers import WRITERS
+from radar2lidar.simulation.writers import WRITERS, MulRanWriter, OxfordWriter
 
 LIDAR_PHASE_S = 0.013  # lidar and radar clocks are not aligned in real rigs
+Writer = MulRanWriter | OxfordWriter
 
 
 def _sensor_pose(vehicle: np.ndarray, mount: Mount) -> np.ndarray:
@@ -47,6 +42,109 @@ def _lidar_to_vehicle(points: np.ndarray, mount: Mount) -> np.ndarray:
     out[:, 1] = mount.y + s * points[:, 0] + c * points[:, 1]
     out[:, 2] = points[:, 2] + mount.z
     return out
+
+
+@dataclass(frozen=True)
+class _Schedule:
+    """When each sensor fires during a session, and where the vehicle is then."""
+
+    radar_ts: np.ndarray
+    radar_poses: np.ndarray
+    lidar_ts: np.ndarray
+    lidar_poses: np.ndarray
+    end_us: int  # when the last radar sweep ends
+
+
+def _sensor_schedule(cfg: SimulationConfig, drive: Drive) -> _Schedule:
+    """Radar frames at the drive's own rate (capped by `max_frames`), lidar scans until the last
+    sweep ends; a pose drive fixes the radar rate so its poses are hit exactly."""
+    radar_rate = drive.frame_rate_hz or cfg.radar_rate_hz
+    radar_ts, radar_poses = drive.sample(radar_rate)
+    if cfg.max_frames is not None:
+        radar_ts, radar_poses = radar_ts[: cfg.max_frames], radar_poses[: cfg.max_frames]
+    end = radar_ts[-1] + int(1e6 / radar_rate)
+    # A strided pose file slows the radar; the lidar keeps the same scans-per-radar-frame ratio.
+    lidar_rate = cfg.lidar_rate_hz * radar_rate / cfg.radar_rate_hz
+    lidar_ts, lidar_poses = drive.sample(lidar_rate, LIDAR_PHASE_S)
+    keep = lidar_ts <= end
+    return _Schedule(radar_ts, radar_poses, lidar_ts[keep], lidar_poses[keep], end)
+
+
+def _scene_at(world: World, actors: Actors | None, t0_us: int) -> Callable[[int], World]:
+    """The world with the moving actors where they are at a timestamp (seconds from `t0_us`)."""
+
+    def scene(t_us: int) -> World:
+        if actors is None or len(actors.speed) == 0:
+            return world
+        return World.concat([world, actors.world_at((t_us - t0_us) / 1e6)])
+
+    return scene
+
+
+Frame = tuple[Callable[[int, np.ndarray], int], int, np.ndarray]  # (writer method, t_us, data)
+
+
+def _radar_frames(
+    writer: Writer, radar: RadarSimulator, scene: Callable[[int], World], sched: _Schedule
+) -> Iterator[Frame]:
+    """Radar sweeps, simulated lazily so each one overlaps the previous one's writing."""
+    rm = writer.radar_mount
+    for ts, pose in zip(sched.radar_ts, sched.radar_poses, strict=True):
+        sp = _sensor_pose(pose, rm)
+        scan = radar.sweep(scene(int(ts)), (sp[0], sp[1]), sp[2], writer.base_height + rm.z)
+        yield writer.write_radar, int(ts), scan
+
+
+def _lidar_frames(
+    writer: Writer,
+    model: LidarModel,
+    rng: np.random.Generator,
+    weather: str,
+    scene: Callable[[int], World],
+    sched: _Schedule,
+) -> Iterator[Frame]:
+    """Lidar scans in the vehicle frame, simulated lazily like `_radar_frames`."""
+    lm = writer.lidar_mount
+    for ts, pose in zip(sched.lidar_ts, sched.lidar_poses, strict=True):
+        sp = _sensor_pose(pose, lm)
+        pts = simulate_lidar(
+            scene(int(ts)), (sp[0], sp[1]), sp[2], writer.base_height + lm.z, model, rng, weather
+        )
+        yield writer.write_lidar, int(ts), _lidar_to_vehicle(pts, lm)
+
+
+def _write_in_background(frames: Iterable[Frame], bar: tqdm) -> int:
+    """Write `frames` on a second thread and return the bytes written.
+
+    Encoding and writing release the GIL (zlib, file I/O), so the disk overlaps the next
+    frame's simulation; a short queue bounds the memory held.
+    """
+    nbytes = 0
+    pending: deque[Future] = deque()
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        for write, ts, data in frames:
+            pending.append(pool.submit(write, ts, data))
+            while len(pending) > 4:
+                nbytes += pending.popleft().result()
+            bar.update()
+        while pending:
+            nbytes += pending.popleft().result()
+    return nbytes
+
+
+def _dense_poses(drive: Drive, sched: _Schedule) -> tuple[np.ndarray, np.ndarray]:
+    """The drive at ~20 Hz from 1 s before the first sweep to 1 s after the last one: the
+    ground truth readers interpolate, kept small but covering every sensor timestamp."""
+    t = drive.times_us
+    idx = np.nonzero((t >= sched.radar_ts[0] - 1_000_000) & (t <= sched.end_us + 1_000_000))[0]
+    step = max(1, int(50_000 / max(1.0, float(np.median(np.diff(t))))))
+    idx = np.unique(np.concatenate([idx[::step], idx[-1:]]))
+    return t[idx], drive.poses[idx]
+
+
+def _progress_name(root: Path) -> str:
+    """`session_00` for both the final folder and its hidden atomic twin `.session_00.<tmp>`."""
+    return root.name.split(".")[1] if root.name.startswith(".") else root.name
 
 
 def simulate_session(
@@ -67,78 +165,32 @@ def simulate_session(
     radar = RadarSimulator(radar_model, spec.seed)
     lidar_model: LidarModel = LIDAR_PRESETS[cfg.lidar_model].with_columns(cfg.lidar_columns)
     lidar_rng = np.random.default_rng([spec.seed, 7300])
-    radar_rate = drive.frame_rate_hz or cfg.radar_rate_hz
-    radar_ts, radar_poses = drive.sample(radar_rate)
-    if cfg.max_frames is not None:
-        radar_ts, radar_poses = radar_ts[: cfg.max_frames], radar_poses[: cfg.max_frames]
-    end = radar_ts[-1] + int(1e6 / radar_rate)
-    # A strided pose file slows the radar; the lidar keeps the same scans-per-radar-frame ratio.
-    lidar_rate = cfg.lidar_rate_hz * radar_rate / cfg.radar_rate_hz
-    lidar_ts, lidar_poses = drive.sample(lidar_rate, LIDAR_PHASE_S)
-    keep = lidar_ts <= end
-    lidar_ts, lidar_poses = lidar_ts[keep], lidar_poses[keep]
-    t0 = int(drive.times_us[0])
-    rm, lm = writer.radar_mount, writer.lidar_mount
+    sched = _sensor_schedule(cfg, drive)
+    scene = _scene_at(world, actors, int(drive.times_us[0]))
     bar = tqdm(
-        total=len(radar_ts) + len(lidar_ts),
+        total=len(sched.radar_ts) + len(sched.lidar_ts),
         disable=not progress,
         unit="frame",
-        desc=f"{root.name.split('.')[1] if root.name.startswith('.') else root.name}",
+        desc=_progress_name(root),
     )
-    nbytes = 0
-
-    def scene(t_us: int) -> World:
-        if actors is None or len(actors.speed) == 0:
-            return world
-        return World.concat([world, actors.world_at((t_us - t0) / 1e6)])
-
-    # Encoding and writing run on a second thread (zlib and file I/O release the GIL), so the
-    # disk overlaps the next frame's simulation; a short queue bounds the memory held.
-    pending: deque[Future] = deque()
-
-    def submit(fn, *args) -> None:
-        nonlocal nbytes
-        pending.append(pool.submit(fn, *args))
-        while len(pending) > 4:
-            nbytes += pending.popleft().result()
-
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        for ts, pose in zip(radar_ts, radar_poses, strict=True):
-            sp = _sensor_pose(pose, rm)
-            scan = radar.sweep(scene(int(ts)), (sp[0], sp[1]), sp[2], writer.base_height + rm.z)
-            submit(writer.write_radar, int(ts), scan)
-            bar.update()
-        for ts, pose in zip(lidar_ts, lidar_poses, strict=True):
-            sp = _sensor_pose(pose, lm)
-            pts = simulate_lidar(
-                scene(int(ts)),
-                (sp[0], sp[1]),
-                sp[2],
-                writer.base_height + lm.z,
-                lidar_model,
-                lidar_rng,
-                spec.weather,
-            )
-            submit(writer.write_lidar, int(ts), _lidar_to_vehicle(pts, lm))
-            bar.update()
-        while pending:
-            nbytes += pending.popleft().result()
+    # All radar sweeps first, then all lidar scans: the order the RNGs are drawn in is fixed.
+    frames = chain(
+        _radar_frames(writer, radar, scene, sched),
+        _lidar_frames(writer, lidar_model, lidar_rng, spec.weather, scene, sched),
+    )
+    nbytes = _write_in_background(frames, bar)
     bar.close()
-    dense = (drive.times_us >= radar_ts[0] - 1_000_000) & (drive.times_us <= end + 1_000_000)
-    idx = np.nonzero(dense)[0]
-    step = max(1, int(50_000 / max(1.0, float(np.median(np.diff(drive.times_us))))))  # ~20 Hz
-    idx = np.unique(np.concatenate([idx[::step], idx[-1:]]))
-    dense_ts, dense_poses = drive.times_us[idx], drive.poses[idx]
-    writer.finish(radar_ts, radar_poses, lidar_ts, dense_ts, dense_poses)
+    dense_ts, dense_poses = _dense_poses(drive, sched)
+    writer.finish(sched.radar_ts, sched.radar_poses, sched.lidar_ts, dense_ts, dense_poses)
     np.savetxt(
         root / "ground_truth_radar_poses.txt",
-        np.column_stack([radar_ts, radar_poses]),
+        np.column_stack([sched.radar_ts, sched.radar_poses]),
         fmt=["%d", "%.6f", "%.6f", "%.9f"],
         header="timestamp_us x y yaw (world frame)",
     )
     return {
-        "radar_frames": len(radar_ts),
-        "lidar_frames": len(lidar_ts),
+        "radar_frames": len(sched.radar_ts),
+        "lidar_frames": len(sched.lidar_ts),
         "bytes": nbytes,
         "lidar_model": asdict(lidar_model) | {"elevations_deg": len(lidar_model.elevations_deg)},
     }
@@ -189,82 +241,29 @@ def simulate(
         "utm_origin": writer_cls.utm_origin,
         "base_height": writer_cls.base_height,
     }
-    # (spec, world, actors, drive, digests of the map and poses it was made from, for resuming)
-    jobs: list[tuple[SessionSpec, World, Actors | None, Drive, dict]] = []
     if map_yaml is not None or cfg.world == "map":
         if map_yaml is None:
             raise DatasetError(out, "world 'map' needs a map.yaml (--map)")
-        if not pose_files:
-            raise DatasetError(map_yaml, "a map world needs at least one pose file (--poses)")
-        from radar2lidar.datasets.occupancy_map import load_occupancy_map, load_pose_file
-        from radar2lidar.simulation.map_world import map_world
-
-        occ = load_occupancy_map(map_yaml)
-        world = map_world(
-            occ, cfg.seed, cfg.map_height_median, cfg.map_height_sigma, cfg.map_vegetation_share
-        )
-        map_digest = array_digest(occ.occupied, occ.pixel_from_world)
-        specs = session_specs(
-            len(pose_files), cfg.seed, cfg.speed, cfg.weather, cfg.weather_from_session
-        )
-        for spec, pf in zip(specs, pose_files, strict=True):
-            poses = load_pose_file(pf)[:: cfg.stride]
-            if cfg.max_frames is not None:
-                poses = poses[: cfg.max_frames + 1]
-            drive = pose_drive(
-                poses, cfg.radar_rate_hz / cfg.stride, SIM_EPOCH_US + spec.index * DAY_US
-            )
-            inputs = {"map": map_digest, "poses": array_digest(poses)}
-            jobs.append((spec, world, None, drive, inputs))
-        description["world"] = {
-            "kind": "map",
-            "map": str(map_yaml),
-            "segments": len(world),
-            "pose_files": [str(p) for p in pose_files],
-        }
+        jobs, description["world"] = map_jobs(cfg, map_yaml, pose_files)
     else:
-        town = generate_town(cfg.seed, cfg.route_length, TownParams())
-        route = random_route(town, cfg.route_length, cfg.seed)
-        specs = session_specs(
-            cfg.sessions, cfg.seed, cfg.speed, cfg.weather, cfg.weather_from_session
-        )
-        for spec in specs:
-            drive = route_drive(
-                route,
-                lane_offset=spec.lane_offset,
-                speed=spec.speed,
-                seed=spec.seed,
-                start_us=SIM_EPOCH_US + spec.index * DAY_US,
-            )
-            jobs.append(
-                (
-                    spec,
-                    session_world(town, spec, town.params.parking_density),
-                    town_actors(town, spec),
-                    drive,
-                    {},
-                )
-            )
-        description["world"] = {
-            "kind": "town",
-            "route_junctions": route.tolist(),
-            **town.describe(),
-        }
+        jobs, description["world"] = town_jobs(cfg)
     # Session k does not depend on how many follow it, so asking for more sessions keeps these.
     settings = {k: v for k, v in description["config"].items() if k != "sessions"}
     sessions = []
     paths = []
-    for spec, world, actors, drive, inputs in jobs:
-        final = out / f"session_{spec.index:02d}"
-        record = _as_json({"config": settings, "spec": spec.describe(), **inputs})
+    for job in jobs:
+        final = out / f"session_{job.spec.index:02d}"
+        record = _as_json({"config": settings, "spec": job.spec.describe(), **job.inputs})
         summary = _finished_session(final, record)
         if summary is None:
             with atomic_directory(final) as tmp:
-                summary = simulate_session(tmp, cfg, spec, world, actors, drive, progress=progress)
+                summary = simulate_session(
+                    tmp, cfg, job.spec, job.world, job.actors, job.drive, progress=progress
+                )
                 write_json_atomic(tmp / "session.json", {**record, **summary})
         elif progress:
             tqdm.write(f"{final.name}: already simulated with these settings, kept")
-        sessions.append({"path": final.name, "spec": spec.describe(), **summary})
+        sessions.append({"path": final.name, "spec": job.spec.describe(), **summary})
         paths.append(final)
     description["sessions"] = sessions
     write_json_atomic(out / "world.json", description)

@@ -129,12 +129,30 @@ class RadarSimulator:
     def sweep(self, world: World, xy: tuple[float, float], yaw: float, height: float) -> np.ndarray:
         """One sweep as uint8 [azimuths, bins]; row j is azimuth j of a clockwise turn from +x."""
         m, rng = self.m, self.rng
-        n_az, k = m.azimuths, m.sub_rays
-        n_rays = n_az * k
         n_echo = (
             m.bins if m.echo_range is None else min(m.bins, int(m.echo_range / m.range_resolution))
         )
-        echo_range = n_echo * m.range_resolution
+        # The stages draw from the one generator in this order; reordering them changes sweeps.
+        r, p, volume = self._returns(world, xy, yaw, height, n_echo * m.range_resolution)
+        profile = self._deposit_with_ghosts(r, p, volume, n_echo)
+        az_gain = np.exp(gaussian_filter1d(rng.normal(0, 0.6, m.azimuths), 4, mode="wrap"))
+        offs = rng.integers(0, 1 << 30, 6)
+        streak = self._streaks(profile[0] + profile[1])
+        out = self._compose_sweep(profile, az_gain, streak, offs)
+        if n_echo < m.bins:
+            out = self._extend_beyond_echoes(out, streak, offs)
+        return np.minimum(out, np.uint8(min(m.saturation_db, 255)))
+
+    def _returns(
+        self, world: World, xy: tuple[float, float], yaw: float, height: float, echo_range: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Range, power and volume flag of every surface on every sub-ray, [rays, max_hits].
+
+        Every surface on a ray returns power, weakened by the two-way transmission of those in
+        front of it, so radar sees through vegetation and fences. Empty hits have power 0.
+        """
+        m = self.m
+        n_rays = m.azimuths * m.sub_rays
         hits = cast(world, xy, yaw, n_rays, echo_range, max_hits=m.max_hits, thin=True)
         valid = hits.valid
         seg = np.maximum(hits.segment, 0)
@@ -154,25 +172,33 @@ class RadarSimulator:
         bright = facet_brightness(world, m.facet_sigma_db)[seg]
         p = bright * inc * np.sqrt(vis) * t_before**2 * r ** (-m.range_exponent)
         p = np.where(vis > 0, p, 0.0)
-        p *= rng.lognormal(0.0, 0.5, p.shape)  # aspect-dependent RCS fluctuation
-        volume = self._vol[mat] > 1.0
-        # Multipath ghosts: the strongest returns come back again, later, along the same beam.
+        p *= self.rng.lognormal(0.0, 0.5, p.shape)  # aspect-dependent RCS fluctuation
+        return r, p, self._vol[mat] > 1.0
+
+    def _deposit_with_ghosts(
+        self, r: np.ndarray, p: np.ndarray, volume: np.ndarray, n_echo: int
+    ) -> np.ndarray:
+        """The returns plus their multipath ghosts spread by the beam into [2, azimuths, bins]
+        (surface, volume): the strongest returns come back again, later, along the same beam."""
+        m, rng = self.m, self.rng
+        echo_range = n_echo * m.range_resolution
         strong = p > np.quantile(p[p > 0], 0.99) if (p > 0).any() else p > 0
         ghost_r = r * np.where(rng.random(p.shape) < 0.5, 2.0, 1.0) + rng.uniform(2, 12, p.shape)
         ghost_p = p * 10 ** (m.ghost_db / 10) * rng.uniform(0.3, 1.0, p.shape)
-        ray_idx = np.broadcast_to(np.arange(n_rays)[:, None], p.shape)
+        ray_idx = np.broadcast_to(np.arange(p.shape[0])[:, None], p.shape)
         sel = p > 0
         gsel = strong & (ghost_r < echo_range)
         rays = np.concatenate([ray_idx[sel], ray_idx[gsel]])
         rr = np.concatenate([r[sel], ghost_r[gsel]])
         pp = np.concatenate([p[sel], ghost_p[gsel]])
         vv = np.concatenate([volume[sel], np.zeros(int(gsel.sum()), bool)])
-        profile = self._beam_deposit(rays, rr, pp, vv, n_echo)
-        total = profile[0] + profile[1]
-        az_gain = np.exp(gaussian_filter1d(rng.normal(0, 0.6, n_az), 4, mode="wrap"))
-        offs = rng.integers(0, 1 << 30, 6)
-        # Saturation streaks: a very strong echo overdrives the receiver for its whole azimuth
-        # (and its neighbours); rarer random streaks stand in for interference.
+        return self._beam_deposit(rays, rr, pp, vv, n_echo)
+
+    def _streaks(self, total: np.ndarray) -> np.ndarray:
+        """Streak power per azimuth: a very strong echo overdrives the receiver for its whole
+        azimuth (and its neighbours); rarer random streaks stand in for interference."""
+        m, rng = self.m, self.rng
+        n_az = m.azimuths
         peak_db = 10 * np.log10(
             total.max(axis=1) * 10 ** (m.gain_db / 10) * self._psf.max() + 1e-30
         )
@@ -185,7 +211,14 @@ class RadarSimulator:
         streak = np.where(streak > 0, 10 ** (streak_db / 10), 0.0)
         if rng.random() < m.streak_probability:
             streak[rng.integers(0, n_az, rng.integers(1, 3))] += 10 ** rng.uniform(5.0, 7.0)
-        out = _compose(
+        return streak
+
+    def _compose_sweep(
+        self, profile: np.ndarray, az_gain: np.ndarray, streak: np.ndarray, offs: np.ndarray
+    ) -> np.ndarray:
+        """uint8 codes of the echo bins: blur, tails, clutter, leakage, streaks and noise."""
+        m = self.m
+        return _compose(
             profile[0],
             profile[1],
             np.float32(10 ** (m.gain_db / 10)),
@@ -204,17 +237,23 @@ class RadarSimulator:
             offs,
             np.float32(2 * m.noise_amplitude**2),
         )
-        if n_echo < m.bins:  # beyond the echo range: pooled noise codes, and any streaks
-            full = np.empty((n_az, m.bins), np.uint8)
-            full[:, :n_echo] = out
-            rows = (np.arange(n_az) + offs[4]) % n_az
-            full[:, n_echo:] = self._noise_codes[rows, n_echo:]
-            for j in np.nonzero(streak)[0]:
-                p = streak[j] * self._streak_profile[n_echo:] * self._speckle[j, n_echo:]
-                p = p + self._noise[j, n_echo:] * 2 * m.noise_amplitude**2
-                full[j, n_echo:] = _codes(p)
-            out = full
-        return np.minimum(out, np.uint8(min(m.saturation_db, 255)))
+
+    def _extend_beyond_echoes(
+        self, echoes: np.ndarray, streak: np.ndarray, offs: np.ndarray
+    ) -> np.ndarray:
+        """The full sweep from the echo bins: beyond them, pooled noise codes and any streaks
+        (cheap, and it keeps far bins looking like the real sensor's)."""
+        m = self.m
+        n_az, n_echo = echoes.shape
+        full = np.empty((n_az, m.bins), np.uint8)
+        full[:, :n_echo] = echoes
+        rows = (np.arange(n_az) + offs[4]) % n_az
+        full[:, n_echo:] = self._noise_codes[rows, n_echo:]
+        for j in np.nonzero(streak)[0]:
+            p = streak[j] * self._streak_profile[n_echo:] * self._speckle[j, n_echo:]
+            p = p + self._noise[j, n_echo:] * 2 * m.noise_amplitude**2
+            full[j, n_echo:] = _codes(p)
+        return full
 
     def _beam_deposit(
         self, rays: np.ndarray, r: np.ndarray, p: np.ndarray, volume: np.ndarray, n_bins: int

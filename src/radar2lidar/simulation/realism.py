@@ -66,25 +66,25 @@ def real_oxford_scans(directory: Path) -> np.ndarray:
 def sample_town_scans(
     seed: int = 0, n: int = 10, route_length: float = 2000.0, sub_rays: int = 5
 ) -> tuple[np.ndarray, float]:
-    """`n` Oxford-preset radar sweeps spread along a town route (no files written)."""
+    """`n` Oxford-preset radar sweeps spread along a town route (no files written).
+
+    The town, route and first session come from `simulate`'s own job builder, so the scenes
+    judged are the ones a simulation run drives through.
+    """
     from dataclasses import replace
 
+    from radar2lidar.config import SimulationConfig
+    from radar2lidar.simulation.jobs import town_jobs
     from radar2lidar.simulation.radar import OXFORD_RADAR_MODEL, RadarSimulator
-    from radar2lidar.simulation.sessions import session_specs, session_world, town_actors
-    from radar2lidar.simulation.town import generate_town, random_route
-    from radar2lidar.simulation.trajectory import route_drive
     from radar2lidar.simulation.world import World
     from radar2lidar.simulation.writers import OxfordWriter
 
-    town = generate_town(seed, route_length)
-    spec = session_specs(1, seed, 10.0, "clear", 1)[0]
-    world = session_world(town, spec, town.params.parking_density)
-    actors = town_actors(town, spec)
-    route = random_route(town, route_length, seed)
-    drive = route_drive(
-        route, lane_offset=spec.lane_offset, speed=spec.speed, seed=spec.seed, start_us=0
+    cfg = SimulationConfig(
+        sessions=1, seed=seed, route_length=route_length, speed=10.0, weather="clear"
     )
-    t, poses = drive.sample(4.0)
+    job = town_jobs(cfg)[0][0]
+    t, poses = job.drive.sample(4.0)
+    t0 = int(job.drive.times_us[0])
     model = replace(OXFORD_RADAR_MODEL, sub_rays=sub_rays)
     sim = RadarSimulator(model, seed)
     mount = OxfordWriter.radar_mount_static()
@@ -94,7 +94,7 @@ def sample_town_scans(
         x, y, yaw = poses[k]
         c, s = np.cos(yaw), np.sin(yaw)
         sx, sy = x + c * mount.x - s * mount.y, y + s * mount.x + c * mount.y
-        scene = World.concat([world, actors.world_at(t[k] / 1e6)])
+        scene = World.concat([job.world, job.actors.world_at((t[k] - t0) / 1e6)])
         scans.append(sim.sweep(scene, (sx, sy), yaw + mount.yaw, height))
     return np.stack(scans), model.range_resolution
 

@@ -21,8 +21,6 @@ from radar2lidar.datasets.fileio import planar_mount
 from radar2lidar.geometry import compose, relative
 from radar2lidar.simulation.radar import MULRAN_RADAR_MODEL, OXFORD_RADAR_MODEL, RadarModel
 
-SWEEP_US = 250_000  # one Navtech turn at 4 Hz
-
 
 def _chunk(kind: bytes, data: bytes) -> bytes:
     return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
@@ -151,7 +149,7 @@ class OxfordWriter:
     def write_radar(self, ts_us: int, scan: np.ndarray) -> int:
         n_az = scan.shape[0]
         meta = np.zeros((n_az, 11), np.uint8)
-        az_ts = ts_us + np.arange(n_az, dtype=np.int64) * (SWEEP_US // n_az)
+        az_ts = ts_us + np.arange(n_az, dtype=np.int64) * (cv.NAVTECH_SWEEP_US // n_az)
         meta[:, :8] = az_ts.astype("<i8").view(np.uint8).reshape(n_az, 8)
         enc = (np.arange(n_az) * cv.OXFORD_ENCODER_SIZE // n_az).astype("<u2")
         meta[:, 8:10] = enc.view(np.uint8).reshape(n_az, 2)
@@ -184,11 +182,12 @@ class OxfordWriter:
             "source_radar_timestamp,destination_radar_timestamp"
         )
         rows = [head]
+        mid = cv.NAVTECH_SWEEP_US // 2  # odometry is stamped at mid-sweep
         for k in range(len(rel)):
             src, dst = int(radar_ts[k + 1]), int(radar_ts[k])
             x, y, yaw = rel[k]
             rows.append(
-                f"{src + SWEEP_US // 2},{dst + SWEEP_US // 2},{x:.6f},{-y:.6f},0.000000,"
+                f"{src + mid},{dst + mid},{x:.6f},{-y:.6f},0.000000,"
                 f"0.000000,0.000000,{-yaw:.6f},{src},{dst}"
             )
         (self.root / "gt" / "radar_odometry.csv").write_text("\n".join(rows) + "\n")

@@ -1,1 +1,1 @@
-"""Triplet sampling, the training loop and signature extraction."""
+"""The training loop (joint triplet learning or a DiSCO baseline) and its tuple sampling."""

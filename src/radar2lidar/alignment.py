@@ -1,0 +1,191 @@
+"""Place a drive in a map's frame by its trajectory alone: a GPS/INS track (UTM, say) against a
+reference trajectory of the same route in the map's own frame (a previous drive's poses).
+
+The two drives were not driven at the same time, so there are no timed correspondences: the fit
+is a trimmed point-to-point ICP over the route's geometry. ICP only finds the nearest optimum,
+so it starts from many placements: the track's start on every 10 m of the reference, heading
+along (or against) the reference there, plus a few offsets. The coarse score of every start is
+computed at once; the best `starts` are settled by ICP on the track's first 300 m, and every
+distinct fit among them is refined on the whole track, where the best one wins.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from radar2lidar.geometry import distance_along, fit_rigid_2d, transform_points, wrap_angle
+
+
+@dataclass(frozen=True)
+class TrackAlignment:
+    transform: np.ndarray  # (x, y, yaw): map_xy = transform_points(transform, track_xy)
+    median_residual_m: float  # distance from each fitted track point to the reference route
+    p90_residual_m: float
+    inlier_share: float  # track points within the trimming distance of the route
+    points: int  # track points used
+
+    def summary(self) -> dict:
+        out = asdict(self)
+        out["transform"] = {
+            "x": float(self.transform[0]),
+            "y": float(self.transform[1]),
+            "yaw": float(self.transform[2]),
+        }
+        return out
+
+
+def resample_by_distance(xy: np.ndarray, step: float) -> np.ndarray:
+    """Indices of `xy` at least `step` metres apart along the path (stops add no points)."""
+    along = distance_along(np.asarray(xy, np.float64))
+    marks = np.searchsorted(along, np.arange(0.0, along[-1] + 1e-9, step))
+    return np.unique(np.minimum(marks, len(xy) - 1))
+
+
+def _densify(xy: np.ndarray, step: float) -> np.ndarray:
+    """Points every `step` metres along a polyline, so point-to-point ICP does not snap to the
+    reference's own sample spacing."""
+    along = distance_along(xy)
+    keep = np.concatenate([[True], np.diff(along) > 0])
+    xy, along = xy[keep], along[keep]
+    s = np.arange(0.0, along[-1], step)
+    return np.column_stack([np.interp(s, along, xy[:, 0]), np.interp(s, along, xy[:, 1])])
+
+
+def _headings(xy: np.ndarray, lookahead: float) -> np.ndarray:
+    """Direction of travel at each point, over the next `lookahead` metres."""
+    along = distance_along(xy)
+    ahead = np.minimum(np.searchsorted(along, along + lookahead), len(xy) - 1)
+    d = xy[ahead] - xy
+    back = ahead == np.arange(len(xy))  # the last points look backwards instead
+    d[back] = xy[back] - xy[np.maximum(np.searchsorted(along, along[back] - lookahead), 0)]
+    return np.arctan2(d[:, 1], d[:, 0])
+
+
+def _icp(
+    track: np.ndarray, tree: cKDTree, route: np.ndarray, pose: np.ndarray, trim: float, iters: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Trimmed ICP from `pose`; returns the pose and the final residuals."""
+    for _ in range(iters):
+        dist, idx = tree.query(transform_points(pose, track))
+        cut = max(trim, 3.0 * float(np.median(dist)))  # loose while far, `trim` once close
+        inl = dist <= cut
+        if inl.sum() < 3:
+            break
+        new = fit_rigid_2d(track[inl], route[idx[inl]])
+        done = np.hypot(*(new[:2] - pose[:2])) < 1e-4 and abs(wrap_angle(new[2] - pose[2])) < 1e-6
+        pose = new
+        if done:
+            break
+    return pose, tree.query(transform_points(pose, track))[0]
+
+
+def align_track(
+    track_xy: np.ndarray,
+    reference_xy: np.ndarray,
+    *,
+    max_length: float | None = 3000.0,
+    step: float = 2.0,
+    trim: float = 5.0,
+    heading_offsets_deg: tuple[float, ...] = (-20.0, -10.0, 0.0, 10.0, 20.0),
+    starts: int = 64,
+) -> TrackAlignment:
+    """Fit the rigid transform taking `track_xy` (any planar metric frame, e.g. (north, -east)
+    of UTM, which is right-handed like the map) onto the route of `reference_xy`.
+
+    Only the first `max_length` metres of the track are used (None: all): along-track errors
+    grow where the drives diverge. `trim` is the distance (m) beyond which a track point counts
+    as off the route and is left out of the fit.
+    """
+    track = np.asarray(track_xy, np.float64)[:, :2]
+    ref = np.asarray(reference_xy, np.float64)[:, :2]
+    if len(track) < 3 or len(ref) < 2:
+        raise ValueError("the track needs 3+ points and the reference 2+")
+    track = track[resample_by_distance(track, step)]
+    if max_length is not None:
+        track = track[: max(3, int(np.searchsorted(distance_along(track), max_length)))]
+    if len(track) < 3:
+        raise ValueError("the track does not move: nothing to align")
+    route = _densify(ref, min(step, 0.5))
+    tree = cKDTree(route)
+    # coarse: the track's first 300 m, started from every anchor of the reference route
+    anchors = route[resample_by_distance(route, 10.0)]
+    along_t = distance_along(track)
+    head = track[: max(3, int(np.searchsorted(along_t, 300.0)))]
+    t0 = _headings(track, 30.0)[0]
+    r_head = _headings(anchors, 30.0)
+    offsets = np.deg2rad(np.asarray(heading_offsets_deg))
+    yaw = (r_head[:, None, None] + np.array([0.0, np.pi])[None, :, None] + offsets - t0).ravel()
+    start = np.repeat(anchors, 2 * len(offsets), axis=0)
+    c, s = np.cos(yaw), np.sin(yaw)
+    rel = head - head[0]
+    moved = start[:, None, :] + np.stack(
+        [
+            c[:, None] * rel[:, 0] - s[:, None] * rel[:, 1],
+            s[:, None] * rel[:, 0] + c[:, None] * rel[:, 1],
+        ],
+        axis=-1,
+    )
+    dist = tree.query(moved.reshape(-1, 2))[0].reshape(len(yaw), len(head))
+    coarse = np.median(np.minimum(dist, 50.0), axis=1)
+    settled = []
+    for k in np.argsort(coarse)[:starts]:
+        pose0 = np.array(
+            [
+                start[k, 0] - (c[k] * head[0, 0] - s[k] * head[0, 1]),
+                start[k, 1] - (s[k] * head[0, 0] + c[k] * head[0, 1]),
+                yaw[k],
+            ]
+        )
+        pose, res = _icp(head, tree, route, pose0, trim, 15)
+        settled.append((float(np.mean(np.minimum(res, trim))), pose))
+    settled.sort(key=lambda item: item[0])
+    distinct: list[np.ndarray] = []  # starts that settled on the same fit count once
+    centre = track.mean(axis=0)
+    for _, pose in settled:
+        at = transform_points(pose, centre[None])[0]
+        if all(np.hypot(*(at - transform_points(p, centre[None])[0])) > 5.0 for p in distinct):
+            distinct.append(pose)
+    best = None
+    for pose in distinct:
+        pose, res = _icp(track, tree, route, pose, trim, 50)
+        score = float(np.mean(np.minimum(res, trim)))
+        if best is None or score < best[0]:
+            best = (score, pose, res)
+    assert best is not None
+    _, pose, res = best
+    return TrackAlignment(
+        transform=np.array([pose[0], pose[1], float(wrap_angle(pose[2]))]),
+        median_residual_m=float(np.median(res)),
+        p90_residual_m=float(np.percentile(res, 90)),
+        inlier_share=float(np.mean(res <= trim)),
+        points=len(track),
+    )
+
+
+def poses_along_track(
+    times_us: np.ndarray, track_t: np.ndarray, track_xy: np.ndarray, lookahead_s: float = 0.5
+) -> np.ndarray:
+    """(x, y, yaw) at `times_us` from a timed track already in the target frame: position by
+    linear interpolation, heading from the motion over ±`lookahead_s` (a GPS fix has none).
+    Times outside the track raise ValueError: a pose there would be a guess."""
+    t = np.asarray(times_us, np.int64)
+    tt = np.asarray(track_t, np.int64)
+    if len(t) and (t.min() < tt[0] or t.max() > tt[-1]):
+        raise ValueError(
+            f"times {t.min()}..{t.max()} us fall outside the track ({tt[0]}..{tt[-1]})"
+        )
+    dt = int(lookahead_s * 1e6)
+
+    def at(q: np.ndarray) -> np.ndarray:
+        q = np.clip(q, tt[0], tt[-1]).astype(np.float64)
+        ref = tt.astype(np.float64)
+        return np.column_stack(
+            [np.interp(q, ref, track_xy[:, 0]), np.interp(q, ref, track_xy[:, 1])]
+        )
+
+    ahead, behind = at(t + dt), at(t - dt)
+    d = ahead - behind
+    return np.column_stack([at(t), np.arctan2(d[:, 1], d[:, 0])])

@@ -1,0 +1,28 @@
+"""GPS / INS tracks in UTM (Oxford's `gps/gps.csv` and `gps/ins.csv`, or any CSV with the same
+`timestamp`, `northing` and `easting` columns), as times and planar points in our convention."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from radar2lidar.datasets.fileio import check_increasing, read_csv_table, to_float64, to_int64
+from radar2lidar.errors import DatasetError
+
+TRACK_COLUMNS = ("timestamp", "northing", "easting")
+
+
+def read_utm_track(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(microsecond timestamps [N], points [N, 2]) with x = northing and y = -easting: x north,
+    y west (to the left of north), the right-handed frame the Oxford reader puts INS poses in."""
+    path = Path(path)
+    header, rows = read_csv_table(path, TRACK_COLUMNS)
+    col = {name: rows[:, header.index(name)] for name in TRACK_COLUMNS}
+    t = to_int64(path, col["timestamp"], "timestamp")
+    north = to_float64(path, col["northing"], "northing")
+    east = to_float64(path, col["easting"], "easting")
+    check_increasing(path, t, "timestamps")
+    if len(t) < 3:
+        raise DatasetError(path, f"a track needs 3 or more fixes, found {len(t)}")
+    return t, np.column_stack([north, -east])

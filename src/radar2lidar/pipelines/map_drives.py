@@ -1,0 +1,90 @@
+"""Real trajectories re-driven in a real lidar map with simulated sensors, then prepared: the
+step every map benchmark shares (paper protocol, any map, the real-radar database)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from radar2lidar.config import Radar2LidarConfig
+from radar2lidar.datasets.occupancy_map import load_pose_file
+from radar2lidar.errors import DatasetError
+from radar2lidar.geometry import distance_along
+from radar2lidar.pipelines.splits import matching_stretch
+from radar2lidar.pipelines.stages import StageTimer, prepare_all
+
+MATCH_RADIUS = 10.0  # metres: a query frame belongs to the database stretch within this
+MAX_GAP_FRAMES = 20  # a pass along the reference stretch may leave it this long (junctions)
+
+
+def crop_drives(
+    pose_files: list[Path], max_km: float | None, stride: int, out_dir: Path
+) -> list[Path]:
+    """Strided copies of the drives, cut to the first drive's first `max_km` kilometres.
+
+    Later drives keep their longest pass near that stretch, so a drive that starts elsewhere
+    (KAIST 01 vs 02) still overlaps the reference instead of missing it.
+    """
+    drives = [load_pose_file(p)[::stride] for p in pose_files]
+    ref = drives[0]
+    if max_km is not None:
+        along = distance_along(ref)
+        ref = ref[: max(2, int(np.searchsorted(along, max_km * 1000.0)))]
+    cropped = [ref]
+    for other in drives[1:]:
+        near = np.flatnonzero(matching_stretch(ref, other, np.ones(len(ref), bool), MATCH_RADIUS))
+        if len(near) < 2:
+            raise DatasetError(
+                pose_files[len(cropped)], "never passes the reference drive's stretch"
+            )
+        # drives loop back to their start: keep the longest pass, not first-to-last match
+        passes = np.split(near, np.flatnonzero(np.diff(near) > MAX_GAP_FRAMES) + 1)
+        best = max(passes, key=len)
+        cropped.append(other[best[0] : best[-1] + 1])
+    paths = []
+    for src, poses in zip(pose_files, cropped, strict=True):
+        paths.append(Path(out_dir) / Path(src).name)
+        paths[-1].parent.mkdir(parents=True, exist_ok=True)
+        np.savetxt(paths[-1], poses, fmt="%.6f")
+    return paths
+
+
+def drive_pair(
+    cfg: Radar2LidarConfig,
+    map_yaml: Path,
+    pose_files: list[Path],
+    out: Path,
+    timer: StageTimer,
+    *,
+    max_km: float | None,
+    progress: bool,
+) -> list[Path]:
+    """Simulate and prepare drives in one map; returns one prepared file per drive."""
+    from radar2lidar.simulation.api import simulate
+
+    for p in [map_yaml, *pose_files]:
+        if not Path(p).is_file():
+            raise DatasetError(p, "not found")
+    stride = cfg.simulation.stride
+    cropped = crop_drives(pose_files, max_km, stride, out / "poses")
+    # the crop already applied the stride: keep the real timing, and simulate one lidar scan
+    # per kept radar frame (the submaps' 0.2 m motion skip would drop most of the others)
+    rate = cfg.simulation.radar_rate_hz / stride
+    sim = cfg.simulation.model_copy(
+        update={
+            "world": "map",
+            "stride": 1,
+            "radar_rate_hz": rate,
+            "lidar_rate_hz": min(cfg.simulation.lidar_rate_hz, rate),
+        }
+    )
+    sessions = timer(
+        f"simulate {out.name}",
+        lambda: simulate(
+            sim, out / "simulation", map_yaml=map_yaml, pose_files=cropped, progress=progress
+        ),
+    )
+    return timer(
+        f"prepare {out.name}", lambda: prepare_all(cfg, sessions, out / "prepared", progress)
+    )

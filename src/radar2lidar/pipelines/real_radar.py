@@ -1,0 +1,201 @@
+"""The real-radar benchmark: real Navtech scans, placed in a real lidar map by their drive's GPS
+track, retrieved against lidar scan contexts rendered from that map along a reference route.
+
+Ground truth: the drive's GPS track is fitted rigidly onto the reference route (alignment.py);
+each scan's pose is the fitted track's at mid-sweep (the file name is the first azimuth's time).
+The along-track error of such a fit is metres on straight roads, so recall is read at 10 m, with
+3 and 5 m beside it. The database is the reference route's first frames re-driven in the map with
+simulated sensors and prepared like every other benchmark's, so re-runs reuse it. Nothing real
+enters training: the default models are trained on simulated drives of the database stretch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from radar2lidar.alignment import TrackAlignment, align_track, poses_along_track
+from radar2lidar.config import Radar2LidarConfig, RepresentationConfig
+from radar2lidar.datasets.conventions import NAVTECH_SWEEP_US
+from radar2lidar.datasets.gps import read_utm_track
+from radar2lidar.datasets.occupancy_map import load_pose_file
+from radar2lidar.datasets.oxford import OxfordSequence
+from radar2lidar.errors import DatasetError
+from radar2lidar.geometry import transform_points
+from radar2lidar.io_utils import write_json_atomic
+from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders, load_sessions
+from radar2lidar.pipelines.evaluate import run_tasks
+from radar2lidar.pipelines.map_drives import drive_pair
+from radar2lidar.pipelines.stages import StageTimer, make_logger, train_methods
+from radar2lidar.preprocessing.polar_images import quantise, radar_scan_context
+from radar2lidar.preprocessing.store import PreparedSequence, load_prepared, save_prepared
+from radar2lidar.vocabulary import TRAINING_METHODS
+
+HEADLINE_M = 10.0
+REPORTED_M = (3.0, 5.0, 10.0)
+
+
+def real_queries(
+    queries_dir: Path, gps: Path, route_xy: np.ndarray, cfg: RepresentationConfig
+) -> tuple[PreparedSequence, TrackAlignment]:
+    """The drive's radar scan contexts with their ground-truth poses in the route's frame."""
+    seq = OxfordSequence(queries_dir, lidar="none")
+    track_t, track_xy = read_utm_track(gps)
+    fit = align_track(track_xy, route_xy)
+    mid_sweep = seq.timestamps + NAVTECH_SWEEP_US // 2
+    try:
+        poses = poses_along_track(mid_sweep, track_t, transform_points(fit.transform, track_xy))
+    except ValueError as e:
+        raise DatasetError(gps, f"does not cover the radar scans of {queries_dir}: {e}") from e
+    radar_sc = np.stack([quantise(radar_scan_context(seq.radar(i), cfg)) for i in range(len(seq))])
+    prepared = PreparedSequence(
+        name=f"{seq.name}_real_radar",
+        source=str(queries_dir),
+        timestamps=np.asarray(seq.timestamps, np.int64),
+        poses=poses,
+        radar_sc=radar_sc,
+        lidar_sc=np.zeros_like(radar_sc),  # radar only: only R2L is asked of these queries
+        config=cfg,
+    )
+    return prepared, fit
+
+
+def _route_prefix(route: Path, frames: int, out: Path) -> Path:
+    """The route's first `frames` poses as their own pose file (the database drive)."""
+    poses = load_pose_file(route)[:frames]
+    if len(poses) < 2:
+        raise DatasetError(route, f"needs at least 2 poses, has {len(poses)}")
+    path = out / f"{route.stem}_first{len(poses)}.txt"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savetxt(path, poses, fmt="%.6f")
+    return path
+
+
+def _in_map_frame(prepared: Path, simulation: Path) -> Path:
+    """A copy of a simulated, prepared drive with its poses in the map's frame: the readers
+    put simulated drives at a UTM-like offset (world.json's reader_offset_xy), the real
+    queries are placed in the map frame itself."""
+    import json
+
+    offset = json.loads((simulation / "world.json").read_text())["reader_offset_xy"]
+    seq = load_prepared(prepared)
+    seq.poses = seq.poses - np.array([offset[0], offset[1], 0.0])
+    path = prepared.with_name(f"{prepared.stem}_map_frame.npz")
+    save_prepared(path, seq)
+    return path
+
+
+def query_table(metrics: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
+    """(columns, rows) of the benchmark's table: one row per method."""
+    cols = ["Method", *(f"R@1 {d:g} m" for d in REPORTED_M), "R@1%", "median rank"]
+    rows = []
+    for name, m in metrics["methods"].items():
+        by_d = m["recall@1_by_distance"]
+        rank = m.get("median_true_rank")
+        rows.append(
+            [
+                name,
+                *(f"{100 * by_d[f'{d:g}']:.0f}" for d in REPORTED_M),
+                f"{100 * m['recall@1%']:.0f}",
+                "–" if rank is None else f"{rank:g}",
+            ]
+        )
+    return cols, rows
+
+
+def run_real_benchmark(
+    queries_dir: Path,
+    map_yaml: Path,
+    route: Path,
+    out: Path,
+    cfg: Radar2LidarConfig,
+    *,
+    gps: Path | None = None,
+    route_frames: int = 1500,
+    train_routes: Sequence[Path] = (),
+    runs: Mapping[str, Path | None] | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Real radar queries against the map's lidar along the route; returns and writes
+    OUT/real_radar.json (alignment, per-method metrics, per-query top-1) and figures.
+
+    `runs` (keyed by training method) replaces the models trained by default; a method whose
+    run is not given is trained (resumably, so re-runs reuse it) on the simulated database drive
+    and on each of `train_routes` (other drives of the route, cut to the database stretch),
+    which give training the revisits it needs.
+    """
+    from radar2lidar.evaluation.scoring import task_metrics
+    from radar2lidar.plotting.real_radar import plot_real_matches
+    from radar2lidar.vocabulary import METHODS
+
+    queries_dir, map_yaml, route, out = Path(queries_dir), Path(map_yaml), Path(route), Path(out)
+    gps = Path(gps) if gps is not None else queries_dir / "gps" / "gps.csv"
+    out.mkdir(parents=True, exist_ok=True)
+    cfg.save(out / "config.yaml")
+    given = {k: v for k, v in (runs or {}).items() if v is not None}
+    missing = [m for m in TRAINING_METHODS if m not in given]
+    timer = StageTimer(4 + len(missing), log)  # place, simulate, prepare, train..., evaluate
+    route_xy = load_pose_file(route)
+    queries, fit = timer(
+        "place the real scans", lambda: real_queries(queries_dir, gps, route_xy, cfg.representation)
+    )
+    q_path = out / "real_queries.npz"
+    save_prepared(q_path, queries)
+    prefix = _route_prefix(route, route_frames, out / "route")
+    drives = [prefix, *map(Path, train_routes)]
+    sim_db, *others = drive_pair(cfg, map_yaml, drives, out, timer, max_km=None, progress=progress)
+    trained = train_methods(
+        cfg, [sim_db, *others], out / "runs", timer, methods=missing, progress=progress
+    )
+    db_path = _in_map_frame(sim_db, out / "simulation")
+    all_runs = {**trained, **given}
+
+    def evaluate_queries() -> dict[str, Any]:
+        ev = cfg.evaluation.model_copy(
+            update={
+                "tasks": ("R2L",),
+                "distance_threshold": HEADLINE_M,
+                "recall_distances": REPORTED_M,
+            }
+        )
+        db, q = load_sessions(db_path, q_path)
+        bank = DescriptorBank(
+            {"database": db, "query": q},
+            load_embedders(all_runs, db.radar_sc.shape[1:]),
+            make_logger(progress),
+        )
+        retrievals = {m: per["R2L"] for m, per in run_tasks(bank, ev).items()}
+        return {
+            "metrics": {
+                METHODS[m]: task_metrics(r, q.poses, db.poses, ev) for m, r in retrievals.items()
+            },
+            "top1": {METHODS[m]: r.ranking[:, 0].tolist() for m, r in retrievals.items()},
+            "figures": [
+                str(
+                    plot_real_matches(
+                        out / f"real_matches_{m}.png", METHODS[m], q, db, r.ranking[:, 0]
+                    ).name
+                )
+                for m, r in retrievals.items()
+            ],
+        }
+
+    scored = timer("evaluate", evaluate_queries)
+    result = {
+        "queries": {"path": str(queries_dir), "gps": str(gps), "scans": len(queries)},
+        "database": {"map": str(map_yaml), "route": str(route), "frames": route_frames},
+        "alignment": fit.summary(),
+        "query_poses": queries.poses.tolist(),
+        "models": {k: str(v) for k, v in all_runs.items()},
+        "trained": {"methods": missing, "on": [str(p) for p in drives]},
+        "methods": scored["metrics"],
+        "top1": scored["top1"],
+        "figures": scored["figures"],
+        "timings_s": timer.timings,
+    }
+    write_json_atomic(out / "real_radar.json", result)
+    return result

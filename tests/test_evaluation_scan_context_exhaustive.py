@@ -1,0 +1,64 @@
+"""Exhaustive Scan Context retrieval against the naive per-pair, per-shift loop, and the
+recall@1-by-distance and true-place-rank figures every evaluation reports."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from radar2lidar.baselines.scan_context import sc_distance_naive
+from radar2lidar.config import EvaluationConfig
+from radar2lidar.evaluation.metrics import true_place_rank
+from radar2lidar.evaluation.retrieval import retrieve_scan_context
+from radar2lidar.evaluation.scoring import task_metrics
+
+
+def _scan_contexts(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    sc = rng.integers(0, 255, size=(n, 6, 16)).astype(np.uint8)
+    sc[rng.random(sc.shape) < 0.4] = 0  # empty cells, so shared-column counts matter
+    return sc
+
+
+@pytest.mark.parametrize("streamed", [False, True])
+def test_exhaustive_ranking_equals_the_naive_loop(streamed: bool):
+    db, q = _scan_contexts(30, 0), _scan_contexts(7, 1)
+    q[3] = np.roll(db[11], 5, axis=1)  # a rotated copy: distance 0 at shift 5
+    cfg = EvaluationConfig(max_n=30, full_matrix_max_pairs=1 if streamed else 10**6, pr_top_k=30)
+    r = retrieve_scan_context(q, db, cfg, exhaustive=True)
+    naive = np.array([[sc_distance_naive(a, b)[0] for b in db] for a in q])
+    order = np.argsort(naive, axis=1, kind="stable")
+    np.testing.assert_allclose(r.distances, np.take_along_axis(naive, order, 1), atol=1e-5)
+    # equal distances may swap places; each retrieved frame's naive distance must match
+    np.testing.assert_allclose(np.take_along_axis(naive, r.ranking, 1), r.distances, atol=1e-5)
+    assert r.ranking[3, 0] == 11 and r.distances[3, 0] == pytest.approx(0.0, abs=1e-6)
+    if streamed:
+        assert r.similarity is None and r.top_index.shape == (7, 30)
+    else:
+        np.testing.assert_allclose(-r.similarity, naive, atol=1e-5)
+
+
+def test_exhaustive_is_never_worse_than_the_candidate_form():
+    db, q = _scan_contexts(200, 2), _scan_contexts(20, 3)
+    cfg = EvaluationConfig()
+    paper = retrieve_scan_context(q, db, cfg)
+    full = retrieve_scan_context(q, db, cfg, exhaustive=True)
+    assert np.all(full.distances[:, 0] <= paper.distances[:, 0] + 1e-6)
+    assert np.any(full.distances[:, 0] < paper.distances[:, 0] - 1e-6)  # 2 of 200 candidates
+
+
+def test_true_place_rank_and_recall_by_distance():
+    db_poses = np.column_stack([np.arange(10.0) * 4, np.zeros(10), np.zeros(10)])
+    q_poses = np.array([[0.5, 0, 0], [20.5, 0, 0], [500.0, 0, 0]])
+    sim = np.zeros((3, 10))
+    sim[0, 0] = 1.0  # the true place scores best: rank 1
+    sim[1, [2, 7]] = [1.0, 0.9]  # true place (index 5) at 0: ranks behind every tie and better
+    rank = true_place_rank(sim, q_poses, db_poses, 1.0)
+    assert rank[0] == 1 and rank[1] == 10 and np.isnan(rank[2])
+    from radar2lidar.evaluation.retrieval import Retrieval
+
+    ranking = np.argsort(-sim, axis=1, kind="stable")
+    r = Retrieval(ranking, -np.take_along_axis(sim, ranking, 1), similarity=sim)
+    m = task_metrics(r, q_poses, db_poses, EvaluationConfig(recall_distances=(1.0, 13.0)))
+    assert m["recall@1_by_distance"] == {"1": pytest.approx(1 / 3), "13": pytest.approx(2 / 3)}
+    assert m["median_true_rank"] == pytest.approx(5.5)

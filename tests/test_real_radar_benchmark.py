@@ -1,0 +1,127 @@
+"""`benchmark real` end to end on a synthetic stand-in: a simulated Oxford-layout drive whose GPS
+track is written from the simulator's own drive under a known transform, in a hand-made map."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from radar2lidar.cli.main import app
+from radar2lidar.config import load_config
+from radar2lidar.datasets.conventions import NAVTECH_SWEEP_US
+from radar2lidar.geometry import interpolate_poses, inverse, transform_points
+from radar2lidar.simulation.api import simulate
+from radar2lidar.simulation.jobs import map_jobs
+
+UTM_FROM_MAP = np.array([5_736_000.0, -619_900.0, 0.8])  # (north, -east) of map points
+FAST = [
+    "training.epochs=1",
+    "training.triplets_per_epoch=32",
+    "training.bn_recalibration_batches=1",
+    "simulation.lidar_columns=360",
+]
+
+
+def _world(root: Path) -> tuple[Path, Path]:
+    """A 100 m square map with walls and blocks, and a bending route through it."""
+    img = np.zeros((400, 400), np.uint8)  # 0.25 m per pixel
+    img[::40, :] = 255
+    img[:, 100:103] = 255
+    img[:, 300:303] = 255
+    for r, c in ((60, 220), (180, 250), (250, 140), (320, 260)):
+        img[r : r + 12, c : c + 16] = 255
+    Image.fromarray(img).save(root / "map.png")
+    (root / "map.yaml").write_text(
+        "image: map.png\nresolution: 0.25\n"
+        "pixel_from_world:\n  - [0.0, -4.0, 200.0]\n  - [-4.0, 0.0, 200.0]\noccupied_value: 255\n"
+    )
+    # a bending route with no symmetry (a circle or a pure S would fit rotated), a pose every
+    # ~2 m
+    x = np.linspace(-40, 40, 45)
+    y = 15 * np.sin(x / 12) + 0.01 * x**2 - 8
+    poses = np.column_stack([x, y, np.arctan2(np.gradient(y), np.gradient(x))])
+    np.savetxt(root / "route.txt", poses, fmt="%.6f")
+    shifted = poses + [0.0, 1.0, 0.0]  # a second drive of the route, 1 m aside, for training
+    np.savetxt(root / "route_b.txt", shifted, fmt="%.6f")
+    return root / "map.yaml", root / "route.txt"
+
+
+@pytest.mark.slow
+def test_benchmark_real_places_every_query_where_the_simulator_put_it(tmp_path: Path):
+    map_yaml, route = _world(tmp_path)
+    cfg = load_config(
+        "cpu",
+        None,
+        [*FAST, "simulation.layout=oxford", "simulation.world=map", "simulation.max_frames=40"],
+    )
+    (drive_dir,) = simulate(
+        cfg.simulation, tmp_path / "drive", map_yaml=map_yaml, pose_files=[route], progress=False
+    )
+    drive = map_jobs(cfg.simulation, map_yaml, [route])[0][0].drive  # the simulated motion
+    utm = transform_points(inverse(UTM_FROM_MAP), drive.poses[:, :2])
+    rows = [
+        f"{t},7,0,0,0,0,0,0,{n:.3f},{-w:.3f},0,30U"
+        for t, (n, w) in zip(drive.times_us, utm, strict=True)
+    ]
+    head = "timestamp,num_satellites,latitude,longitude,altitude,latitude_sigma,"
+    head += "longitude_sigma,altitude_sigma,northing,easting,down,utm_zone"
+    (drive_dir / "gps" / "gps.csv").write_text("\n".join([head, *rows]) + "\n")
+
+    out = tmp_path / "bench"
+    args = ["benchmark", "real", "--queries", str(drive_dir), "--map", str(map_yaml)]
+    args += ["--route", str(route), "--train-route", str(route.with_name("route_b.txt"))]
+    args += ["--out", str(out), "--stride", "1"]
+    for o in FAST:
+        args += ["--set", o]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert "exhaustive" in r.output and "R@1" in r.output  # the table (wrapped at 80 columns)
+    res = json.loads((out / "real_radar.json").read_text())
+
+    # ground truth: where the simulator had the radar at mid-sweep, within 0.5 m
+    truth = np.loadtxt(drive_dir / "ground_truth_radar_poses.txt")
+    at_mid = interpolate_poses(drive.times_us, drive.poses, truth[:, 0] + NAVTECH_SWEEP_US // 2)
+    placed = np.array(res["query_poses"])
+    assert len(placed) == len(truth) == 40
+    assert np.linalg.norm(placed[:, :2] - at_mid[:, :2], axis=1).max() < 0.5
+    assert res["alignment"]["median_residual_m"] < 0.5
+
+    assert set(res["methods"]) >= {"Scan Context (exhaustive)", "Joint", "DiSCO"}
+    for m in res["methods"].values():
+        assert 0.0 <= m["recall@1_by_distance"]["10"] <= 1.0
+    assert all((out / f).stat().st_size > 5_000 for f in res["figures"])
+    assert res["trained"]["methods"] == ["joint", "disco-radar", "disco-lidar"]
+    assert [Path(p).name for p in res["trained"]["on"]] == ["route_first45.txt", "route_b.txt"]
+
+    # a re-run reuses the database and the models
+    again = CliRunner().invoke(app, args)
+    assert again.exit_code == 0, again.output
+    timings = json.loads((out / "real_radar.json").read_text())["timings_s"]
+    assert timings[f"simulate {out.name}"] < 1.0 and timings["train joint"] < 1.0
+
+
+def test_a_gps_track_that_misses_the_scans_is_a_clear_error(tmp_path: Path):
+    from datasets_util import write_oxford
+
+    from radar2lidar.config import RepresentationConfig
+    from radar2lidar.errors import DatasetError
+    from radar2lidar.pipelines.real_radar import real_queries
+
+    _, route = _world(tmp_path)
+    stamps = write_oxford(tmp_path / "drive", n=3)
+    xy = np.loadtxt(route)[:, :2]
+    gps = tmp_path / "gps.csv"
+    t0 = int(stamps[0]) - 10**9  # the track ends long before the first scan
+    rows = [f"{t0 + k * 200_000},{x:.3f},{-y:.3f}" for k, (x, y) in enumerate(xy)]
+    gps.write_text("timestamp,northing,easting\n" + "\n".join(rows) + "\n")
+    with pytest.raises(DatasetError, match="does not cover the radar scans") as e:
+        real_queries(tmp_path / "drive", gps, xy, RepresentationConfig())
+    assert e.value.path == gps
+    gps.write_text("timestamp,northing\n1,2\n")
+    with pytest.raises(DatasetError, match="missing column"):
+        real_queries(tmp_path / "drive", gps, xy, RepresentationConfig())
