@@ -49,16 +49,16 @@ def test_exhaustive_is_never_worse_than_the_candidate_form():
 
 def test_true_place_rank_and_recall_by_distance():
     db_poses = np.column_stack([np.arange(10.0) * 4, np.zeros(10), np.zeros(10)])
-    q_poses = np.array([[0.5, 0, 0], [20.5, 0, 0], [500.0, 0, 0]])
-    sim = np.zeros((3, 10))
-    sim[0, 0] = 1.0  # the true place scores best: rank 1
-    sim[1, [2, 7]] = [1.0, 0.9]  # true place (index 5) at 0: ranks behind every tie and better
-    rank = true_place_rank(sim, q_poses, db_poses, 1.0)
-    assert rank[0] == 1 and rank[1] == 10 and np.isnan(rank[2])
+    q_poses = np.array([[0.5, 0, 0], [20.5, 0, 0], [500.0, 0, 0], [8.2, 0, 0]])
+    ranking = np.array([[0, 1, 2], [2, 7, 5], [1, 2, 3], [9, 8, 7]])
+    rank = true_place_rank(ranking, q_poses, db_poses, 1.0)
+    assert rank[0] == 1 and rank[1] == 3 and np.isnan(rank[2]) and rank[3] == np.inf
     from radar2lidar.evaluation.retrieval import Retrieval
 
-    ranking = np.argsort(-sim, axis=1, kind="stable")
-    r = Retrieval(ranking, -np.take_along_axis(sim, ranking, 1), similarity=sim)
+    r = Retrieval(ranking, np.zeros(ranking.shape))
     m = task_metrics(r, q_poses, db_poses, EvaluationConfig(recall_distances=(1.0, 13.0)))
-    assert m["recall@1_by_distance"] == {"1": pytest.approx(1 / 3), "13": pytest.approx(2 / 3)}
-    assert m["median_true_rank"] == pytest.approx(5.5)
+    assert m["recall@1_by_distance"] == {"1": pytest.approx(1 / 4), "13": pytest.approx(2 / 4)}
+    assert m["median_true_rank"] == 3  # of 1, 3 and beyond the ranking
+    assert m["ranking_length"] == 3
+    far = Retrieval(np.array([[9, 8, 7]] * 4), np.zeros((4, 3)))
+    assert task_metrics(far, q_poses, db_poses, EvaluationConfig())["median_true_rank"] is None

@@ -5,8 +5,8 @@ The two drives were not driven at the same time, so there are no timed correspon
 is a trimmed point-to-point ICP over the route's geometry. ICP only finds the nearest optimum,
 so it starts from many placements: the track's start on every 10 m of the reference, heading
 along (or against) the reference there, plus a few offsets. The coarse score of every start is
-computed at once; the best `starts` are settled by ICP on the track's first 300 m, and every
-distinct fit among them is refined on the whole track, where the best one wins.
+computed at once; the best `starts` are settled by ICP on the track's first 300 m, every
+distinct fit among them is scored on the whole track, and the best few are refined there.
 """
 
 from __future__ import annotations
@@ -148,13 +148,14 @@ def align_track(
         at = transform_points(pose, centre[None])[0]
         if all(np.hypot(*(at - transform_points(p, centre[None])[0])) > 5.0 for p in distinct):
             distinct.append(pose)
-    best = None
-    for pose in distinct:
-        pose, res = _icp(track, tree, route, pose, trim, 50)
-        score = float(np.mean(np.minimum(res, trim)))
-        if best is None or score < best[0]:
-            best = (score, pose, res)
-    assert best is not None
+
+    # every distinct fit a few iterations on the whole track; the best few to convergence
+    def scored(pose: np.ndarray, iters: int) -> tuple[float, np.ndarray, np.ndarray]:
+        pose, res = _icp(track, tree, route, pose, trim, iters)
+        return float(np.mean(np.minimum(res, trim))), pose, res
+
+    rough = sorted((scored(p, 25) for p in distinct), key=lambda item: item[0])
+    best = min((scored(p, 50) for _, p, _ in rough[:3]), key=lambda item: item[0])
     _, pose, res = best
     return TrackAlignment(
         transform=np.array([pose[0], pose[1], float(wrap_angle(pose[2]))]),

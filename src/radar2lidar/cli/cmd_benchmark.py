@@ -198,8 +198,8 @@ def real_command(
     )
     cols, rows = query_table(res)
     table = Table(
-        title=f"{res['queries']['scans']} real radar scans vs {res['database']['frames']} "
-        f"route poses, R2L",
+        title=f"{res['queries']['scans']} real radar scans vs {res['database']['frames']} lidar "
+        f"frames along {route.name}, R2L",
         title_justify="left",
     )
     for c in cols:

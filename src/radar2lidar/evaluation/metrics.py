@@ -97,15 +97,12 @@ def top1_correct(
 
 
 def true_place_rank(
-    similarity: np.ndarray, query_poses: np.ndarray, db_poses: np.ndarray, distance: float
+    ranking: np.ndarray, query_poses: np.ndarray, db_poses: np.ndarray, distance: float
 ) -> np.ndarray:
-    """float [Q]: the 1-based rank of each query's best-scoring database frame within
-    `distance` metres among all frames (NaN where no frame is that close). Ties count against
-    the true place."""
-    sim = np.asarray(similarity, np.float64)
-    gap = np.linalg.norm(_xy(query_poses)[:, None, :] - _xy(db_poses)[None, :, :], axis=-1)
-    true = gap <= distance
-    best_true = np.where(true, sim, -np.inf).max(axis=1)
-    rank = 1.0 + (np.where(true, -np.inf, sim) >= best_true[:, None]).sum(axis=1)
-    rank[~true.any(axis=1)] = np.nan
+    """float [Q]: the 1-based position of each query's first retrieved frame within `distance`
+    metres; inf when the ranking [Q, K] holds none (the true place ranks beyond K), NaN when no
+    database frame is that close at all."""
+    hit = retrieved_distances(query_poses, db_poses, ranking) <= distance
+    rank = np.where(hit.any(axis=1), hit.argmax(axis=1) + 1.0, np.inf)
+    rank[nearest_database_distance(query_poses, db_poses) > distance] = np.nan
     return rank

@@ -24,14 +24,20 @@ def task_metrics(
     cfg: EvaluationConfig,
     distance: float | None = None,
 ) -> dict:
-    """Recall@N under both denominators, recall@1 at each of `cfg.recall_distances` and, when
-    similarities were kept, PR / max F1 / AUC and the median rank of the true place."""
+    """Recall@N under both denominators, recall@1 at each of `cfg.recall_distances`, the median
+    rank of the true place and, when similarities were kept, PR / max F1 / AUC."""
     d = cfg.distance_threshold if distance is None else distance
     out = recall_at_n(r.ranking, query_poses, db_poses, d, cfg.max_n)
     out["recall@1_by_distance"] = {
         f"{x:g}": recall_at_n(r.ranking[:, :1], query_poses, db_poses, x, 1)["recall@1"]
         for x in cfg.recall_distances
     }
+    # where the true place ranks: None when the median lies beyond the ranking's length
+    rank = true_place_rank(r.ranking, query_poses, db_poses, d)
+    rank = rank[~np.isnan(rank)]
+    median = float(np.median(rank)) if len(rank) else math.inf
+    out["median_true_rank"] = median if math.isfinite(median) else None
+    out["ranking_length"] = int(r.ranking.shape[1])
     # the per-query form many place-recognition papers plot: accept each top-1 above a threshold
     matchable = nearest_database_distance(query_poses, db_poses) <= d
     top1 = pr_top1(-r.distances[:, 0], top1_correct(r.ranking, query_poses, db_poses, d), matchable)
@@ -40,8 +46,6 @@ def task_metrics(
     if r.similarity is not None:
         pr = pr_full(r.similarity, ground_truth_matrix(query_poses, db_poses, d))
         out["pr_mode"] = "full"
-        rank = true_place_rank(r.similarity, query_poses, db_poses, d)
-        out["median_true_rank"] = float(np.nanmedian(rank)) if np.isfinite(rank).any() else None
     elif r.top_similarity is not None:
         pr = pr_topk(r.top_similarity, r.top_index, query_poses, db_poses, d)
         out["pr_mode"] = f"top-{r.top_index.shape[1]}"

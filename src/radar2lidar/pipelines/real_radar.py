@@ -100,7 +100,7 @@ def query_table(metrics: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]
                 name,
                 *(f"{100 * by_d[f'{d:g}']:.0f}" for d in REPORTED_M),
                 f"{100 * m['recall@1%']:.0f}",
-                "–" if rank is None else f"{rank:g}",
+                f">{m['ranking_length']}" if rank is None else f"{rank:g}",
             ]
         )
     return cols, rows
@@ -155,14 +155,15 @@ def run_real_benchmark(
     all_runs = {**trained, **given}
 
     def evaluate_queries() -> dict[str, Any]:
+        db, q = load_sessions(db_path, q_path)
         ev = cfg.evaluation.model_copy(
             update={
                 "tasks": ("R2L",),
                 "distance_threshold": HEADLINE_M,
                 "recall_distances": REPORTED_M,
+                "max_n": len(db),  # a full ranking: the true place's rank is exact
             }
         )
-        db, q = load_sessions(db_path, q_path)
         bank = DescriptorBank(
             {"database": db, "query": q},
             load_embedders(all_runs, db.radar_sc.shape[1:]),
@@ -170,6 +171,7 @@ def run_real_benchmark(
         )
         retrievals = {m: per["R2L"] for m, per in run_tasks(bank, ev).items()}
         return {
+            "database_frames": len(db),
             "metrics": {
                 METHODS[m]: task_metrics(r, q.poses, db.poses, ev) for m, r in retrievals.items()
             },
@@ -187,7 +189,12 @@ def run_real_benchmark(
     scored = timer("evaluate", evaluate_queries)
     result = {
         "queries": {"path": str(queries_dir), "gps": str(gps), "scans": len(queries)},
-        "database": {"map": str(map_yaml), "route": str(route), "frames": route_frames},
+        "database": {
+            "map": str(map_yaml),
+            "route": str(route),
+            "route_frames": route_frames,
+            "frames": scored["database_frames"],
+        },
         "alignment": fit.summary(),
         "query_poses": queries.poses.tolist(),
         "models": {k: str(v) for k, v in all_runs.items()},
