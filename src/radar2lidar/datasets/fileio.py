@@ -93,34 +93,32 @@ def read_csv_table(path: Path, required: tuple[str, ...]) -> tuple[list[str], np
     return header, np.asarray(rows, dtype=str)
 
 
-def to_int64(path: Path, column: np.ndarray, name: str, first_line: int = 2) -> np.ndarray:
-    """Parse a str column as int64 exactly (timestamps must not pass through float64)."""
+def _parse_column(
+    path: Path, column: np.ndarray, name: str, first_line: int, dtype: type, what: str
+) -> np.ndarray:
+    """A str column as `dtype`; the first value that does not parse names its line."""
     try:
-        return np.char.strip(column).astype(np.int64)
+        return np.char.strip(column).astype(dtype)
     except ValueError:
+        parse = int if dtype is np.int64 else float
         for k, v in enumerate(column):
             try:
-                int(v)
+                parse(v)
             except ValueError:
                 raise DatasetError(
-                    path, f"line {k + first_line}: {name} {v.strip()!r} is not an integer"
+                    path, f"line {k + first_line}: {name} {v.strip()!r} is not {what}"
                 ) from None
         raise
+
+
+def to_int64(path: Path, column: np.ndarray, name: str, first_line: int = 2) -> np.ndarray:
+    """Parse a str column as int64 exactly (timestamps must not pass through float64)."""
+    return _parse_column(path, column, name, first_line, np.int64, "an integer")
 
 
 def to_float64(path: Path, column: np.ndarray, name: str, first_line: int = 2) -> np.ndarray:
     """Parse a str column as float64; non-numbers and non-finite values name their line."""
-    try:
-        out = np.char.strip(column).astype(np.float64)
-    except ValueError:
-        for k, v in enumerate(column):
-            try:
-                float(v)
-            except ValueError:
-                raise DatasetError(
-                    path, f"line {k + first_line}: {name} {v.strip()!r} is not a number"
-                ) from None
-        raise
+    out = _parse_column(path, column, name, first_line, np.float64, "a number")
     bad = np.nonzero(~np.isfinite(out))[0]
     if len(bad):
         raise DatasetError(path, f"line {int(bad[0]) + first_line}: {name} is not finite")
