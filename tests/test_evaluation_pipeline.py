@@ -78,12 +78,20 @@ def test_evaluate_writes_everything(pair, two_laps, fake_runs, tmp_path):
         },
     )
     on_disk = json.loads((tmp_path / "metrics.json").read_text())
-    assert set(on_disk["results"]) == {"scan_context", "scan_context_exhaustive", "disco", "joint"}
-    for per in on_disk["results"].values():
+    assert set(on_disk["results"]) == {
+        "scan_context",
+        "scan_context_exhaustive",
+        "disco",
+        "joint",
+        "joint_rerank",
+    }
+    for method, per in on_disk["results"].items():
         assert set(per) == {"L2L", "R2R", "R2L", "L2R"}
+        # the re-ranking scores its 25 candidates per query only
+        pr_mode = "top-25" if method == "joint_rerank" else "full"
         for r in per.values():
             assert 0 <= r["recall@1"] <= r["recall@n"][-1] <= 1
-            assert r["pr_mode"] == "full" and 0 <= r["max_f1"] <= 1
+            assert r["pr_mode"] == pr_mode and 0 <= r["max_f1"] <= 1
             assert len(r["recall@n"]) == cfg.max_n
     assert set(on_disk["loop_closure"]["joint"]) == {"L2L", "R2R", "R2L", "L2R"}
     # Scan Context's loop closure always searches every frame: it is reported once, exhaustive
@@ -104,11 +112,12 @@ def test_evaluate_writes_everything(pair, two_laps, fake_runs, tmp_path):
     md = (tmp_path / "results.md").read_text()
     assert "| Method | L2L | R2R | R2L | L2R |" in md
     rows = [line.split(" | ")[0] for line in md.splitlines() if line.startswith("| ")]
-    assert rows[1:5] == [
+    assert rows[1:6] == [
         "| Scan Context (paper: 1 % ring-key candidates)",
         "| Scan Context (exhaustive)",
         "| DiSCO",
         "| Joint",
+        "| Joint + re-rank",
     ]
 
 
@@ -259,7 +268,7 @@ def test_distance_sweep(pair, fake_runs, tmp_path):
     rows = sweep_distance(
         db, q, tmp_path, EvaluationConfig(), progress=False, runs={"joint": fake_runs["joint"]}
     )
-    assert len(rows) == 10 * 3 * 4  # d = 1..10, Scan Context twice and Joint, four tasks
+    assert len(rows) == 10 * 4 * 4  # d = 1..10, Scan Context twice, Joint twice, four tasks
     with open(tmp_path / "sweep_distance.csv") as f:
         assert len(list(csv.DictReader(f))) == len(rows)
     assert (tmp_path / "sweep_distance.png").stat().st_size > 1000

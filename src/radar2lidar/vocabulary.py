@@ -25,6 +25,7 @@ METHODS: dict[str, str] = {
     "scan_context_exhaustive": "Scan Context (exhaustive)",
     "disco": "DiSCO",
     "joint": "Joint",
+    "joint_rerank": "Joint + re-rank",  # signature top-k re-ranked by embedding shift search
 }
 SCAN_CONTEXT_METHODS = ("scan_context", "scan_context_exhaustive")  # no trained network
 
@@ -35,10 +36,16 @@ TRAINING_METHODS = ("joint", "disco-radar", "disco-lidar")
 VARIANTS = ("shared", "separate", "separate-transform")
 
 
+def signature_method(method: str) -> str:
+    """The method whose descriptors an evaluated method retrieves with first (the re-ranked
+    Joint starts from Joint's signatures)."""
+    return "joint" if method == "joint_rerank" else method
+
+
 def training_run(method: str, modality: str) -> str | None:
     """The training run whose network embeds `modality` for an evaluated `method` (None: the
     method needs no trained network)."""
-    if method == "joint":
+    if signature_method(method) == "joint":
         return "joint"
     if method == "disco":
         return f"disco-{modality}"

@@ -29,6 +29,7 @@ class Retrieval:
     similarity: np.ndarray | None = None  # full [Q, M] similarity when it fits in memory
     top_similarity: np.ndarray | None = None  # [Q, k] for the streamed PR otherwise
     top_index: np.ndarray | None = None
+    yaw: np.ndarray | None = None  # [Q] estimated query-minus-database yaw of the top-1 (rad)
 
 
 def ranking_length(n_db: int, cfg: EvaluationConfig) -> int:

@@ -38,6 +38,8 @@ def task_metrics(
     median = float(np.median(rank)) if len(rank) else math.inf
     out["median_true_rank"] = median if math.isfinite(median) else None
     out["ranking_length"] = int(r.ranking.shape[1])
+    if r.yaw is not None:
+        out["yaw_error_deg"] = yaw_errors(r, query_poses, db_poses, d)
     # the per-query form many place-recognition papers plot: accept each top-1 above a threshold
     matchable = nearest_database_distance(query_poses, db_poses) <= d
     top1 = pr_top1(-r.distances[:, 0], top1_correct(r.ranking, query_poses, db_poses, d), matchable)
@@ -56,3 +58,19 @@ def task_metrics(
     # share of true pairs the scored pairs contain: 1 for the full form, < 1 when top-k truncates
     out["pr_coverage"] = float(pr.recall[-1]) if len(pr.recall) else math.nan
     return out
+
+
+def yaw_errors(r: Retrieval, query_poses: np.ndarray, db_poses: np.ndarray, d: float) -> dict:
+    """Median and 90th percentile of |estimated - true| relative yaw over the queries whose
+    top-1 is right (a wrong place has no true relative yaw), in degrees."""
+    ok = top1_correct(r.ranking, query_poses, db_poses, d)
+    top = r.ranking[ok, 0]
+    true = np.asarray(query_poses)[ok, 2] - np.asarray(db_poses)[top, 2]
+    err = np.degrees(np.abs((r.yaw[ok] - true + np.pi) % (2 * np.pi) - np.pi))
+    if not len(err):
+        return {"queries": 0, "median": None, "p90": None}
+    return {
+        "queries": int(len(err)),
+        "median": float(np.median(err)),
+        "p90": float(np.percentile(err, 90)),
+    }

@@ -10,7 +10,13 @@ import numpy as np
 
 from radar2lidar.errors import DatasetError
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
-from radar2lidar.vocabulary import METHODS, TASKS, TRAINING_METHODS, training_run
+from radar2lidar.vocabulary import (
+    METHODS,
+    TASKS,
+    TRAINING_METHODS,
+    signature_method,
+    training_run,
+)
 
 
 def load_sessions(database: Path, query: Path) -> tuple[PreparedSequence, PreparedSequence]:
@@ -82,6 +88,8 @@ class DescriptorBank:
         )
 
     def get(self, method: str, session: str, modality: str) -> np.ndarray:
+        """The descriptors `method` retrieves with: scan contexts or signatures."""
+        method = signature_method(method)
         key = (method, session, modality)
         if key not in self._cache:
             seq = self.sessions[session]
@@ -92,4 +100,14 @@ class DescriptorBank:
             else:
                 self.log(f"{METHODS[method]} signatures of the {session} {modality} frames")
                 self._cache[key] = emb.signatures(seq.images(modality), modality)
+        return self._cache[key]
+
+    def embeddings(self, method: str, session: str, modality: str) -> np.ndarray:
+        """The learned [N, R, S] embeddings a re-ranking method compares by shift search."""
+        key = (f"{method} embeddings", session, modality)
+        if key not in self._cache:
+            self.log(f"{METHODS[method]} embeddings of the {session} {modality} frames")
+            seq = self.sessions[session]
+            emb = self.embedder(method, modality)
+            self._cache[key] = emb.embeddings(seq.images(modality), modality)
         return self._cache[key]

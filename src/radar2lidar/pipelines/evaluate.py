@@ -21,6 +21,7 @@ from radar2lidar.evaluation.loop_closure import (
     loop_closure,
     loop_closure_streamed,
 )
+from radar2lidar.evaluation.rerank import rerank
 from radar2lidar.evaluation.retrieval import (
     Retrieval,
     fits_in_memory,
@@ -70,6 +71,16 @@ def run_tasks(
         if method in SCAN_CONTEXT_METHODS:
             exhaustive = method == "scan_context_exhaustive"
             r = retrieve_scan_context(q, db, cfg, with_pr=with_pr, exhaustive=exhaustive)
+        elif method == "joint_rerank":
+            first = out.get("joint", {}).get(task) or retrieve_descriptors(
+                q, db, cfg, with_pr=False
+            )
+            r = rerank(
+                first,
+                bank.embeddings(method, query_session, q_mod),
+                bank.embeddings(method, db_session, db_mod),
+                cfg.rerank_candidates,
+            )
         else:
             r = retrieve_descriptors(q, db, cfg, with_pr=with_pr)
         out.setdefault(method, {})[task] = r
@@ -100,7 +111,8 @@ def run_loop_closure(
     full = fits_in_memory(len(poses), len(poses), cfg)
     d, w = cfg.distance_threshold, cfg.loop_exclusion_frames
     out: dict[str, dict[str, LoopClosureResult]] = {}
-    methods = [m for m in METHODS if m != "scan_context"]
+    # Scan Context searches every frame here anyway, and a re-ranking has no full matrix
+    methods = [m for m in METHODS if m not in ("scan_context", "joint_rerank")]
     for method, task in _runnable(bank, cfg, methods):
         q_mod, db_mod = TASKS[task]
         log(f"loop closure {METHODS[method]} {task}")

@@ -1,0 +1,75 @@
+"""Two-stage retrieval: the signature's nearest neighbours re-ranked by the learned embeddings.
+
+The FFT-magnitude signature is rotation invariant because it throws away where things are, and
+with that much of what tells places apart. The 40 x 120 embeddings keep it: re-ranking a short
+candidate list by their circular cross-correlation over every sector shift is Scan Context's
+shift search on learned features. The best shift is also a yaw estimate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from radar2lidar.evaluation.retrieval import Retrieval
+
+
+def _unit(images: np.ndarray) -> np.ndarray:
+    """Zero-mean, unit-norm images [N, R, S] in float64: the correlation becomes a cosine."""
+    x = np.asarray(images, np.float64)
+    x = x - x.mean(axis=(1, 2), keepdims=True)
+    norm = np.linalg.norm(x.reshape(len(x), -1), axis=1)
+    return x / np.maximum(norm, 1e-12)[:, None, None]
+
+
+def shift_search(
+    query: np.ndarray, database: np.ndarray, candidates: np.ndarray, chunk: int = 64
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each query [Q, R, S] and each of its candidates [Q, K] in `database` [M, R, S]:
+    (1 - the best normalised circular cross-correlation over the S sector shifts, that shift),
+    both [Q, K]. Shift s compares query column c with candidate column c + s."""
+    q, db = _unit(query), _unit(database)
+    cand = np.asarray(candidates, np.int64)
+    sectors = q.shape[2]
+    fq = np.fft.rfft(q, axis=2)
+    dist = np.empty(cand.shape, np.float64)
+    shift = np.empty(cand.shape, np.int64)
+    for s in range(0, len(q), chunk):
+        fd = np.fft.rfft(db[cand[s : s + chunk]], axis=3)  # [c, K, R, F]
+        corr = np.fft.irfft((np.conj(fq[s : s + chunk, None]) * fd).sum(axis=2), n=sectors)
+        shift[s : s + chunk] = corr.argmax(axis=2)
+        dist[s : s + chunk] = 1.0 - corr.max(axis=2)
+    return dist, shift
+
+
+def shift_to_yaw(shift: np.ndarray, sectors: int) -> np.ndarray:
+    """Query yaw minus candidate yaw (radians, in [-pi, pi)) from the best sector shift.
+
+    Sectors run clockwise from forward, so a query turned left by d (yaw + d) sees the scene
+    d later in its sectors: column c of the query is column c - d of the candidate, shift -d.
+    """
+    d = -np.asarray(shift, np.float64) * 2.0 * np.pi / sectors
+    return (d + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def rerank(
+    first: Retrieval, query_embeddings: np.ndarray, db_embeddings: np.ndarray, candidates: int
+) -> Retrieval:
+    """The first `candidates` frames of `first` re-ordered by embedding shift search; the rest
+    of its ranking keeps its order behind them. The re-ranked pairs are what PR scores."""
+    k = min(candidates, first.ranking.shape[1])
+    cand = first.ranking[:, :k]
+    dist, shift = shift_search(query_embeddings, db_embeddings, cand)
+    order = np.argsort(dist, axis=1, kind="stable")
+    ranked = np.take_along_axis(cand, order, 1)
+    ranked_dist = np.take_along_axis(dist, order, 1).astype(np.float32)
+    ranking = np.concatenate([ranked, first.ranking[:, k:]], axis=1)
+    # behind the re-ranked head, the signature order, scored worse than any re-ranked pair
+    tail = np.full(first.ranking[:, k:].shape, np.inf, np.float32)
+    yaw = shift_to_yaw(np.take_along_axis(shift, order, 1)[:, 0], query_embeddings.shape[2])
+    return Retrieval(
+        ranking,
+        np.concatenate([ranked_dist, tail], axis=1),
+        top_similarity=-ranked_dist,
+        top_index=ranked,
+        yaw=yaw,
+    )

@@ -1,0 +1,72 @@
+"""Re-ranking by learned-embedding shift search: exact against a naive loop, recovers rotated
+copies, and its yaw estimate has the sign of the real polar grid."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from radar2lidar.config import EvaluationConfig, RepresentationConfig
+from radar2lidar.evaluation.rerank import rerank, shift_search, shift_to_yaw
+from radar2lidar.evaluation.retrieval import Retrieval
+from radar2lidar.evaluation.scoring import task_metrics
+from radar2lidar.geometry import transform_points
+from radar2lidar.preprocessing.polar_images import lidar_scan_context
+
+
+def _naive(a: np.ndarray, b: np.ndarray) -> tuple[int, float]:
+    """Best shift and its cosine, trying every shift in a loop."""
+    a = a - a.mean()
+    best = (0, -np.inf)
+    for s in range(a.shape[1]):
+        c = np.roll(b, -s, axis=1) - b.mean()  # column j of c is column j + s of b
+        cos = float(np.sum(a * c) / (np.linalg.norm(a) * np.linalg.norm(c)))
+        if cos > best[1]:
+            best = (s, cos)
+    return best
+
+
+def test_shift_search_equals_the_naive_loop():
+    rng = np.random.default_rng(0)
+    q, db = rng.normal(size=(3, 5, 12)), rng.normal(size=(7, 5, 12))
+    cand = np.array([[0, 3, 6], [1, 2, 5], [4, 4, 0]])
+    dist, shift = shift_search(q, db, cand, chunk=2)
+    for i in range(3):
+        for j, c in enumerate(cand[i]):
+            best, cos = _naive(q[i], db[c])
+            assert shift[i, j] == best and dist[i, j] == pytest.approx(1 - cos)
+
+
+def test_rerank_puts_the_rotated_copy_first_and_keeps_the_tail():
+    rng = np.random.default_rng(1)
+    db = rng.random((20, 8, 24))
+    q = np.stack([np.roll(db[7], 5, axis=1), np.roll(db[2], -3, axis=1)])
+    first = Retrieval(np.array([[1, 2, 7, 9, 4], [2, 0, 1, 3, 4]]), np.zeros((2, 5)))
+    r = rerank(first, q, db, candidates=4)
+    assert r.ranking[:, 0].tolist() == [7, 2]
+    assert r.ranking[0, 4] == 4 and np.isinf(r.distances[0, 4])  # beyond the re-ranked head
+    assert set(r.ranking[0, :4]) == {1, 2, 7, 9}
+    np.testing.assert_allclose(r.yaw, shift_to_yaw(np.array([-5, 3]), 24))
+
+
+def test_the_yaw_estimate_has_the_sign_of_the_polar_grid():
+    """A query at the same place turned 30 degrees left: the estimate must say +30."""
+    cfg = RepresentationConfig(lidar_min_points=1)
+    rng = np.random.default_rng(2)
+    world = np.column_stack([rng.uniform(-60, 60, 4000), rng.uniform(-60, 60, 4000)])
+    world = world[np.linalg.norm(world, axis=1) > 5]
+    seen = []
+    for yaw in (0.0, np.radians(30)):
+        local = transform_points(np.array([0.0, 0.0, -yaw]), world)  # world -> vehicle frame
+        seen.append(lidar_scan_context(np.column_stack([local, np.zeros(len(local))]), cfg))
+    _, shift = shift_search(seen[1][None].astype(float), seen[0][None].astype(float), [[0]])
+    assert np.degrees(shift_to_yaw(shift, cfg.sectors))[0, 0] == pytest.approx(30, abs=3.1)
+
+
+def test_yaw_errors_are_scored_on_correct_matches_only():
+    db_poses = np.array([[0.0, 0, 0.0], [50.0, 0, 1.0]])
+    q_poses = np.array([[0.5, 0, 0.2], [100.0, 0, 0.0]])
+    r = Retrieval(np.array([[0, 1], [1, 0]]), np.zeros((2, 2)), yaw=np.array([0.25, 3.0]))
+    m = task_metrics(r, q_poses, db_poses, EvaluationConfig())
+    assert m["yaw_error_deg"]["queries"] == 1
+    assert m["yaw_error_deg"]["median"] == pytest.approx(np.degrees(0.05))
