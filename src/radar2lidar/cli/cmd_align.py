@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from radar2lidar.cli.common import console, friendly_errors, reflow
 
@@ -42,6 +41,7 @@ def align_command(
     from radar2lidar.datasets.occupancy_map import load_pose_file
     from radar2lidar.geometry import transform_points
     from radar2lidar.io_utils import atomic_path, write_json_atomic
+    from radar2lidar.pipelines.report import rich_table
 
     t, xy = read_utm_track(track)
     fit = align_track(xy, load_pose_file(to), max_length=1000.0 * max_km)
@@ -55,19 +55,17 @@ def align_command(
             fmt=["%d", "%.3f", "%.3f", "%.6f"],
             header="timestamp_us x y yaw (map frame)",
         )
-    table = Table(title=f"{track.name} onto {to.name}", title_justify="left")
-    for col in ("x (m)", "y (m)", "yaw (deg)", "median residual (m)", "p90 (m)", "inliers"):
-        table.add_column(col, justify="right")
     x, y, yaw = fit.transform
-    table.add_row(
+    columns = ["x (m)", "y (m)", "yaw (deg)", "median residual (m)", "p90 (m)", "inliers"]
+    row = [
         f"{x:.2f}",
         f"{y:.2f}",
         f"{np.degrees(yaw):.3f}",
         f"{fit.median_residual_m:.2f}",
         f"{fit.p90_residual_m:.2f}",
         f"{100 * fit.inlier_share:.0f} %",
-    )
-    console.print(table)
+    ]
+    console.print(rich_table(f"{track.name} onto {to.name}", columns, [row]))
     console.print(f"wrote {out / 'alignment.json'} and {out / 'track_in_map.txt'}")
 
 

@@ -174,9 +174,8 @@ def real_command(
 
         radar2lidar benchmark real --out real_bench
     """
-    from rich.table import Table
-
-    from radar2lidar.pipelines.real_radar import query_table, run_real_benchmark
+    from radar2lidar.pipelines.real_radar import query_table, run_real_benchmark, table_title
+    from radar2lidar.pipelines.report import rich_table
 
     cfg = build_config(preset, config, [*fields("simulation", stride=stride), *(overrides or [])])
     res = run_real_benchmark(
@@ -196,17 +195,7 @@ def real_command(
         f"GPS track fitted to {route.name}: median residual {fit['median_residual_m']:.2f} m, "
         f"{100 * fit['inlier_share']:.0f} % of fixes on the route"
     )
-    cols, rows = query_table(res)
-    table = Table(
-        title=f"{res['queries']['scans']} real radar scans vs {res['database']['frames']} lidar "
-        f"frames along {route.name}, R2L",
-        title_justify="left",
-    )
-    for c in cols:
-        table.add_column(c, justify="left" if c == "Method" else "right")
-    for r in rows:
-        table.add_row(*r)
-    console.print(table)
+    console.print(rich_table(table_title(res), *query_table(res)))
     if res["trained"]["methods"]:
         console.print(
             f"{', '.join(res['trained']['methods'])} trained on simulated drives (no real data): "

@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from radar2lidar.cli.common import (
     ConfigOption,
@@ -112,21 +111,19 @@ def simulate_command(
         raise ConfigError("--world map needs --map path/to/map.yaml and --poses")
     if pose_files and map_yaml is None:
         raise ConfigError("--poses needs --map (the world the poses are driven in)")
+    from radar2lidar.pipelines.report import rich_table
     from radar2lidar.simulation.api import simulate
 
     out.mkdir(parents=True, exist_ok=True)
     cfg.save(out / "config.yaml")
     paths = simulate(sim, out, map_yaml=map_yaml, pose_files=pose_files, progress=progress)
-    table = Table(title=f"simulated {sim.layout} sessions")
-    table.add_column("session", style="bold cyan")
-    table.add_column("path")
-    for p in paths:
-        table.add_row(p.name, str(p))
-    console.print(table)
+    rows = [[p.name, str(p)] for p in paths]
+    console.print(rich_table(f"simulated {sim.layout} sessions", ["session", "path"], rows))
 
 
 def _compare(real_dir: Path, out: Path, seed: int, sub_rays: int) -> None:
     from radar2lidar.datasets.conventions import OXFORD_RANGE_RESOLUTION_SDK
+    from radar2lidar.pipelines.report import rich_table
     from radar2lidar.plotting.realism import compare_figure
     from radar2lidar.simulation.realism import (
         REAL_BANDS,
@@ -139,18 +136,17 @@ def _compare(real_dir: Path, out: Path, seed: int, sub_rays: int) -> None:
     sim, res = town_scan_sample(tuple(range(seed, seed + 4)), n_each=8, sub_rays=sub_rays)
 
     stats = compare_figure(sim, res, real, OXFORD_RANGE_RESOLUTION_SDK, out)
-    table = Table(title="radar intensity / 255 within 80 m")
-    for col in ("statistic", "simulated", "real", "accepted band"):
-        table.add_column(col)
-    for key, band in REAL_BANDS.items():
-        lo, hi = widened(band)
-        table.add_row(
+    rows = [
+        [
             key,
             f"{stats['simulated'][key]:.3f}",
             f"{stats['real'][key]:.3f}",
-            f"{lo:.4f} - {hi:.4f}",
-        )
-    console.print(table)
+            "{:.4f} - {:.4f}".format(*widened(band)),
+        ]
+        for key, band in REAL_BANDS.items()
+    ]
+    columns = ["statistic", "simulated", "real", "accepted band"]
+    console.print(rich_table("radar intensity / 255 within 80 m", columns, rows))
     console.print(f"wrote {out}")
 
 

@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.table import Table
 
 from radar2lidar.cli.common import (
     CheckpointOption,
@@ -44,18 +43,16 @@ def _values(text: str | None) -> list[str] | None:
 
 def _print(rows: list[dict], key: str) -> None:
     """Recall@1 (%) with methods and tasks as rows and the swept values as columns."""
+    from radar2lidar.pipelines.report import rich_table
+
     values = list(dict.fromkeys(r[key] for r in rows))
-    table = Table(title=f"recall@1 (%), all queries, against {key}", title_justify="left")
-    table.add_column("method / task", style="bold")
-    for v in values:
-        table.add_column(f"{v:g}" if isinstance(v, float) else str(v), justify="right")
     cells: dict[str, dict] = {}
     for r in rows:
         name = f"{METHODS.get(r['method'], r['method'])} {r['task']}"
         cells.setdefault(name, {})[r[key]] = f"{100 * r['recall_at_1']:.1f}"
-    for name, by_value in cells.items():
-        table.add_row(name, *(by_value.get(v, "–") for v in values))
-    console.print(table)
+    columns = ["method / task", *(f"{v:g}" if isinstance(v, float) else str(v) for v in values)]
+    table_rows = [[name, *(by.get(v, "–") for v in values)] for name, by in cells.items()]
+    console.print(rich_table(f"recall@1 (%), all queries, against {key}", columns, table_rows))
 
 
 @friendly_errors

@@ -25,10 +25,11 @@ from radar2lidar.datasets.occupancy_map import load_pose_file
 from radar2lidar.datasets.oxford import OxfordSequence
 from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import transform_points
-from radar2lidar.io_utils import write_json_atomic
+from radar2lidar.io_utils import write_json_atomic, write_text_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders, load_sessions
 from radar2lidar.pipelines.evaluate import run_tasks
 from radar2lidar.pipelines.map_drives import drive_pair
+from radar2lidar.pipelines.report import markdown_table
 from radar2lidar.pipelines.stages import StageTimer, make_logger, train_methods
 from radar2lidar.preprocessing.polar_images import quantise, radar_scan_context
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared, save_prepared
@@ -88,6 +89,14 @@ def _in_map_frame(prepared: Path, simulation: Path) -> Path:
     return path
 
 
+def table_title(result: Mapping[str, Any]) -> str:
+    q, db = result["queries"], result["database"]
+    return (
+        f"{q['scans']} real radar scans vs {db['frames']} lidar frames along "
+        f"{Path(db['route']).name}, R2L"
+    )
+
+
 def query_table(metrics: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
     """(columns, rows) of the benchmark's table: one row per method."""
     cols = ["Method", *(f"R@1 {d:g} m" for d in REPORTED_M), "R@1%", "median rank"]
@@ -121,7 +130,8 @@ def run_real_benchmark(
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Real radar queries against the map's lidar along the route; returns and writes
-    OUT/real_radar.json (alignment, per-method metrics, per-query top-1) and figures.
+    OUT/real_radar.json (alignment, per-method metrics, per-query top-1), OUT/results.md and
+    figures.
 
     `runs` (keyed by training method) replaces the models trained by default; a method whose
     run is not given is trained (resumably, so re-runs reuse it) on the simulated database drive
@@ -205,4 +215,8 @@ def run_real_benchmark(
         "timings_s": timer.timings,
     }
     write_json_atomic(out / "real_radar.json", result)
+    write_text_atomic(
+        out / "results.md",
+        "\n".join(["# " + table_title(result), "", *markdown_table(*query_table(result)), ""]),
+    )
     return result

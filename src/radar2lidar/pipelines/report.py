@@ -8,6 +8,7 @@ when that method did not run on that task (e.g. DiSCO without both of its models
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -80,10 +81,7 @@ def markdown_tables(metrics: dict) -> str:
         tasks, rows = _grid(metrics, key, percent, section)
         if not rows:
             continue
-        lines += [f"## {title}", "", "| Method | " + " | ".join(tasks) + " |"]
-        lines.append("|---|" + "---:|" * len(tasks))
-        lines += ["| " + " | ".join(r) + " |" for r in rows]
-        lines.append("")
+        lines += [f"## {title}", "", *markdown_table(["Method", *tasks], rows), ""]
     for w in metrics.get("warnings", []):
         lines += [f"Warning: {w}.", ""]
     loops = [t for per in metrics.get("loop_closure", {}).values() for t in per.values()]
@@ -98,20 +96,33 @@ def markdown_tables(metrics: dict) -> str:
     return "\n".join(lines)
 
 
+def markdown_table(columns: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    """Lines of a Markdown table: the first column left-aligned, the others right."""
+    return [
+        "| " + " | ".join(columns) + " |",
+        "|---|" + "---:|" * (len(columns) - 1),
+        *("| " + " | ".join(r) + " |" for r in rows),
+    ]
+
+
+def rich_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[str]]) -> Table:
+    """The terminal form: the first column bold, the others right-aligned, R2L in colour."""
+    table = Table(title=title, title_justify="left")
+    table.add_column(columns[0], style="bold")
+    for c in columns[1:]:
+        table.add_column(c, justify="right", style="cyan" if c == "R2L" else None)
+    for r in rows:
+        table.add_row(*r)
+    return table
+
+
 def rich_tables(metrics: dict) -> list[Table]:
     """The same tables for the terminal."""
     out = []
     for title, key, percent, section in _tables(metrics):
         tasks, rows = _grid(metrics, key, percent, section)
-        if not rows:
-            continue
-        table = Table(title=title, title_justify="left")
-        table.add_column("Method", style="bold")
-        for t in tasks:
-            table.add_column(t, justify="right", style="cyan" if t == "R2L" else None)
-        for r in rows:
-            table.add_row(*r)
-        out.append(table)
+        if rows:
+            out.append(rich_table(title, ["Method", *tasks], rows))
     return out
 
 
