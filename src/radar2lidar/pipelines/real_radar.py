@@ -11,6 +11,7 @@ enters training: the default models are trained on simulated drives of the datab
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -18,14 +19,15 @@ from typing import Any
 import numpy as np
 
 from radar2lidar.alignment import TrackAlignment, align_track, poses_along_track
-from radar2lidar.config import Radar2LidarConfig, RepresentationConfig
+from radar2lidar.config import EvaluationConfig, Radar2LidarConfig, RepresentationConfig
 from radar2lidar.datasets.conventions import NAVTECH_SWEEP_US
 from radar2lidar.datasets.gps import read_utm_track
 from radar2lidar.datasets.occupancy_map import load_pose_file
 from radar2lidar.datasets.oxford import OxfordSequence
 from radar2lidar.errors import DatasetError
+from radar2lidar.evaluation.scoring import task_metrics
 from radar2lidar.geometry import transform_points
-from radar2lidar.io_utils import write_json_atomic, write_text_atomic
+from radar2lidar.io_utils import atomic_path, write_json_atomic, write_text_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders, load_sessions
 from radar2lidar.pipelines.evaluate import run_tasks
 from radar2lidar.pipelines.map_drives import drive_pair
@@ -33,7 +35,7 @@ from radar2lidar.pipelines.report import markdown_table
 from radar2lidar.pipelines.stages import StageTimer, make_logger, train_methods
 from radar2lidar.preprocessing.polar_images import quantise, radar_scan_context
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared, save_prepared
-from radar2lidar.vocabulary import TRAINING_METHODS
+from radar2lidar.vocabulary import METHODS, TRAINING_METHODS
 
 HEADLINE_M = 10.0
 REPORTED_M = (3.0, 5.0, 10.0)
@@ -70,8 +72,8 @@ def _route_prefix(route: Path, frames: int, out: Path) -> Path:
     if len(poses) < 2:
         raise DatasetError(route, f"needs at least 2 poses, has {len(poses)}")
     path = out / f"{route.stem}_first{len(poses)}.txt"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savetxt(path, poses, fmt="%.6f")
+    with atomic_path(path) as tmp:
+        np.savetxt(tmp, poses, fmt="%.6f")
     return path
 
 
@@ -79,8 +81,6 @@ def _in_map_frame(prepared: Path, simulation: Path) -> Path:
     """A copy of a simulated, prepared drive with its poses in the map's frame: the readers
     put simulated drives at a UTM-like offset (world.json's reader_offset_xy), the real
     queries are placed in the map frame itself."""
-    import json
-
     offset = json.loads((simulation / "world.json").read_text())["reader_offset_xy"]
     seq = load_prepared(prepared)
     seq.poses = seq.poses - np.array([offset[0], offset[1], 0.0])
@@ -115,6 +115,44 @@ def query_table(metrics: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]
     return cols, rows
 
 
+def score_queries(
+    db_path: Path,
+    q_path: Path,
+    runs: Mapping[str, Path],
+    cfg: EvaluationConfig,
+    out: Path,
+    progress: bool,
+) -> dict[str, Any]:
+    """R2L of every method for the real queries: metrics, top-1 per query and one figure each.
+    The ranking is the whole database, so the true place's rank is exact."""
+    from radar2lidar.plotting.real_radar import plot_real_matches
+
+    db, q = load_sessions(db_path, q_path)
+    ev = cfg.model_copy(
+        update={
+            "tasks": ("R2L",),
+            "distance_threshold": HEADLINE_M,
+            "recall_distances": REPORTED_M,
+            "max_n": len(db),
+        }
+    )
+    embedders = load_embedders(runs, db.radar_sc.shape[1:])
+    bank = DescriptorBank({"database": db, "query": q}, embedders, make_logger(progress))
+    retrievals = {m: per["R2L"] for m, per in run_tasks(bank, ev).items()}
+    figures = [
+        plot_real_matches(out / f"real_matches_{m}.png", METHODS[m], q, db, r.ranking[:, 0])
+        for m, r in retrievals.items()
+    ]
+    return {
+        "database_frames": len(db),
+        "metrics": {
+            METHODS[m]: task_metrics(r, q.poses, db.poses, ev) for m, r in retrievals.items()
+        },
+        "top1": {METHODS[m]: r.ranking[:, 0].tolist() for m, r in retrievals.items()},
+        "figures": [f.name for f in figures],
+    }
+
+
 def run_real_benchmark(
     queries_dir: Path,
     map_yaml: Path,
@@ -138,10 +176,6 @@ def run_real_benchmark(
     and on each of `train_routes` (other drives of the route, cut to the database stretch),
     which give training the revisits it needs.
     """
-    from radar2lidar.evaluation.scoring import task_metrics
-    from radar2lidar.plotting.real_radar import plot_real_matches
-    from radar2lidar.vocabulary import METHODS
-
     queries_dir, map_yaml, route, out = Path(queries_dir), Path(map_yaml), Path(route), Path(out)
     gps = Path(gps) if gps is not None else queries_dir / "gps" / "gps.csv"
     out.mkdir(parents=True, exist_ok=True)
@@ -164,39 +198,9 @@ def run_real_benchmark(
     db_path = _in_map_frame(sim_db, out / "simulation")
     all_runs = {**trained, **given}
 
-    def evaluate_queries() -> dict[str, Any]:
-        db, q = load_sessions(db_path, q_path)
-        ev = cfg.evaluation.model_copy(
-            update={
-                "tasks": ("R2L",),
-                "distance_threshold": HEADLINE_M,
-                "recall_distances": REPORTED_M,
-                "max_n": len(db),  # a full ranking: the true place's rank is exact
-            }
-        )
-        bank = DescriptorBank(
-            {"database": db, "query": q},
-            load_embedders(all_runs, db.radar_sc.shape[1:]),
-            make_logger(progress),
-        )
-        retrievals = {m: per["R2L"] for m, per in run_tasks(bank, ev).items()}
-        return {
-            "database_frames": len(db),
-            "metrics": {
-                METHODS[m]: task_metrics(r, q.poses, db.poses, ev) for m, r in retrievals.items()
-            },
-            "top1": {METHODS[m]: r.ranking[:, 0].tolist() for m, r in retrievals.items()},
-            "figures": [
-                str(
-                    plot_real_matches(
-                        out / f"real_matches_{m}.png", METHODS[m], q, db, r.ranking[:, 0]
-                    ).name
-                )
-                for m, r in retrievals.items()
-            ],
-        }
-
-    scored = timer("evaluate", evaluate_queries)
+    scored = timer(
+        "evaluate", lambda: score_queries(db_path, q_path, all_runs, cfg.evaluation, out, progress)
+    )
     result = {
         "queries": {"path": str(queries_dir), "gps": str(gps), "scans": len(queries)},
         "database": {
