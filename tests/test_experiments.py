@@ -170,4 +170,10 @@ def test_map_benchmark_trains_on_the_database_drive_and_says_so(tmp_path):
     assert r.exit_code == 0, r.output
     assert "trained on the database drive" in r.output
     metrics = json.loads((tmp_path / "bench" / "results" / "metrics.json").read_text())
-    assert set(metrics["results"]) == {"scan_context", "scan_context_exhaustive", "disco", "joint"}
+    assert set(metrics["results"]) == {
+        "scan_context",
+        "scan_context_exhaustive",
+        "disco",
+        "joint",
+        "joint_rerank",
+    }
