@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import json
+import multiprocessing as mp
+import os
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -18,7 +21,7 @@ from radar2lidar.datasets.base import Mount
 from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import compose
 from radar2lidar.io_utils import atomic_directory, json_default, write_json_atomic
-from radar2lidar.simulation.jobs import map_jobs, town_jobs
+from radar2lidar.simulation.jobs import SessionJob, map_jobs, town_jobs
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, LidarModel, simulate_lidar
 from radar2lidar.simulation.radar import RadarSimulator
 from radar2lidar.simulation.sessions import Actors, SessionSpec
@@ -156,8 +159,10 @@ def simulate_session(
     drive: Drive,
     *,
     progress: bool = True,
+    position: int = 0,
 ) -> dict:
-    """Simulate one drive into `root` (which must be a fresh folder). Returns a summary."""
+    """Simulate one drive into `root` (which must be a fresh folder). Returns a summary.
+    `position` is the progress bar's line, when several sessions run at once."""
     writer = WRITERS[cfg.layout](root)
     radar_model = replace(
         writer.radar_model, sub_rays=cfg.radar_sub_rays, echo_range=cfg.radar_echo_range
@@ -172,6 +177,7 @@ def simulate_session(
         disable=not progress,
         unit="frame",
         desc=_progress_name(root),
+        position=position,
     )
     # All radar sweeps first, then all lidar scans: the order the RNGs are drawn in is fixed.
     frames = chain(
@@ -216,6 +222,25 @@ def _finished_session(folder: Path, record: dict) -> dict | None:
     return {k: v for k, v in saved.items() if k not in record}
 
 
+def _simulate_into(
+    final: Path, cfg: SimulationConfig, job: SessionJob, record: dict, progress: bool, position: int
+) -> dict:
+    """Simulate one job into `final` atomically, with its record; returns its summary."""
+    with atomic_directory(final) as tmp:
+        summary = simulate_session(
+            tmp,
+            cfg,
+            job.spec,
+            job.world,
+            job.actors,
+            job.drive,
+            progress=progress,
+            position=position,
+        )
+        write_json_atomic(tmp / "session.json", {**record, **summary})
+    return summary
+
+
 def simulate(
     cfg: SimulationConfig,
     out: Path,
@@ -223,13 +248,15 @@ def simulate(
     map_yaml: Path | None = None,
     pose_files: Sequence[Path] = (),
     progress: bool = True,
+    workers: int | None = None,
 ) -> list[Path]:
     """Simulate `cfg.sessions` drives of one town (or one drive per pose file in a map).
 
     Writes `out/session_00`, ... (each atomically: a crash leaves no complete-looking folder),
     `out/world.json` (everything needed to reproduce the run) and returns the session folders.
     A session folder already made with the same settings and inputs is kept, so an interrupted
-    run resumes with the first missing session.
+    run resumes with the missing sessions. Sessions run in parallel processes, `workers` at
+    once (None: one per core); the output does not depend on it.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -249,22 +276,32 @@ def simulate(
         jobs, description["world"] = town_jobs(cfg)
     # Session k does not depend on how many follow it, so asking for more sessions keeps these.
     settings = {k: v for k, v in description["config"].items() if k != "sessions"}
-    sessions = []
-    paths = []
-    for job in jobs:
-        final = out / f"session_{job.spec.index:02d}"
-        record = _as_json({"config": settings, "spec": job.spec.describe(), **job.inputs})
-        summary = _finished_session(final, record)
-        if summary is None:
-            with atomic_directory(final) as tmp:
-                summary = simulate_session(
-                    tmp, cfg, job.spec, job.world, job.actors, job.drive, progress=progress
-                )
-                write_json_atomic(tmp / "session.json", {**record, **summary})
-        elif progress:
-            tqdm.write(f"{final.name}: already simulated with these settings, kept")
-        sessions.append({"path": final.name, "spec": job.spec.describe(), **summary})
-        paths.append(final)
+    finals = [out / f"session_{job.spec.index:02d}" for job in jobs]
+    records = [
+        _as_json({"config": settings, "spec": job.spec.describe(), **job.inputs}) for job in jobs
+    ]
+    summaries = [_finished_session(f, r) for f, r in zip(finals, records, strict=True)]
+    todo = [k for k, summary in enumerate(summaries) if summary is None]
+    if progress:
+        for k in set(range(len(jobs))) - set(todo):
+            tqdm.write(f"{finals[k].name}: already simulated with these settings, kept")
+    workers = max(1, min(len(todo), workers or os.cpu_count() or 1))
+    args = [(finals[k], cfg, jobs[k], records[k], progress, pos) for pos, k in enumerate(todo)]
+    if workers == 1:
+        done = [_simulate_into(*a) for a in args]
+    else:
+        # one process per session: a session runs on about one core (its numba kernels and
+        # writer thread use 1.25), and sessions are independent, seeded by their own spec
+        ctx = mp.get_context("spawn")  # fork is unsafe once numba or torch threads exist
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            done = list(pool.map(_simulate_into, *zip(*args, strict=True)))
+    for k, summary in zip(todo, done, strict=True):
+        summaries[k] = summary
+    sessions = [
+        {"path": f.name, "spec": job.spec.describe(), **summary}
+        for f, job, summary in zip(finals, jobs, summaries, strict=True)
+    ]
+    paths = finals
     description["sessions"] = sessions
     write_json_atomic(out / "world.json", description)
     return paths
