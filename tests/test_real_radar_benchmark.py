@@ -122,6 +122,9 @@ def test_a_gps_track_that_misses_the_scans_is_a_clear_error(tmp_path: Path):
     with pytest.raises(DatasetError, match="does not cover the radar scans") as e:
         real_queries(tmp_path / "drive", gps, xy, RepresentationConfig())
     assert e.value.path == gps
+    gps.write_text("timestamp,northing,easting\n1,5,5\n2,5,5\n3,5,5\n")  # standing still
+    with pytest.raises(DatasetError, match="cannot be aligned"):
+        real_queries(tmp_path / "drive", gps, xy, RepresentationConfig())
     gps.write_text("timestamp,northing\n1,2\n")
     with pytest.raises(DatasetError, match="missing column"):
         real_queries(tmp_path / "drive", gps, xy, RepresentationConfig())

@@ -36,15 +36,15 @@ def align_command(
     """
     import numpy as np
 
-    from radar2lidar.alignment import align_track, poses_along_track
-    from radar2lidar.datasets.gps import read_utm_track
+    from radar2lidar.alignment import poses_along_track
+    from radar2lidar.datasets.gps import fit_track, read_utm_track
     from radar2lidar.datasets.occupancy_map import load_pose_file
     from radar2lidar.geometry import transform_points
     from radar2lidar.io_utils import atomic_path, write_json_atomic
     from radar2lidar.pipelines.report import rich_table
 
     t, xy = read_utm_track(track)
-    fit = align_track(xy, load_pose_file(to), max_length=1000.0 * max_km)
+    fit = fit_track(track, xy, load_pose_file(to), max_length=1000.0 * max_km)
     in_map = poses_along_track(t, t, transform_points(fit.transform, xy))
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "alignment.json", {"track": str(track), "to": str(to), **fit.summary()})

@@ -26,3 +26,14 @@ def read_utm_track(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     if len(t) < 3:
         raise DatasetError(path, f"a track needs 3 or more fixes, found {len(t)}")
     return t, np.column_stack([north, -east])
+
+
+def fit_track(path: Path, track_xy: np.ndarray, reference_xy: np.ndarray, **options):
+    """`alignment.align_track` for the track read from `path`: a track that cannot be fitted
+    (too short, standing still) is an error that names the file."""
+    from radar2lidar.alignment import align_track
+
+    try:
+        return align_track(track_xy, reference_xy, **options)
+    except ValueError as e:
+        raise DatasetError(path, f"cannot be aligned: {e}") from e

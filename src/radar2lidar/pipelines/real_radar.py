@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from radar2lidar.alignment import TrackAlignment, align_track, poses_along_track
+from radar2lidar.alignment import TrackAlignment, poses_along_track
 from radar2lidar.config import EvaluationConfig, Radar2LidarConfig, RepresentationConfig
 from radar2lidar.datasets.conventions import NAVTECH_SWEEP_US
-from radar2lidar.datasets.gps import read_utm_track
+from radar2lidar.datasets.gps import fit_track, read_utm_track
 from radar2lidar.datasets.occupancy_map import load_pose_file
 from radar2lidar.datasets.oxford import OxfordSequence
 from radar2lidar.errors import DatasetError
@@ -47,7 +47,7 @@ def real_queries(
     """The drive's radar scan contexts with their ground-truth poses in the route's frame."""
     seq = OxfordSequence(queries_dir, lidar="none")
     track_t, track_xy = read_utm_track(gps)
-    fit = align_track(track_xy, route_xy)
+    fit = fit_track(gps, track_xy, route_xy)
     mid_sweep = seq.timestamps + NAVTECH_SWEEP_US // 2
     try:
         poses = poses_along_track(mid_sweep, track_t, transform_points(fit.transform, track_xy))
