@@ -82,6 +82,35 @@ def _icp(
     return pose, tree.query(transform_points(pose, track))[0]
 
 
+def _coarse_starts(
+    head: np.ndarray, route: np.ndarray, tree: cKDTree, offsets_deg: tuple[float, ...], count: int
+) -> np.ndarray:
+    """The `count` best of all placements [count, 3] that put the track's first point on a
+    10 m anchor of the route, heading along or against it (plus offsets), scored at once by the
+    median distance of the track's head to the route."""
+    anchors = route[resample_by_distance(route, 10.0)]
+    turn = np.array([0.0, np.pi])[None, :, None] + np.deg2rad(np.asarray(offsets_deg))
+    yaw = (_headings(anchors, 30.0)[:, None, None] + turn - _headings(head, 30.0)[0]).ravel()
+    start = np.repeat(anchors, turn.size, axis=0)
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    tx = start[:, :1] - (c * head[0, 0] - s * head[0, 1])
+    ty = start[:, 1:] - (s * head[0, 0] + c * head[0, 1])
+    moved = np.stack([tx + c * head[:, 0] - s * head[:, 1], ty + s * head[:, 0] + c * head[:, 1]])
+    dist = tree.query(moved.reshape(2, -1).T)[0].reshape(len(yaw), len(head))
+    best = np.argsort(np.median(np.minimum(dist, 50.0), axis=1))[:count]
+    return np.column_stack([tx[best, 0], ty[best, 0], yaw[best]])
+
+
+def _distinct(poses: list[np.ndarray], centre: np.ndarray, radius: float = 5.0) -> list[np.ndarray]:
+    """Poses in order, dropping any that puts `centre` within `radius` of an earlier one."""
+    kept: list[np.ndarray] = []
+    for pose in poses:
+        at = transform_points(pose, centre[None])[0]
+        if all(np.hypot(*(at - transform_points(k, centre[None])[0])) > radius for k in kept):
+            kept.append(pose)
+    return kept
+
+
 def align_track(
     track_xy: np.ndarray,
     reference_xy: np.ndarray,
@@ -110,53 +139,20 @@ def align_track(
         raise ValueError("the track does not move: nothing to align")
     route = _densify(ref, min(step, 0.5))
     tree = cKDTree(route)
-    # coarse: the track's first 300 m, started from every anchor of the reference route
-    anchors = route[resample_by_distance(route, 10.0)]
-    along_t = distance_along(track)
-    head = track[: max(3, int(np.searchsorted(along_t, 300.0)))]
-    t0 = _headings(track, 30.0)[0]
-    r_head = _headings(anchors, 30.0)
-    offsets = np.deg2rad(np.asarray(heading_offsets_deg))
-    yaw = (r_head[:, None, None] + np.array([0.0, np.pi])[None, :, None] + offsets - t0).ravel()
-    start = np.repeat(anchors, 2 * len(offsets), axis=0)
-    c, s = np.cos(yaw), np.sin(yaw)
-    rel = head - head[0]
-    moved = start[:, None, :] + np.stack(
-        [
-            c[:, None] * rel[:, 0] - s[:, None] * rel[:, 1],
-            s[:, None] * rel[:, 0] + c[:, None] * rel[:, 1],
-        ],
-        axis=-1,
-    )
-    dist = tree.query(moved.reshape(-1, 2))[0].reshape(len(yaw), len(head))
-    coarse = np.median(np.minimum(dist, 50.0), axis=1)
-    settled = []
-    for k in np.argsort(coarse)[:starts]:
-        pose0 = np.array(
-            [
-                start[k, 0] - (c[k] * head[0, 0] - s[k] * head[0, 1]),
-                start[k, 1] - (s[k] * head[0, 0] + c[k] * head[0, 1]),
-                yaw[k],
-            ]
-        )
-        pose, res = _icp(head, tree, route, pose0, trim, 15)
-        settled.append((float(np.mean(np.minimum(res, trim))), pose))
-    settled.sort(key=lambda item: item[0])
-    distinct: list[np.ndarray] = []  # starts that settled on the same fit count once
-    centre = track.mean(axis=0)
-    for _, pose in settled:
-        at = transform_points(pose, centre[None])[0]
-        if all(np.hypot(*(at - transform_points(p, centre[None])[0])) > 5.0 for p in distinct):
-            distinct.append(pose)
 
-    # every distinct fit a few iterations on the whole track; the best few to convergence
-    def scored(pose: np.ndarray, iters: int) -> tuple[float, np.ndarray, np.ndarray]:
-        pose, res = _icp(track, tree, route, pose, trim, iters)
+    def fit(points: np.ndarray, pose: np.ndarray, iters: int):
+        pose, res = _icp(points, tree, route, pose, trim, iters)
         return float(np.mean(np.minimum(res, trim))), pose, res
 
-    rough = sorted((scored(p, 25) for p in distinct), key=lambda item: item[0])
-    best = min((scored(p, 50) for _, p, _ in rough[:3]), key=lambda item: item[0])
-    _, pose, res = best
+    head = track[: max(3, int(np.searchsorted(distance_along(track), 300.0)))]
+    settled = sorted(
+        (fit(head, p, 15) for p in _coarse_starts(head, route, tree, heading_offsets_deg, starts)),
+        key=lambda item: item[0],
+    )
+    candidates = _distinct([pose for _, pose, _ in settled], track.mean(axis=0))
+    # every distinct fit a few iterations on the whole track; the best few to convergence
+    rough = sorted((fit(track, p, 25) for p in candidates), key=lambda item: item[0])
+    _, pose, res = min((fit(track, p, 50) for _, p, _ in rough[:3]), key=lambda item: item[0])
     return TrackAlignment(
         transform=np.array([pose[0], pose[1], float(wrap_angle(pose[2]))]),
         median_residual_m=float(np.median(res)),
