@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from preprocessing_util import open_synthetic, write_mulran, write_synthetic  # noqa: E402
+from preprocessing_util import open_synthetic, write_mulran_scene, write_synthetic  # noqa: E402
 
 from radar2lidar.config import RepresentationConfig  # noqa: E402
 from radar2lidar.datasets.factory import open_sequence  # noqa: E402
@@ -89,7 +89,7 @@ def naive_submap(seq, cfg, plan, i) -> np.ndarray:
 def make_drive(work: Path, frames: int, source: str) -> Path:
     """The simulator's MulRan-layout drive (paper lidar: HDL-32 at 10 Hz), or the synthetic one."""
     if source == "synthetic":
-        write_mulran(work / "KAIST_sim", frames=frames, **SCENE)
+        write_mulran_scene(work / "KAIST_sim", frames=frames, **SCENE)
         return work / "KAIST_sim"
     from radar2lidar.config import load_config
     from radar2lidar.simulation.api import simulate

@@ -179,7 +179,9 @@ class PoseSequence(Sequence):
         raise NotImplementedError
 
 
-def write_mulran(root: Path, utm=(350_000.0, 4_020_000.0), **spec: object) -> SyntheticSequence:
+def write_mulran_scene(
+    root: Path, utm=(350_000.0, 4_020_000.0), **spec: object
+) -> SyntheticSequence:
     """Write a synthetic drive in the MulRan layout (radar PNGs, Ouster .bin, global_pose.csv),
     so the real reader, and its file-reading cost, sit in the loop. Returns the generator.
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from training_util import tiny_config, write_synthetic
+from training_util import tiny_config, write_prepared_sessions
 
 from radar2lidar.errors import DatasetError
 from radar2lidar.inference.embedder import load_embedder
@@ -22,7 +22,7 @@ from radar2lidar.training.trainer import train
 @pytest.fixture(scope="module")
 def run(tmp_path_factory) -> Path:
     tmp = tmp_path_factory.mktemp("ckpt")
-    paths = write_synthetic(tmp, frames_per_session=40)
+    paths = write_prepared_sessions(tmp, frames_per_session=40)
     return train(tiny_config(), paths, tmp / "run", progress=False)
 
 

@@ -200,10 +200,10 @@ def test_figure_with_and_without_the_source(tmp_path, monkeypatch):
 def test_end_to_end_through_the_mulran_reader(tmp_path):
     """A drive written in the MulRan layout (PNG radar, Ouster .bin in the sensor frame, UTM
     poses), read by the real reader: radar and lidar must still land in the same cells."""
-    from preprocessing_util import write_mulran
+    from preprocessing_util import write_mulran_scene
 
     src = tmp_path / "KAIST_sim"
-    write_mulran(src, frames=10, lidar_hz=5.0)
+    write_mulran_scene(src, frames=10, lidar_hz=5.0)
     path = prep.prepare_sequence(src, tmp_path / "out", CFG, progress=False)
     p = load_prepared(path)
     assert len(p) == 10 and p.name == "KAIST_sim"

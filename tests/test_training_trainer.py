@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from safetensors.torch import load_file
-from training_util import tiny_config, write_synthetic
+from training_util import tiny_config, write_prepared_sessions
 from typer.testing import CliRunner
 
 from radar2lidar.cli.main import app
@@ -21,7 +21,7 @@ from radar2lidar.training.trainer import train
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory) -> list[Path]:
-    return write_synthetic(tmp_path_factory.mktemp("data"), frames_per_session=40)
+    return write_prepared_sessions(tmp_path_factory.mktemp("data"), frames_per_session=40)
 
 
 def _weights(run: Path) -> dict:

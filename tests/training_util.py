@@ -86,7 +86,7 @@ def write_prepared(tmp: Path, seqs: list[PreparedSequence]) -> list[Path]:
     return paths
 
 
-def write_synthetic(tmp: Path, **kw) -> list[Path]:
+def write_prepared_sessions(tmp: Path, **kw) -> list[Path]:
     """`synthetic_sessions(**kw)` saved as prepared .npz files (not the raw synthetic dataset
     directory that `preprocessing_util.write_synthetic` writes)."""
     return write_prepared(tmp, synthetic_sessions(**kw))
