@@ -95,14 +95,20 @@ def test_benchmark_real_places_every_query_where_the_simulator_put_it(tmp_path: 
     for m in res["methods"].values():
         assert 0.0 <= m["recall@1_by_distance"]["10"] <= 1.0
     assert all((out / f).stat().st_size > 5_000 for f in res["figures"])
-    assert res["trained"]["methods"] == ["joint", "disco-radar", "disco-lidar"]
+    trained = ["joint", "disco-radar", "disco-lidar"]
+    assert res["trained"]["methods"] == trained
+    assert "train joint, disco-radar, disco-lidar (2 processes)" in res["timings_s"]
     assert [Path(p).name for p in res["trained"]["on"]] == ["route_first45.txt", "route_b.txt"]
 
     # a re-run reuses the database and the models
+    weights = sorted((out / "runs").glob("*/checkpoints/*/model.safetensors"))
+    stamps = [w.stat().st_mtime_ns for w in weights]
     again = CliRunner().invoke(app, args)
     assert again.exit_code == 0, again.output
     timings = json.loads((out / "real_radar.json").read_text())["timings_s"]
-    assert timings[f"simulate {out.name}"] < 1.0 and timings["train joint"] < 1.0
+    assert timings[f"simulate {out.name}"] < 1.0
+    assert {k for k in timings if k.startswith("train")} == {f"train {m}" for m in trained}
+    assert len(weights) == 3 and [w.stat().st_mtime_ns for w in weights] == stamps
 
 
 def test_a_gps_track_that_misses_the_scans_is_a_clear_error(tmp_path: Path):

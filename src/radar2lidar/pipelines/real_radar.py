@@ -182,7 +182,7 @@ def run_real_benchmark(
     cfg.save(out / "config.yaml")
     given = {k: v for k, v in (runs or {}).items() if v is not None}
     missing = [m for m in TRAINING_METHODS if m not in given]
-    timer = StageTimer(4 + len(missing), log)  # place, simulate, prepare, train..., evaluate
+    timer = StageTimer(4 + bool(missing), log)  # place, simulate, prepare, train, evaluate
     route_xy = load_pose_file(route)
     queries, fit = timer(
         "place the real scans", lambda: real_queries(queries_dir, gps, route_xy, cfg.representation)
@@ -192,8 +192,15 @@ def run_real_benchmark(
     prefix = _route_prefix(route, route_frames, out / "route")
     drives = [prefix, *map(Path, train_routes)]
     sim_db, *others = drive_pair(cfg, map_yaml, drives, out, timer, max_km=None, progress=progress)
+    # side by side, one thread each: the command's 5-minute budget on 2 cores
     trained = train_methods(
-        cfg, [sim_db, *others], out / "runs", timer, methods=missing, progress=progress
+        cfg,
+        [sim_db, *others],
+        out / "runs",
+        timer,
+        methods=missing,
+        progress=progress,
+        parallel=True,
     )
     db_path = _in_map_frame(sim_db, out / "simulation")
     all_runs = {**trained, **given}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import concurrent.futures as cf
+import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -49,21 +51,57 @@ def train_methods(
     *,
     methods: Sequence[str] = TRAINING_METHODS,
     progress: bool = True,
+    parallel: bool = False,
 ) -> dict[str, Path]:
-    """Train (or resume, or reuse a finished run of) each method into runs_dir/<method>."""
+    """Train (or resume, or reuse a finished run of) each method into runs_dir/<method>.
+
+    `parallel` trains the runs in one process per core, each on one thread, as one stage: at
+    the `cpu` preset's width a run gains only about 1.3x from a second thread, so two one-thread
+    runs side by side finish sooner. The weights differ from a two-thread run's by float
+    rounding (the thread count is recorded in each run's config).
+    """
     from radar2lidar.training.trainer import train
 
-    runs = {}
+    configs = {}
     for method in methods:
         run_cfg = cfg.model_copy(deep=True)
         run_cfg.training.method = method
-        runs[method] = timer(
-            f"train {method}",
-            lambda c=run_cfg, m=method: train(
-                c, train_paths, Path(runs_dir) / m, resume=True, progress=progress
-            ),
-        )
-    return runs
+        if parallel:
+            run_cfg.training.num_threads = 1
+        configs[method] = run_cfg
+    todo = [m for m, c in configs.items() if not _finished(Path(runs_dir) / m, c)]
+    if not parallel or len(todo) < 2:
+        return {
+            m: timer(
+                f"train {m}",
+                lambda c=c, m=m: train(
+                    c, train_paths, Path(runs_dir) / m, resume=True, progress=progress
+                ),
+            )
+            for m, c in configs.items()
+        }
+    workers = min(len(todo), os.cpu_count() or 1)
+
+    def train_all() -> dict[str, Path]:
+        ctx = mp.get_context("spawn")  # fork is unsafe once torch threads exist
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = {
+                m: pool.submit(
+                    train, c, list(train_paths), Path(runs_dir) / m, resume=True, progress=False
+                )
+                for m, c in configs.items()  # in order: the joint run, the longest, first
+            }
+            return {m: f.result() for m, f in futures.items()}
+
+    return timer(f"train {', '.join(methods)} ({workers} processes)", train_all)
+
+
+def _finished(run_dir: Path, cfg: Radar2LidarConfig) -> bool:
+    """Whether `run_dir` already holds every epoch `cfg` asks for (training it is a no-op)."""
+    from radar2lidar.model.checkpoint import latest_checkpoint
+
+    ckpt = latest_checkpoint(run_dir)
+    return ckpt is not None and int(ckpt.name.rsplit("_", 1)[1]) >= cfg.training.epochs
 
 
 def make_logger(progress: bool) -> Callable[[str], None]:
