@@ -1,4 +1,4 @@
-"""radar2lidar evaluate: multi-session L2L, R2R, R2L, L2R retrieval vs Scan Context and DiSCO."""
+"""radar2lidar evaluate: multi-session L2L, R2R, R2L, L2R retrieval against every baseline."""
 
 from __future__ import annotations
 
@@ -50,11 +50,15 @@ def evaluate_command(
 
     Tasks: L2L, R2R, R2L (radar queries against lidar submaps: the main one) and L2R.
 
-    Scan Context always runs; DiSCO where its runs cover the task (R2R needs --disco-radar,
-    L2L --disco-lidar, R2L and L2R both); Joint when --checkpoint is given.
+    Scan Context always runs, twice: as the paper runs it (top-1 among 1 % ring-key
+    candidates) and exhaustive (every frame at every shift, the stronger baseline). DiSCO runs
+    where its runs cover the task (R2R needs --disco-radar, L2L --disco-lidar, R2L and L2R
+    both); Joint and "Joint + re-rank" (its signature's evaluation.rerank_candidates nearest
+    frames re-ordered by embedding shift search, with a yaw estimate) when --checkpoint is given.
 
-    Writes OUT/metrics.json (recall@1 under both denominators, recall@1..25, recall@1 %,
-    PR max F1 and AUC), OUT/results.md (the paper's tables) and PNG figures (PR curves,
+    Writes OUT/metrics.json (recall@1 under both denominators and at 1, 3, 5 and 10 m,
+    recall@1..25, recall@1 %, the true place's median rank, PR max F1 and AUC, the re-rank's
+    yaw error), OUT/results.md (the paper's tables) and PNG figures (PR curves,
     similarity matrices, top-1 matches, a case study, detected loops); prints the tables.
 
     --loop-closure also matches the query session against itself, ignoring the most recent
