@@ -19,10 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from radar2lidar.config import load_config
+from radar2lidar.evaluation.retrieval import retrieve_descriptors
+from radar2lidar.evaluation.scoring import task_metrics
 from radar2lidar.inference.embedder import Embedder, load_embedder
-from radar2lidar.pipelines.evaluate import TASKS, retrieve_descriptors, task_metrics
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
 from radar2lidar.training.trainer import train
+from radar2lidar.vocabulary import TASKS
 
 
 def rotated(seq: PreparedSequence, seed: int) -> tuple[PreparedSequence, np.ndarray]:
