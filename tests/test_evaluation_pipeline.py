@@ -87,8 +87,9 @@ def test_evaluate_writes_everything(pair, two_laps, fake_runs, tmp_path):
     }
     for method, per in on_disk["results"].items():
         assert set(per) == {"L2L", "R2R", "R2L", "L2R"}
-        # the re-ranking scores its 25 candidates per query only
-        pr_mode = "top-25" if method == "joint_rerank" else "full"
+        # the re-ranking scores its candidates per query only
+        shortlist = min(cfg.rerank_candidates, on_disk["database"]["frames"])
+        pr_mode = f"top-{shortlist}" if method == "joint_rerank" else "full"
         for r in per.values():
             assert 0 <= r["recall@1"] <= r["recall@n"][-1] <= 1
             assert r["pr_mode"] == pr_mode and 0 <= r["max_f1"] <= 1

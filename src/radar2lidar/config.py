@@ -115,7 +115,10 @@ class EvaluationConfig(Section):
         0.01, gt=0, le=1, description="ring-key candidates of the paper's Scan Context row"
     )
     rerank_candidates: int = Field(
-        25, gt=0, description="Joint + re-rank: signature neighbours re-ranked by embeddings"
+        100,
+        gt=0,
+        description="Joint + re-rank: signature neighbours re-ranked by embeddings (chosen on "
+        "simulation: benchmarks/rerank_candidates.py)",
     )
     recall_distances: tuple[float, ...] = Field(
         (1.0, 3.0, 5.0, 10.0), description="metres: recall@1 is also reported at each of these"

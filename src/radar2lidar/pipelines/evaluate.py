@@ -25,6 +25,7 @@ from radar2lidar.evaluation.rerank import rerank
 from radar2lidar.evaluation.retrieval import (
     Retrieval,
     fits_in_memory,
+    ranking_length,
     retrieve_descriptors,
     retrieve_scan_context,
 )
@@ -72,9 +73,10 @@ def run_tasks(
             exhaustive = method == "scan_context_exhaustive"
             r = retrieve_scan_context(q, db, cfg, with_pr=with_pr, exhaustive=exhaustive)
         elif method == "joint_rerank":
-            first = out.get("joint", {}).get(task) or retrieve_descriptors(
-                q, db, cfg, with_pr=False
-            )
+            # a shortlist as long as the re-ranking needs, beyond the reported ranking
+            k = max(ranking_length(len(db), cfg), cfg.rerank_candidates)
+            shortlist = cfg.model_copy(update={"max_n": k})
+            first = retrieve_descriptors(q, db, shortlist, with_pr=False)
             r = rerank(
                 first,
                 bank.embeddings(method, query_session, q_mod),
