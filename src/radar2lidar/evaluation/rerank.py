@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from radar2lidar.evaluation.retrieval import Retrieval
+from radar2lidar.geometry import wrap_angle
 
 
 def _unit(images: np.ndarray) -> np.ndarray:
@@ -47,8 +48,7 @@ def shift_to_yaw(shift: np.ndarray, sectors: int) -> np.ndarray:
     Sectors run clockwise from forward, so a query turned left by d (yaw + d) sees the scene
     d later in its sectors: column c of the query is column c - d of the candidate, shift -d.
     """
-    d = -np.asarray(shift, np.float64) * 2.0 * np.pi / sectors
-    return (d + np.pi) % (2.0 * np.pi) - np.pi
+    return wrap_angle(-np.asarray(shift, np.float64) * 2.0 * np.pi / sectors)
 
 
 def rerank(

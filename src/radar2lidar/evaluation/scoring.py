@@ -15,6 +15,7 @@ from radar2lidar.evaluation.metrics import (
 )
 from radar2lidar.evaluation.precision_recall import ground_truth_matrix, pr_full, pr_top1, pr_topk
 from radar2lidar.evaluation.retrieval import Retrieval
+from radar2lidar.geometry import wrap_angle
 
 
 def task_metrics(
@@ -66,7 +67,7 @@ def yaw_errors(r: Retrieval, query_poses: np.ndarray, db_poses: np.ndarray, d: f
     ok = top1_correct(r.ranking, query_poses, db_poses, d)
     top = r.ranking[ok, 0]
     true = np.asarray(query_poses)[ok, 2] - np.asarray(db_poses)[top, 2]
-    err = np.degrees(np.abs((r.yaw[ok] - true + np.pi) % (2 * np.pi) - np.pi))
+    err = np.degrees(np.abs(wrap_angle(r.yaw[ok] - true)))
     if not len(err):
         return {"queries": 0, "median": None, "p90": None}
     return {
