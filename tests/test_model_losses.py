@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from radar2lidar.model.losses import joint_triplet_loss, quadruplet_loss, transformation_loss
+from radar2lidar.model.losses import (
+    batch_hard_joint_loss,
+    joint_triplet_loss,
+    quadruplet_loss,
+    transformation_loss,
+)
 
 MODS = ("radar", "lidar")
 
@@ -75,3 +80,61 @@ def test_quadruplet_matches_loop_reference():
     ref = np.mean(first) + np.mean(second)
     assert ref > 0
     assert float(quadruplet_loss(a, p, n, o, (m1, m2))) == pytest.approx(ref, rel=1e-5)
+
+
+def _batch_hard_reference(radar, lidar, positive, negative, margin):
+    """Loop form: every anchor signature, every (positive, negative) modality, hardest pair."""
+    sig = {"radar": radar.numpy(), "lidar": lidar.numpy()}
+    n = len(radar)
+    terms = []
+    for ma, mp, mn in itertools.product(MODS, repeat=3):
+        for i in range(n):
+            pos = [
+                np.linalg.norm(sig[ma][i] - sig[mp][j])
+                for j in range(n)
+                if positive[i, j] and not (ma == mp and i == j)
+            ]
+            neg = [np.linalg.norm(sig[ma][i] - sig[mn][j]) for j in range(n) if negative[i, j]]
+            if pos and neg:
+                terms.append(max(0.0, margin + max(pos) - min(neg)))
+    return float(np.mean(terms))
+
+
+def _places(n: int = 9, seed: int = 1):
+    """Frames at three places (3 each); masks from place labels, one pair left undecided."""
+    place = np.repeat(np.arange(n // 3), 3)
+    positive = place[:, None] == place[None, :]
+    negative = ~positive
+    negative[0, 3] = negative[3, 0] = False  # between the radii: neither
+    g = torch.Generator().manual_seed(seed)
+    radar, lidar = torch.randn(n, 6, generator=g), torch.randn(n, 6, generator=g)
+    return radar, lidar, torch.as_tensor(positive), torch.as_tensor(negative)
+
+
+@pytest.mark.parametrize("margin", [0.5, 1.0, 3.0])
+def test_batch_hard_matches_loop_reference(margin):
+    radar, lidar, pos, neg = _places()
+    got = float(batch_hard_joint_loss(radar, lidar, pos, neg, margin))
+    want = _batch_hard_reference(radar, lidar, pos.numpy(), neg.numpy(), margin)
+    assert got == pytest.approx(want, rel=1e-5)
+
+
+def test_batch_hard_is_zero_when_places_are_apart_and_finite_on_duplicates():
+    radar, lidar, pos, neg = _places()
+    centres = torch.tensor([[0.0] * 6, [10.0] * 6, [-10.0] * 6])
+    place = torch.arange(9) // 3
+    sig = centres[place].clone().requires_grad_(True)  # radar == lidar: distance 0 pairs
+    loss = batch_hard_joint_loss(sig, sig * 1.0, pos, neg, margin=1.0)
+    assert float(loss.detach()) == 0.0
+    loss_close = batch_hard_joint_loss(sig * 0.01, sig * 0.01, pos, neg, margin=1.0)
+    loss_close.backward()
+    assert float(loss_close.detach()) > 0
+    assert torch.isfinite(sig.grad).all() and sig.grad.abs().sum() > 0
+
+
+def test_batch_hard_without_any_negative_is_a_zero_with_a_graph():
+    radar, lidar, pos, _ = _places()
+    radar.requires_grad_(True)
+    loss = batch_hard_joint_loss(radar, lidar, pos, torch.zeros_like(pos), 1.0)
+    loss.backward()
+    assert float(loss.detach()) == 0.0 and (radar.grad == 0).all()

@@ -28,10 +28,16 @@ def _weights(run: Path) -> dict:
     return load_file(str(latest_checkpoint(run) / MODEL_FILE))
 
 
-def test_resume_is_exact(data, tmp_path):
-    straight = train(tiny_config(), data, tmp_path / "a", progress=False)
-    train(tiny_config("joint", "training.epochs=1"), data, tmp_path / "b", progress=False)
-    resumed = train(tiny_config(), data, tmp_path / "b", resume=True, progress=False)
+@pytest.mark.parametrize(
+    "recipe",
+    [[], ["training.mining=batch-hard", "training.radar_augment.enabled=true"]],
+    ids=["paper", "batch-hard+augment"],
+)
+def test_resume_is_exact(data, tmp_path, recipe):
+    cfg = tiny_config("joint", *recipe)
+    straight = train(cfg, data, tmp_path / "a", progress=False)
+    train(tiny_config("joint", "training.epochs=1", *recipe), data, tmp_path / "b", progress=False)
+    resumed = train(cfg, data, tmp_path / "b", resume=True, progress=False)
     wa, wb = _weights(straight), _weights(resumed)
     assert wa.keys() == wb.keys()
     assert all((wa[k] == wb[k]).all() for k in wa)

@@ -86,8 +86,28 @@ class ModelConfig(Section):
     transform_loss_weight: float = Field(0.2, ge=0, description="weight of L2 (Fig. 4C)")
 
 
+class RadarAugmentConfig(Section):
+    """Training-time artefacts for radar scan contexts: those that real Navtech scans show and
+    simulated ones lack (bright azimuth streaks, spread returns, clutter the lidar map does not
+    hold, weak or occluded surfaces, sweep-to-sweep gain). Each is drawn per image."""
+
+    enabled: bool = Field(False, description="augment radar images during training")
+    gain_sigma: float = Field(0.3, ge=0, description="log-normal spread of gain and gamma")
+    streaks: float = Field(1.5, ge=0, description="mean number of bright azimuth streaks")
+    spread: float = Field(0.5, ge=0, le=1, description="chance returns are smeared by one cell")
+    clutter: float = Field(0.02, ge=0, le=1, description="largest share of spurious cells")
+    dropout: float = Field(0.3, ge=0, le=1, description="largest share of returns removed")
+    occlusion: float = Field(0.3, ge=0, le=1, description="chance of one blanked sector block")
+
+
 class TrainingConfig(Section):
     method: Literal[TRAINING_METHODS] = "joint"
+    mining: Literal["paper", "batch-hard"] = Field(
+        "paper",
+        description="joint loss: the paper's sampled triplets, or the hardest positive and "
+        "negative among all radar and lidar frames of the batch",
+    )
+    radar_augment: RadarAugmentConfig = RadarAugmentConfig()
     lr: float = Field(1e-3, gt=0)
     lr_decay: float = Field(0.9, gt=0, le=1, description="exponential decay per epoch")
     batch_size: int = Field(16, gt=0)

@@ -1,5 +1,6 @@
-"""Metric-learning losses: the joint triplet loss (paper Eq. 1-2), the transformation loss of the
-separate-network variant (Fig. 4C) and DiSCO's quadruplet loss for the single-sensor baseline.
+"""Metric-learning losses: the joint triplet loss (paper Eq. 1-2) and its batch-hard form, the
+transformation loss of the separate-network variant (Fig. 4C) and DiSCO's quadruplet loss for the
+single-sensor baseline.
 
 Every loss pairs row i of one tensor with row i of the others only: no slicing or reshaping that
 could mix samples across rows (the published joint loss slices [0:B-1] and reshapes).
@@ -33,6 +34,49 @@ def joint_triplet_loss(
     d_an = pair_distance(a[:, None], n[None, :])  # [anchor mod, negative mod, B]
     hinge = margin + d_ap[:, :, None] - d_an[:, None, :]  # [a mod, p mod, n mod, B]
     return torch.relu(hinge).mean()
+
+
+def _pairwise_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """[..., N, D] x [..., M, D] -> [..., N, M] Euclidean distances by one matmul.
+
+    The clamp keeps the gradient finite where a row meets itself (distance 0).
+    """
+    sq = a.pow(2).sum(-1)[..., :, None] + b.pow(2).sum(-1)[..., None, :] - 2 * a @ b.mT
+    return sq.clamp_min(1e-12).sqrt()
+
+
+def batch_hard_joint_loss(
+    radar: torch.Tensor,
+    lidar: torch.Tensor,
+    positive: torch.Tensor,
+    negative: torch.Tensor,
+    margin: float = 1.0,
+) -> torch.Tensor:
+    """The joint triplet loss with batch-hard mining over every frame of the batch.
+
+    radar, lidar: [N, D] signatures of the same N frames. positive, negative: [N, N] boolean
+    masks of frame pairs that count as the same place or as another place (pairs in between
+    count as neither). For every anchor signature (either modality) and each of the 8 modality
+    triples, the farthest positive and the nearest negative among all N frames of the batch make
+    one hinge max(0, m + d(a, p) - d(a, n)), as in the paper's loss but with the batch's hardest
+    pair instead of a random one. A frame's other modality is its own positive: the cross-modal
+    gap at one place is mined too. Anchors lacking a positive or a negative in a modality drop
+    out of that term; the loss is the mean over the rest.
+    """
+    sig = torch.stack([radar, lidar])  # [2, N, D]
+    d = _pairwise_distance(sig[:, None], sig[None, :])  # [anchor mod, candidate mod, N, N]
+    n = len(radar)
+    itself = torch.eye(n, dtype=torch.bool, device=d.device)
+    same_mod = torch.eye(2, dtype=torch.bool, device=d.device)[:, :, None, None]
+    pos = positive[None, None] & ~(same_mod & itself)  # a signature is not its own positive
+    neg = negative[None, None].expand_as(pos)
+    hardest_pos = torch.where(pos, d, torch.zeros_like(d)).amax(-1)  # [a mod, p mod, N]
+    hardest_neg = torch.where(neg, d, torch.full_like(d, torch.inf)).amin(-1)  # [a mod, n mod, N]
+    hinge = margin + hardest_pos[:, :, None] - hardest_neg[:, None, :]  # [a, p, n mod, N]
+    valid = pos.any(-1)[:, :, None] & neg.any(-1)[:, None, :]
+    if not valid.any():
+        return d.sum() * 0.0  # no pair to learn from: a zero that keeps the graph
+    return torch.relu(hinge[valid]).mean()
 
 
 def transformation_loss(radar: torch.Tensor, lidar: torch.Tensor) -> torch.Tensor:

@@ -12,6 +12,7 @@ import json
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from radar2lidar.config import Radar2LidarConfig
+from radar2lidar.config import Radar2LidarConfig, RadarAugmentConfig
 from radar2lidar.device import setup
 from radar2lidar.errors import ConfigError, DatasetError
 from radar2lidar.io_utils import write_csv_atomic, write_json_atomic
@@ -30,9 +31,15 @@ from radar2lidar.model.checkpoint import (
     read_run_config,
     save_checkpoint,
 )
-from radar2lidar.model.losses import joint_triplet_loss, quadruplet_loss, transformation_loss
+from radar2lidar.model.losses import (
+    batch_hard_joint_loss,
+    joint_triplet_loss,
+    quadruplet_loss,
+    transformation_loss,
+)
 from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
+from radar2lidar.training.augmentation import augment_radar, batch_generator
 from radar2lidar.training.sampling import TupleSampler
 
 RUN_INFO = "run.json"
@@ -47,11 +54,28 @@ class TrainingData:
     poses: list[np.ndarray]
     sources: list[dict[str, Any]]
 
-    def batch(self, idx: np.ndarray, modality: str) -> torch.Tensor:
+    @cached_property
+    def xy(self) -> torch.Tensor:
+        """Positions of all frames, float64 [N, 2], on the images' device."""
+        return torch.as_tensor(np.concatenate(self.poses)[:, :2], device=self.radar.device)
+
+    def batch(
+        self, idx: np.ndarray, modality: str, augment: tuple[RadarAugmentConfig, Any] | None = None
+    ) -> torch.Tensor:
+        """Float images of frames `idx`; `augment` (settings, generator) draws radar artefacts."""
         i = torch.as_tensor(idx, device=self.radar.device)
-        if modality == "radar":
-            return self.radar[i].float().div_(255.0)
-        return self.lidar[i].float()
+        if modality == "lidar":
+            return self.lidar[i].float()
+        radar = self.radar[i].float().div_(255.0)
+        return radar if augment is None else augment_radar(radar, *augment)
+
+    def place_masks(
+        self, idx: np.ndarray, positive_radius: float, negative_radius: float
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """[N, N] masks of frame pairs within positive_radius, and beyond negative_radius."""
+        xy = self.xy[torch.as_tensor(idx, device=self.xy.device)]
+        d = torch.cdist(xy, xy)
+        return d <= positive_radius, d > negative_radius
 
 
 def _content_digest(seq: PreparedSequence) -> str:
@@ -88,23 +112,39 @@ def load_training_data(paths: Sequence[Path], device: torch.device) -> TrainingD
 
 
 def tuple_loss(
-    net: PlaceNetwork, data: TrainingData, t: dict[str, np.ndarray], cfg: Radar2LidarConfig
+    net: PlaceNetwork,
+    data: TrainingData,
+    t: dict[str, np.ndarray],
+    cfg: Radar2LidarConfig,
+    generator: torch.Generator | None = None,
 ) -> torch.Tensor:
-    """The loss of one batch of tuples for the configured method and variant."""
-    method = cfg.training.method
-    if method == "joint":
+    """The loss of one batch of tuples for the configured method, variant and mining.
+
+    With a `generator` and radar augmentation enabled, radar images get their artefacts drawn.
+    """
+    tc = cfg.training
+    augment = None
+    if generator is not None and tc.radar_augment.enabled:
+        augment = (tc.radar_augment, generator)
+    if tc.method == "joint":
         idx = np.concatenate([t["anchor"], t["positive"], t["negative"]])
-        sig_r, sig_l = net.signatures_joint(data.batch(idx, "radar"), data.batch(idx, "lidar"))
-        thirds = zip(sig_r.chunk(3), sig_l.chunk(3), strict=True)
-        anchor, positive, negative = ({"radar": r, "lidar": li} for r, li in thirds)
-        loss = joint_triplet_loss(anchor, positive, negative, margin=cfg.training.margin)
+        radar, lidar = data.batch(idx, "radar", augment), data.batch(idx, "lidar")
+        sig_r, sig_l = net.signatures_joint(radar, lidar)
+        if tc.mining == "batch-hard":
+            pos, neg = data.place_masks(idx, tc.positive_radius, tc.negative_radius)
+            loss = batch_hard_joint_loss(sig_r, sig_l, pos, neg, margin=tc.margin)
+        else:
+            thirds = zip(sig_r.chunk(3), sig_l.chunk(3), strict=True)
+            anchor, positive, negative = ({"radar": r, "lidar": li} for r, li in thirds)
+            loss = joint_triplet_loss(anchor, positive, negative, margin=tc.margin)
         if cfg.model.variant == "separate-transform":
             loss = loss + cfg.model.transform_loss_weight * transformation_loss(sig_r, sig_l)
         return loss
-    modality = "radar" if method == "disco-radar" else "lidar"
+    modality = "radar" if tc.method == "disco-radar" else "lidar"
     idx = np.concatenate([t["anchor"], t["positive"], t["negative"], t["other"]])
-    a, p, n, o = net.signature(data.batch(idx, modality), modality).chunk(4)
-    return quadruplet_loss(a, p, n, o, cfg.training.disco_margins)
+    images = data.batch(idx, modality, augment if modality == "radar" else None)
+    a, p, n, o = net.signature(images, modality).chunk(4)
+    return quadruplet_loss(a, p, n, o, tc.disco_margins)
 
 
 def recalibrate_batchnorm(
@@ -194,7 +234,8 @@ def train(
         t0 = time.perf_counter()
         for step in bar:
             sl = slice(step * batch, (step + 1) * batch)
-            loss = tuple_loss(net, data, {k: v[sl] for k, v in tuples.items()}, cfg)
+            generator = batch_generator(device, tc.seed, epoch, step)
+            loss = tuple_loss(net, data, {k: v[sl] for k, v in tuples.items()}, cfg, generator)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
