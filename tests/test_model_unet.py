@@ -4,10 +4,17 @@ from __future__ import annotations
 
 import pytest
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from radar2lidar.model.signature import fft_signature
-from radar2lidar.model.unet import CircularConv3x3, UNet, conv_flops_per_image, count_parameters
+from radar2lidar.model.unet import (
+    CircularConv3x3,
+    UNet,
+    conv_flops_per_image,
+    count_parameters,
+    wrap_sectors,
+)
 
 
 def test_paper_width_has_about_4_3m_parameters():
@@ -115,3 +122,14 @@ def test_both_circular_conv_paths_match_circular_padding():
     with torch.no_grad():
         zero.weight.copy_(conv.weight)
         assert not torch.allclose(zero(x), inference)  # the edges differ without the wrap
+
+
+@pytest.mark.parametrize("n", [1, 2])
+def test_wrap_sectors_gradient_is_circular_padding_gradient(n):
+    x = torch.randn(2, 3, 4, 7, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda t: wrap_sectors(t, n), (x,))
+    grad = torch.randn(2, 3, 4, 7 + 2 * n, dtype=torch.float64)
+    (ours,) = torch.autograd.grad(wrap_sectors(x, n), x, grad)
+    (ref,) = torch.autograd.grad(F.pad(x, (n, n, 0, 0), mode="circular"), x, grad)
+    assert torch.allclose(ours, ref)
+    assert torch.equal(wrap_sectors(x, n), F.pad(x, (n, n, 0, 0), mode="circular"))

@@ -30,8 +30,15 @@ def _weights(run: Path) -> dict:
 
 @pytest.mark.parametrize(
     "recipe",
-    [[], ["training.mining=batch-hard", "training.radar_augment.enabled=true"]],
-    ids=["paper", "batch-hard+augment"],
+    [
+        [],
+        [
+            "training.mining=batch-hard",
+            "training.radar_augment.enabled=true",
+            "training.precision=bfloat16",
+        ],
+    ],
+    ids=["paper", "batch-hard+augment+bfloat16"],
 )
 def test_resume_is_exact(data, tmp_path, recipe):
     cfg = tiny_config("joint", *recipe)

@@ -108,6 +108,9 @@ class TrainingConfig(Section):
         "negative among all radar and lidar frames of the batch",
     )
     radar_augment: RadarAugmentConfig = RadarAugmentConfig()
+    precision: Literal["float32", "bfloat16"] = Field(
+        "float32", description="training forward pass: float32, or bfloat16 mixed precision"
+    )
     lr: float = Field(1e-3, gt=0)
     lr_decay: float = Field(0.9, gt=0, le=1, description="exponential decay per epoch")
     batch_size: int = Field(16, gt=0)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import random
+import warnings
 
 import numpy as np
 import torch
@@ -35,3 +37,27 @@ def setup(seed: int, num_threads: int | None, device: str | None = None) -> torc
     if dev.type == "cuda":
         torch.backends.cudnn.benchmark = True
     return dev
+
+
+def native_bfloat16(device: torch.device) -> bool:
+    """Whether `device` computes bfloat16 convolutions in hardware (CPUs with AVX-512 BF16 or
+    AMX, recent GPUs); elsewhere bfloat16 is emulated and slower than float32."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return bool(
+        torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()
+    )
+
+
+def autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager:
+    """Mixed precision for the network's forward pass: 'bfloat16' runs convolutions in bfloat16
+    (float32 weights, losses and optimiser), 'float32' changes nothing."""
+    if precision == "float32":
+        return contextlib.nullcontext()
+    if not native_bfloat16(device):
+        warnings.warn(
+            f"{device} has no native bfloat16: training.precision=bfloat16 will be slower than "
+            "float32 here",
+            stacklevel=2,
+        )
+    return torch.autocast(device.type, dtype=torch.bfloat16)

@@ -20,13 +20,35 @@ from torch import nn
 POOL_STRIDE = 8  # three 2x2 poolings
 
 
+class _WrapSectors(torch.autograd.Function):
+    """torch.cat of the wrapped columns, with a backward that folds them back in place.
+
+    Autograd's own backward of the cat and slices builds three full-size gradients (zeros, copy,
+    add) per padded layer; this one copies the centre once and adds the two edge columns.
+    Measured 3x faster forward+backward on [96, 16, 40, 120] (docs/benchmarks.md).
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, n: int) -> torch.Tensor:
+        ctx.n = n
+        return torch.cat([x[..., -n:], x, x[..., :n]], dim=-1)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
+        n = ctx.n
+        grad_x = grad[..., n:-n].clone()
+        grad_x[..., :n] += grad[..., -n:]
+        grad_x[..., -n:] += grad[..., :n]
+        return grad_x, None
+
+
 def wrap_sectors(x: torch.Tensor, n: int = 1) -> torch.Tensor:
     """Circular padding of the sector axis by n columns each side.
 
-    torch.cat rather than F.pad(mode="circular"): same values, but its backward is a cheap
-    slice; measured 2.4x faster forward+backward on [96, 16, 40, 120] (docs/benchmarks.md).
+    A concatenation rather than F.pad(mode="circular"): same values, measured 2.4x faster
+    forward+backward (docs/benchmarks.md), and faster again with its own backward.
     """
-    return torch.cat([x[..., -n:], x, x[..., :n]], dim=-1)
+    return _WrapSectors.apply(x, n)
 
 
 class CircularConv3x3(nn.Conv2d):

@@ -21,7 +21,7 @@ import torch
 from tqdm import tqdm
 
 from radar2lidar.config import Radar2LidarConfig, RadarAugmentConfig
-from radar2lidar.device import setup
+from radar2lidar.device import autocast, setup
 from radar2lidar.errors import ConfigError, DatasetError
 from radar2lidar.io_utils import write_csv_atomic, write_json_atomic
 from radar2lidar.model.checkpoint import (
@@ -129,7 +129,8 @@ def tuple_loss(
     if tc.method == "joint":
         idx = np.concatenate([t["anchor"], t["positive"], t["negative"]])
         radar, lidar = data.batch(idx, "radar", augment), data.batch(idx, "lidar")
-        sig_r, sig_l = net.signatures_joint(radar, lidar)
+        with autocast(radar.device, tc.precision):
+            sig_r, sig_l = net.signatures_joint(radar, lidar)
         if tc.mining == "batch-hard":
             pos, neg = data.place_masks(idx, tc.positive_radius, tc.negative_radius)
             loss = batch_hard_joint_loss(sig_r, sig_l, pos, neg, margin=tc.margin)
@@ -143,7 +144,8 @@ def tuple_loss(
     modality = "radar" if tc.method == "disco-radar" else "lidar"
     idx = np.concatenate([t["anchor"], t["positive"], t["negative"], t["other"]])
     images = data.batch(idx, modality, augment if modality == "radar" else None)
-    a, p, n, o = net.signature(images, modality).chunk(4)
+    with autocast(images.device, tc.precision):
+        a, p, n, o = net.signature(images, modality).chunk(4)
     return quadruplet_loss(a, p, n, o, tc.disco_margins)
 
 
