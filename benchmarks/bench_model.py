@@ -1,4 +1,4 @@
-"""Model speed: inference signatures/s vs the machine's float32 GEMM peak, and training s/step.
+"""Model speed: inference signatures/s vs the machine's float32 GEMM peak, and training images/s.
 
 Every figure is measured in the same run as its reference (the GEMM peak, or the baseline
 inference mode), so ratios stay meaningful on a shared, noisy machine.
@@ -7,6 +7,7 @@ inference mode), so ratios stay meaningful on a shared, noisy machine.
     python benchmarks/bench_model.py --quick        # 3 rounds, no paper-preset training
     python benchmarks/bench_model.py --widths 64 --profile   # where the width-64 time goes
     python benchmarks/bench_model.py --compile      # also try torch.compile
+    python benchmarks/bench_model.py --training-only --quick   # training images/s only
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ from collections.abc import Callable
 import torch
 
 from radar2lidar.config import load_config
-from radar2lidar.device import pick_device
+from radar2lidar.device import autocast, pick_device
+from radar2lidar.model import unet
 from radar2lidar.model.fusion import fold_batchnorm
-from radar2lidar.model.losses import joint_triplet_loss
+from radar2lidar.model.losses import batch_hard_joint_loss
 from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.model.signature import fft_signature
 from radar2lidar.model.unet import UNet, conv_flops_per_image
@@ -120,24 +122,65 @@ def profile_embedder(width: int, batch: int, device: torch.device) -> None:
     print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=10))
 
 
-def train_step_time(preset: str, steps: int, device: torch.device) -> float:
-    """Seconds per joint-training step (batch of triplets, both modalities, forward+backward)."""
-    cfg = load_config(preset, environ={})
-    b = cfg.training.batch_size
-    net = PlaceNetwork(cfg.model).to(device).train()
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.training.lr)
-    radar = torch.rand(3 * b, 40, 120, device=device)
-    lidar = (torch.rand(3 * b, 40, 120, device=device) > 0.9).float()
+def _autograd_wrap(x: torch.Tensor, n: int = 1) -> torch.Tensor:
+    """The sector wrap before issue 13: a plain cat, whose backward autograd builds."""
+    return torch.cat([x[..., -n:], x, x[..., :n]], dim=-1)
 
-    def step():
-        sr, sl = net.signatures_joint(radar, lidar)
-        parts = [{"radar": r, "lidar": li} for r, li in zip(sr.chunk(3), sl.chunk(3), strict=True)]
-        loss = joint_triplet_loss(*parts, margin=cfg.training.margin)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
 
-    return best_time(step, steps, warmup=1, device=device)
+def training_modes(width: int, batch: int, device: torch.device):
+    """(mode, one joint training step) for the training paths compared side by side.
+
+    One step: `batch` triplets, radar and lidar (6 x batch images), forward and backward through
+    the shared U-Net, batch-hard loss, Adam.
+    """
+    torch.manual_seed(0)
+    net = PlaceNetwork(load_config("cpu", environ={}).model.model_copy(
+        update={"base_channels": width})).to(device).train()  # fmt: skip
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    radar = torch.rand(3 * batch, 40, 120, device=device)
+    lidar = (torch.rand(3 * batch, 40, 120, device=device) > 0.9).float()
+    place = torch.arange(3 * batch, device=device) % batch
+    positive = place[:, None] == place[None, :]
+
+    def step(wrap, precision: str) -> Callable[[], None]:
+        def f() -> None:
+            saved, unet.wrap_sectors = unet.wrap_sectors, wrap
+            try:
+                with autocast(device, precision):
+                    sr, sl = net.signatures_joint(radar, lidar)
+                loss = batch_hard_joint_loss(sr, sl, positive, ~positive)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+            finally:
+                unet.wrap_sectors = saved
+
+        return f
+
+    return [
+        ("float32, autograd wrap (before)", step(_autograd_wrap, "float32")),
+        ("float32, own wrap backward", step(unet.wrap_sectors, "float32")),
+        ("bfloat16, own wrap backward", step(unet.wrap_sectors, "bfloat16")),
+    ]
+
+
+def training_table(widths: list[int], batch: int, rounds: int, device: torch.device) -> None:
+    """Training images/s per mode, modes interleaved round by round, median over rounds."""
+    print(f"| width | mode | seconds/step ({batch} triplets) | images/s | vs before |")
+    print("|---|---|---|---|---|")
+    for width in widths:
+        modes = training_modes(width, batch, device)
+        times: dict[str, list[float]] = {name: [] for name, _ in modes}
+        for _, fn in modes:
+            fn()  # warm-up
+        for _ in range(rounds):
+            for name, fn in modes:
+                times[name].append(best_time(fn, 1, warmup=0, device=device))
+        base = statistics.median(times[modes[0][0]])
+        for name, ts in times.items():
+            t = statistics.median(ts)
+            print(f"| {width} | {name} | {t:.3f} | {6 * batch / t:.0f} | {base / t:.2f}x |")
+    print()
 
 
 def invariance(width: int = 16, shifts=(1, 3, 4, 8, 13, 16, 60)) -> None:
@@ -175,6 +218,7 @@ def main() -> None:
     ap.add_argument("--widths", default=None, help="comma-separated (default: 64, 16, cpu's)")
     ap.add_argument("--profile", action="store_true", help="operator table at width 64")
     ap.add_argument("--invariance-only", action="store_true", help="only the yaw-shift table")
+    ap.add_argument("--training-only", action="store_true", help="only the training table")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -183,12 +227,15 @@ def main() -> None:
         return
     device = pick_device()
     rounds = args.rounds or (3 if args.quick else 7)
-    repeats = 3 if args.quick else 5
     print(f"device {device}, torch {torch.__version__}, threads {torch.get_num_threads()}, "
           f"batch {args.batch}, {rounds} rounds\n")  # fmt: skip
+    cpu_width = load_config("cpu", environ={}).model.base_channels
+    train_widths = sorted({cpu_width, 16} | (set() if args.quick else {64}))
+    if args.training_only:
+        training_table(train_widths, 16, rounds, device)
+        return
     if args.profile:
         profile_embedder(64, args.batch, device)
-    cpu_width = load_config("cpu", environ={}).model.base_channels
     widths = [int(w) for w in args.widths.split(",")] if args.widths else [64, 16, cpu_width]
     print(
         "Fractions: conv FLOP/s over a float32 2048^3 GEMM timed beside each batch; median "
@@ -211,15 +258,7 @@ def main() -> None:
                   f"{gemm / 1e9:.0f} | {statistics.median(frac):.0%} "
                   f"({min(frac):.0%}-{max(frac):.0%}) | {base / t:.2f}x |")  # fmt: skip
     print()
-    print("| preset | width | batch (triplets) | seconds/step | images/s (fwd+bwd) |")
-    print("|---|---|---|---|---|")
-    for preset in ("cpu",) if args.quick else ("cpu", "paper"):
-        cfg = load_config(preset, environ={})
-        t = train_step_time(preset, 2 if preset == "paper" else repeats, device)
-        imgs = 6 * cfg.training.batch_size
-        print(f"| {preset} | {cfg.model.base_channels} | {cfg.training.batch_size} | {t:.3f} | "
-              f"{imgs / t:.0f} |")  # fmt: skip
-    print()
+    training_table(train_widths, 16, rounds, device)
     invariance()
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from safetensors.torch import load_file
 from training_util import tiny_config, write_prepared_sessions
 from typer.testing import CliRunner
@@ -133,3 +134,29 @@ def test_joint_training_lowers_held_out_loss(data, tmp_path):
     after = loss_of(load_embedder(train(cfg, data, tmp_path / "run", progress=False)).network)
     print(f"held-out joint loss: {before:.3f} untrained -> {after:.3f} after 12 steps")
     assert after < 0.5 * before
+
+
+def test_worlds_keep_separate_places_apart(data):
+    """Two sequences of one place give positives across them; as two worlds they give none."""
+    from radar2lidar.training.sampling import TupleSampler
+    from radar2lidar.training.trainer import load_training_data
+
+    tc = tiny_config().training
+    cpu = torch.device("cpu")
+    one = load_training_data(data, cpu)
+    apart = load_training_data(data, cpu, worlds=list(range(len(data))))
+    n0 = len(one.poses[0])
+
+    def crossing(d) -> int:
+        """Positive pairs whose frames lie in different sequences."""
+        s = TupleSampler(d.poses, tc)
+        ends = np.cumsum([len(p) for p in d.poses])
+        anchor = np.repeat(np.arange(len(s.pos_ptr) - 1), np.diff(s.pos_ptr))
+        seq_of = lambda i: np.searchsorted(ends, i, side="right")  # noqa: E731
+        return int((seq_of(s.pos_idx) != seq_of(anchor)).sum())
+
+    assert crossing(one) > 0 and crossing(apart) == 0
+    pos, _ = apart.place_masks(np.array([0, n0]), tc.positive_radius, tc.negative_radius)
+    assert not bool(pos[0, 1])
+    with pytest.raises(ConfigError, match="worlds"):
+        load_training_data(data, cpu, worlds=[0])

@@ -43,6 +43,7 @@ from radar2lidar.training.augmentation import augment_radar, batch_generator
 from radar2lidar.training.sampling import TupleSampler
 
 RUN_INFO = "run.json"
+WORLD_APART = 1e7  # metres between the frames of different worlds: never positives
 
 
 @dataclass
@@ -86,11 +87,27 @@ def _content_digest(seq: PreparedSequence) -> str:
     return h.hexdigest()[:16]
 
 
-def load_training_data(paths: Sequence[Path], device: torch.device) -> TrainingData:
-    """Load prepared sequences; they must share one representation config."""
+def _in_world(poses: np.ndarray, world: int) -> np.ndarray:
+    out = np.array(poses, np.float64)
+    out[:, 0] += world * WORLD_APART
+    return out
+
+
+def load_training_data(
+    paths: Sequence[Path], device: torch.device, worlds: Sequence[int] | None = None
+) -> TrainingData:
+    """Load prepared sequences; they must share one representation config.
+
+    `worlds` gives each sequence the place it was recorded in (default: all in one). Sequences
+    of different worlds, such as separate simulated towns, are set WORLD_APART metres apart,
+    so their frames are only ever negatives of each other.
+    """
     if not paths:
         raise ConfigError("no training data: pass at least one prepared .npz with --train")
     seqs = [load_prepared(p) for p in paths]
+    worlds = [0] * len(seqs) if worlds is None else list(worlds)
+    if len(worlds) != len(seqs):
+        raise ConfigError(f"{len(worlds)} worlds given for {len(seqs)} training sequences")
     ref = seqs[0].config.digest()
     for p, s in zip(paths, seqs, strict=True):
         if s.config.digest() != ref:
@@ -98,15 +115,16 @@ def load_training_data(paths: Sequence[Path], device: torch.device) -> TrainingD
     return TrainingData(
         radar=torch.from_numpy(np.concatenate([s.radar_sc for s in seqs])).to(device),
         lidar=torch.from_numpy(np.concatenate([s.lidar_sc for s in seqs])).to(device),
-        poses=[s.poses for s in seqs],
+        poses=[_in_world(s.poses, w) for s, w in zip(seqs, worlds, strict=True)],
         sources=[
             {
                 "path": str(p),
                 "frames": len(s),
                 "config_hash": s.config.digest(),
                 "content": _content_digest(s),
+                "world": w,
             }
-            for p, s in zip(paths, seqs, strict=True)
+            for p, s, w in zip(paths, seqs, worlds, strict=True)
         ],
     )
 
@@ -192,7 +210,8 @@ def _check_resumable(out: Path, cfg: Radar2LidarConfig, sources: list[dict[str, 
     info_path = out / RUN_INFO
     if info_path.is_file():
         old_sources = json.loads(info_path.read_text()).get("sources", [])
-        if [s.get("content") for s in old_sources] != [s["content"] for s in sources]:
+        key = [(s.get("content"), s.get("world", 0)) for s in old_sources]
+        if key != [(s["content"], s["world"]) for s in sources]:
             raise ConfigError(f"{info_path}: cannot resume on different training data")
 
 
@@ -203,12 +222,16 @@ def train(
     *,
     resume: bool = False,
     progress: bool = True,
+    worlds: Sequence[int] | None = None,
 ) -> Path:
-    """Train into run directory `out` (checkpoints, config.yaml, metrics.csv, loss_curve.png)."""
+    """Train into run directory `out` (checkpoints, config.yaml, metrics.csv, loss_curve.png).
+
+    `worlds`: the place each training sequence was recorded in (see `load_training_data`).
+    """
     out = Path(out)
     tc = cfg.training
     device = setup(tc.seed, tc.num_threads)
-    data = load_training_data([Path(p) for p in train_paths], device)
+    data = load_training_data([Path(p) for p in train_paths], device, worlds)
     sampler = TupleSampler(data.poses, tc)
     net = PlaceNetwork(cfg.model, tc.method).to(device)
     optimizer = torch.optim.Adam(net.parameters(), lr=tc.lr)
