@@ -55,6 +55,9 @@ class RepresentationConfig(Section):
 class SimulationConfig(Section):
     world: Literal["town", "map"] = "town"
     sessions: int = Field(2, ge=1)
+    towns: int = Field(
+        1, ge=1, description="towns `pretrain` simulates, seeds seed, seed + 1, ... (town world)"
+    )
     seed: int = 0
     layout: Literal["mulran", "oxford"] = "mulran"
     route_length: float = Field(2000.0, gt=0, description="town route length, metres")
@@ -208,6 +211,26 @@ def _deep_update(base: dict[str, Any], new: Mapping[str, Any]) -> dict[str, Any]
         else:
             base[key] = value
     return base
+
+
+# The shipped pretrained model's recipe (`radar2lidar pretrain`): the cpu preset's simulator,
+# towns no other command simulates (seeds 100-103; the demo's is 0), a wider model, mining and
+# radar augmentation from benchmarks/training_recipes.py, bfloat16 for 2.7x training speed.
+PRESETS["sim2real"] = _deep_update(
+    json.loads(json.dumps(PRESETS["cpu"])),
+    {
+        "simulation": {"towns": 4, "sessions": 3, "seed": 100},
+        "model": {"base_channels": 16},
+        "training": {
+            "mining": "batch-hard",
+            "radar_augment": {"enabled": True},
+            "precision": "bfloat16",
+            "epochs": 10,
+            "triplets_per_epoch": 3200,
+            "lr_decay": 0.85,
+        },
+    },
+)
 
 
 def _set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:

@@ -29,7 +29,12 @@ F = TypeVar("F", bound=Callable[..., Any])
 # --- options shared by two or more commands (defaults stay with each command) ---
 
 PresetOption = Annotated[
-    str, typer.Option("--preset", help="Settings preset: 'paper' (published) or 'cpu' (2 cores).")
+    str,
+    typer.Option(
+        "--preset",
+        help="Settings preset: 'paper' (published), 'cpu' (2 cores) or 'sim2real' (the "
+        "pretrained model's recipe).",
+    ),
 ]
 ConfigOption = Annotated[
     Path | None, typer.Option("--config", help="YAML file overriding the preset.", exists=True)

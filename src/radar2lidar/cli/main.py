@@ -14,6 +14,7 @@ from radar2lidar.cli import (
     cmd_info,
     cmd_localize,
     cmd_prepare,
+    cmd_pretrain,
     cmd_show,
     cmd_simulate,
     cmd_sweep,
@@ -36,6 +37,7 @@ cmd_align.register(app)
 cmd_simulate.register(app)
 cmd_prepare.register(app)
 cmd_train.register(app)
+cmd_pretrain.register(app)
 cmd_embed.register(app)
 cmd_evaluate.register(app)
 cmd_localize.register(app)
