@@ -25,12 +25,14 @@ from radar2lidar.training.trainer import train
 
 HARD = ["training.mining=batch-hard"]
 AUGMENT = ["training.radar_augment.enabled=true"]
+BF16 = ["training.precision=bfloat16"]
 STEPS_450 = ["training.triplets_per_epoch=2400"]  # 3 epochs x 150 steps of 16
 RECIPES: dict[str, list[str]] = {
     "paper": [],  # the cpu preset's own recipe (the demo's Joint row before this benchmark)
     "paper+augment": AUGMENT,
     "batch-hard": HARD,
     "batch-hard+augment": HARD + AUGMENT,
+    "batch-hard+bfloat16": HARD + BF16,
     "batch-hard+450": HARD + STEPS_450,
     "batch-hard+augment+450": HARD + AUGMENT + STEPS_450,
     "batch-hard+augment+450+width16": HARD + AUGMENT + STEPS_450 + ["model.base_channels=16"],

@@ -150,6 +150,14 @@ def real_command(
     ] = None,
     out: OutOption = Path("real_bench"),
     checkpoint: CheckpointOption = None,
+    train_joint: Annotated[
+        bool,
+        typer.Option(
+            "--train-joint",
+            help="Train Joint on the simulated drives, as DiSCO is, instead of using the "
+            "shipped pretrained model.",
+        ),
+    ] = False,
     disco_radar: DiscoRadarOption = None,
     disco_lidar: DiscoLidarOption = None,
     stride: StrideOption = 2,
@@ -162,9 +170,10 @@ def real_command(
     the map along the route's first --route-frames poses (every --stride-th).
 
     Methods: Scan Context both ways (the paper's 1 % ring-key candidates, and exhaustive), DiSCO
-    and Joint. Models not given are trained on simulated drives: the database drive and each
-    --train-route (default with the default route: Oxford seq07) cut to the same stretch.
-    Nothing real is trained on.
+    and Joint. Joint is --checkpoint, else the shipped pretrained model (simulated towns only).
+    DiSCO runs not given, and Joint with --train-joint, are trained on simulated drives: the
+    database drive and each --train-route (default with the default route: Oxford seq07) cut
+    to the same stretch. Nothing real is trained on.
 
     Prints recall@1 at 3, 5 and 10 m (10 m is the headline: the GPS fit's along-track error is
     metres), recall@1 % and the median rank of the true place; writes OUT/real_radar.json and
@@ -174,6 +183,7 @@ def real_command(
 
         radar2lidar benchmark real --out real_bench
     """
+    from radar2lidar.inference.pretrained import joint_run
     from radar2lidar.pipelines.real_radar import query_table, run_real_benchmark, table_title
     from radar2lidar.pipelines.report import rich_table
 
@@ -187,7 +197,11 @@ def real_command(
         gps=gps,
         route_frames=route_frames,
         train_routes=_default_train_routes(route) if train_routes is None else train_routes,
-        runs=training_runs(checkpoint, disco_radar, disco_lidar),
+        runs=training_runs(
+            checkpoint if train_joint else joint_run(checkpoint, log=console.print),
+            disco_radar,
+            disco_lidar,
+        ),
         log=console.print,
     )
     fit = res["alignment"]

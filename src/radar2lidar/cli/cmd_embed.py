@@ -12,14 +12,18 @@ from radar2lidar.cli.common import console, friendly_errors, reflow
 
 @friendly_errors
 def embed_command(
-    checkpoint: Annotated[
-        Path,
-        typer.Option("--checkpoint", help="Training run (or one of its epoch directories)."),
-    ],
     prepared: Annotated[
         Path, typer.Option("--prepared", help="Prepared sequence (.npz) to embed.", exists=True)
     ],
     out: Annotated[Path, typer.Option("--out", help="Signatures file to write (.npz).")],
+    checkpoint: Annotated[
+        Path | None,
+        typer.Option(
+            "--checkpoint",
+            help="Training run (or one of its epoch directories); default: the shipped "
+            "pretrained model.",
+        ),
+    ] = None,
     batch_size: Annotated[int, typer.Option(help="Images per forward pass.", min=1)] = 256,
     device: Annotated[
         str | None, typer.Option(help="torch device, e.g. cpu or cuda (default: CUDA if present).")
@@ -29,16 +33,18 @@ def embed_command(
 
     Keys: radar [N, 1024], lidar [N, 1024], poses [N, 3], timestamps [N], method, name.
 
-    Load it with [bold]np.load(path)[/] (no pickles needed).
+    Load it with [bold]np.load(path)[/] (no pickles needed). Without --checkpoint it uses the
+    shipped pretrained model, and says so.
 
     [bold]Example[/]:
 
         radar2lidar embed --checkpoint runs/joint --prepared prep/s2.npz --out sigs/s2.npz
     """
     from radar2lidar.inference.embedder import embed_sequence, load_embedder, save_signatures
+    from radar2lidar.inference.pretrained import joint_run
     from radar2lidar.preprocessing.store import load_prepared
 
-    embedder = load_embedder(checkpoint, device)
+    embedder = load_embedder(joint_run(checkpoint, log=console.print), device)
     seq = load_prepared(prepared)
     if (seq.config.rings, seq.config.sectors) != embedder.shape:
         from radar2lidar.errors import DatasetError

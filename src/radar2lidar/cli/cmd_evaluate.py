@@ -54,7 +54,8 @@ def evaluate_command(
     candidates) and exhaustive (every frame at every shift, the stronger baseline). DiSCO runs
     where its runs cover the task (R2R needs --disco-radar, L2L --disco-lidar, R2L and L2R
     both); Joint and "Joint + re-rank" (its signature's evaluation.rerank_candidates nearest
-    frames re-ordered by embedding shift search, with a yaw estimate) when --checkpoint is given.
+    frames re-ordered by embedding shift search, with a yaw estimate) with --checkpoint, or with
+    the shipped pretrained model when none is given (and it fits the sessions' polar grid).
 
     Writes OUT/metrics.json (recall@1 under both denominators and at 1, 3, 5 and 10 m,
     recall@1..25, recall@1 %, the true place's median rank, PR max F1 and AUC, the re-rank's
@@ -68,9 +69,13 @@ def evaluate_command(
 
         radar2lidar evaluate --checkpoint runs/joint --database s1.npz --query s2.npz --out res
     """
+    from radar2lidar.inference.pretrained import joint_run
     from radar2lidar.pipelines.evaluate import evaluate
+    from radar2lidar.preprocessing.store import load_prepared
 
     cfg = build_config(preset, config, overrides)
+    rep = load_prepared(database).config
+    checkpoint = joint_run(checkpoint, (rep.rings, rep.sectors), log=console.print)
     metrics = evaluate(
         database,
         query,

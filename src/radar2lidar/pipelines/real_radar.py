@@ -6,7 +6,9 @@ each scan's pose is the fitted track's at mid-sweep (the file name is the first 
 The along-track error of such a fit is metres on straight roads, so recall is read at 10 m, with
 3 and 5 m beside it. The database is the reference route's first frames re-driven in the map with
 simulated sensors and prepared like every other benchmark's, so re-runs reuse it. Nothing real
-enters training: the default models are trained on simulated drives of the database stretch.
+enters training: models not given are trained on simulated drives of the database stretch (the
+CLI gives Joint as the shipped pretrained model, trained on simulated towns, unless told to
+train it too).
 """
 
 from __future__ import annotations

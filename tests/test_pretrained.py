@@ -1,0 +1,94 @@
+"""The shipped pretrained model and its recipe: it loads, matches its card and its preset, and
+every command that needs a model falls back to it, saying so."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from training_util import write_prepared_sessions
+from typer.testing import CliRunner
+
+from radar2lidar.cli.main import app
+from radar2lidar.config import load_config
+from radar2lidar.errors import DatasetError
+from radar2lidar.inference.embedder import load_embedder
+from radar2lidar.inference.pretrained import (
+    MODEL_CARD,
+    PRETRAINED,
+    joint_run,
+    model_card,
+    pretrained_dir,
+)
+from radar2lidar.model.checkpoint import read_run_config
+from radar2lidar.pipelines.pretrain import run_pretraining
+
+
+def test_shipped_model_matches_its_card_and_recipe():
+    run = pretrained_dir()
+    card = model_card(run)
+    assert card["preset"] == PRETRAINED and "nothing real" in card["trained_on"]
+    assert card["bytes"] <= 20 * 2**20
+    cfg, recipe = read_run_config(run), load_config(PRETRAINED, environ={})
+    free = {"num_threads"}
+    assert cfg.model == recipe.model
+    assert cfg.training.model_dump(exclude=free) == recipe.training.model_dump(exclude=free)
+    assert cfg.simulation == recipe.simulation and cfg.representation == recipe.representation
+    emb = load_embedder(run)
+    x = np.random.default_rng(0).random((2, 40, 120), dtype=np.float32)
+    assert emb.method == "joint" and np.isfinite(emb.signatures(x, "radar")).all()
+
+
+def test_damaged_model_is_refused(tmp_path):
+    copy = shutil.copytree(pretrained_dir(), tmp_path / "copy")
+    card = json.loads((copy / MODEL_CARD).read_text())
+    weights = copy / card["weights"]
+    data = bytearray(weights.read_bytes())
+    data[-1] ^= 0xFF
+    weights.write_bytes(bytes(data))
+    with pytest.raises(DatasetError, match="SHA-256"):
+        model_card(copy)
+    (copy / MODEL_CARD).write_text("{")
+    with pytest.raises(DatasetError, match="model_card.json"):
+        model_card(copy)
+
+
+def test_joint_run_defaults_to_the_shipped_model_and_says_so(tmp_path):
+    said: list[str] = []
+    assert joint_run(tmp_path, (40, 120), said.append) == tmp_path and not said
+    assert joint_run(None, (40, 120), said.append) == pretrained_dir()
+    assert "shipped pretrained model" in said[-1]
+    assert joint_run(None, (20, 120), said.append) is None and "left out" in said[-1]
+
+
+def test_cli_embed_and_evaluate_use_the_shipped_model(tmp_path):
+    db, q = write_prepared_sessions(tmp_path / "data", frames_per_session=30)[:2]
+    runner = CliRunner()
+    r = runner.invoke(app, ["embed", "--prepared", str(q), "--out", str(tmp_path / "s.npz")])
+    assert r.exit_code == 0, r.output
+    assert "shipped pretrained model" in r.output and (tmp_path / "s.npz").is_file()
+    r = runner.invoke(app, ["evaluate", "--database", str(db), "--query", str(q), "--out",
+                            str(tmp_path / "res"), "--no-progress", "--no-figures"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    methods = json.loads((tmp_path / "res" / "metrics.json").read_text())["results"]
+    assert "joint" in methods and "joint_rerank" in methods
+
+
+def test_pretrain_recipe_end_to_end_and_resumes(tmp_path):
+    cfg = load_config(
+        PRETRAINED,
+        overrides=["simulation.towns=2", "simulation.sessions=2", "simulation.route_length=150",
+                   "model.base_channels=4", "training.epochs=1", "training.batch_size=4",
+                   "training.triplets_per_epoch=8", "training.num_threads=1"],
+        environ={},
+    )  # fmt: skip
+    card = run_pretraining(tmp_path, cfg, progress=False, log=lambda s: None)
+    exported = tmp_path / PRETRAINED
+    assert model_card(exported)["sha256"] == card["sha256"]
+    assert load_embedder(exported).method == "joint"
+    sources = json.loads((tmp_path / "run" / "run.json").read_text())["sources"]
+    assert [s["world"] for s in sources] == [0, 0, 1, 1]
+    again = run_pretraining(tmp_path, cfg, progress=False, log=lambda s: None)
+    assert again["sha256"] == card["sha256"]  # resumed: nothing retrained
