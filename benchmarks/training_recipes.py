@@ -23,13 +23,14 @@ from radar2lidar.evaluation.retrieval import retrieve_descriptors, retrieve_scan
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders, load_sessions
 from radar2lidar.training.trainer import train
 
+PAPER = ["training.mining=paper"]
 HARD = ["training.mining=batch-hard"]
 AUGMENT = ["training.radar_augment.enabled=true"]
 BF16 = ["training.precision=bfloat16"]
 STEPS_450 = ["training.triplets_per_epoch=2400"]  # 3 epochs x 150 steps of 16
 RECIPES: dict[str, list[str]] = {
-    "paper": [],  # the cpu preset's own recipe (the demo's Joint row before this benchmark)
-    "paper+augment": AUGMENT,
+    "paper": PAPER,  # the cpu preset's recipe before this benchmark
+    "paper+augment": PAPER + AUGMENT,
     "batch-hard": HARD,
     "batch-hard+augment": HARD + AUGMENT,
     "batch-hard+bfloat16": HARD + BF16,

@@ -112,8 +112,10 @@ def test_cli_train_and_embed(data, tmp_path):
     assert r.exit_code != 0
 
 
-def test_joint_training_lowers_held_out_loss(data, tmp_path):
-    """Fresh tuples (a seed training never used) score a much lower loss after a short run."""
+@pytest.mark.parametrize("mining", ["paper", "batch-hard"])
+def test_joint_training_lowers_held_out_loss(data, tmp_path, mining):
+    """Fresh tuples (a seed training never used) score a much lower loss after a short run,
+    measured by the paper's triplet loss whichever mining trained the model."""
     import torch
 
     from radar2lidar.model.network import PlaceNetwork
@@ -121,13 +123,16 @@ def test_joint_training_lowers_held_out_loss(data, tmp_path):
     from radar2lidar.training.trainer import load_training_data, tuple_loss
 
     cfg = tiny_config("joint", "model.base_channels=8", "training.batch_size=8",
-                      "training.triplets_per_epoch=96", "training.epochs=1")  # fmt: skip
+                      "training.triplets_per_epoch=96", "training.epochs=1",
+                      f"training.mining={mining}")  # fmt: skip
+    paper_loss = cfg.model_copy(deep=True)
+    paper_loss.training.mining = "paper"
     frames = load_training_data(data, torch.device("cpu"))
     held_out = TupleSampler(frames.poses, cfg.training).sample(64, np.random.default_rng(999))
 
     def loss_of(net: PlaceNetwork) -> float:
         with torch.no_grad():
-            return float(tuple_loss(net.eval(), frames, held_out, cfg))
+            return float(tuple_loss(net.eval(), frames, held_out, paper_loss))
 
     torch.manual_seed(cfg.training.seed)
     before = loss_of(PlaceNetwork(cfg.model))

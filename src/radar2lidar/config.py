@@ -192,7 +192,15 @@ PRESETS: dict[str, dict[str, Any]] = {
     "cpu": {
         # width 8, 150 steps: recall@1 0.95 on unseen real-map places (docs/benchmarks.md)
         "model": {"base_channels": 8},
-        "training": {"epochs": 3, "triplets_per_epoch": 800, "batch_size": 16, "lr_decay": 0.8},
+        # batch-hard: demo R2L 53.2 -> 70.9 (re-ranked 98.2 -> 99.3) at the same 150 steps
+        # (benchmarks/training_recipes.py)
+        "training": {
+            "epochs": 3,
+            "triplets_per_epoch": 800,
+            "batch_size": 16,
+            "lr_decay": 0.8,
+            "mining": "batch-hard",
+        },
         "simulation": {
             "route_length": 1500.0,
             "lidar_rate_hz": 4.0,
@@ -213,16 +221,15 @@ def _deep_update(base: dict[str, Any], new: Mapping[str, Any]) -> dict[str, Any]
     return base
 
 
-# The shipped pretrained model's recipe (`radar2lidar pretrain`): the cpu preset's simulator,
-# towns no other command simulates (seeds 100-103; the demo's is 0), a wider model, mining and
-# radar augmentation from benchmarks/training_recipes.py, bfloat16 for 2.7x training speed.
+# The shipped pretrained model's recipe (`radar2lidar pretrain`): the cpu preset's simulator and
+# batch-hard mining, towns no other command simulates (seeds 100-103; the demo's is 0), a wider
+# model, radar augmentation against the sim-to-real gap, bfloat16 for 2.7x training speed.
 PRESETS["sim2real"] = _deep_update(
     json.loads(json.dumps(PRESETS["cpu"])),
     {
         "simulation": {"towns": 4, "sessions": 3, "seed": 100},
         "model": {"base_channels": 16},
         "training": {
-            "mining": "batch-hard",
             "radar_augment": {"enabled": True},
             "precision": "bfloat16",
             "epochs": 10,
