@@ -75,7 +75,7 @@ def test_benchmark_real_places_every_query_where_the_simulator_put_it(tmp_path: 
     out = tmp_path / "bench"
     args = ["benchmark", "real", "--queries", str(drive_dir), "--map", str(map_yaml)]
     args += ["--route", str(route), "--train-route", str(route.with_name("route_b.txt"))]
-    args += ["--out", str(out), "--stride", "1"]
+    args += ["--out", str(out), "--stride", "1", "--train-joint"]  # default: the shipped model
     for o in FAST:
         args += ["--set", o]
     r = CliRunner().invoke(app, args)
