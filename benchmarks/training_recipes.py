@@ -30,16 +30,11 @@ BF16 = ["training.precision=bfloat16"]
 STEPS_450 = ["training.triplets_per_epoch=2400"]  # 3 epochs x 150 steps of 16
 RECIPES: dict[str, list[str]] = {
     "paper": PAPER,  # the cpu preset's recipe before this benchmark
-    "paper+augment": PAPER + AUGMENT,
-    "batch-hard": HARD,
+    "batch-hard": HARD,  # the cpu preset's recipe now
     "batch-hard+augment": HARD + AUGMENT,
     "batch-hard+bfloat16": HARD + BF16,
     "batch-hard+450": HARD + STEPS_450,
-    "batch-hard+augment+450": HARD + AUGMENT + STEPS_450,
-    "batch-hard+augment+450+width16": HARD + AUGMENT + STEPS_450 + ["model.base_channels=16"],
-    "batch-hard+augment+batch48": HARD + AUGMENT
-    + ["training.batch_size=48", "training.triplets_per_epoch=2400"],
-}  # fmt: skip
+}
 
 
 def main() -> None:

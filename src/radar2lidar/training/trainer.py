@@ -61,7 +61,10 @@ class TrainingData:
         return torch.as_tensor(np.concatenate(self.poses)[:, :2], device=self.radar.device)
 
     def batch(
-        self, idx: np.ndarray, modality: str, augment: tuple[RadarAugmentConfig, Any] | None = None
+        self,
+        idx: np.ndarray,
+        modality: str,
+        augment: tuple[RadarAugmentConfig, torch.Generator] | None = None,
     ) -> torch.Tensor:
         """Float images of frames `idx`; `augment` (settings, generator) draws radar artefacts."""
         i = torch.as_tensor(idx, device=self.radar.device)
@@ -88,6 +91,7 @@ def _content_digest(seq: PreparedSequence) -> str:
 
 
 def _in_world(poses: np.ndarray, world: int) -> np.ndarray:
+    """A copy of `poses` moved `world` x WORLD_APART metres along x."""
     out = np.array(poses, np.float64)
     out[:, 0] += world * WORLD_APART
     return out
