@@ -92,6 +92,8 @@ def test_benchmark_real_places_every_query_where_the_simulator_put_it(tmp_path: 
     assert res["alignment"]["median_residual_m"] < 0.5
 
     assert set(res["methods"]) >= {"Scan Context (exhaustive)", "Joint", "DiSCO"}
+    assert res["cross_modal_realism"]["real"]["scans"] == 40  # the measure, every run
+    assert (out / res["cross_modal_realism"]["figure"]).is_file()
     for m in res["methods"].values():
         assert 0.0 <= m["recall@1_by_distance"]["10"] <= 1.0
     assert all((out / f).stat().st_size > 5_000 for f in res["figures"])

@@ -23,7 +23,10 @@ from radar2lidar.errors import ConfigError
 
 @friendly_errors
 def simulate_command(
-    out: Annotated[Path, typer.Option("--out", help="Output folder (or PNG with --compare-real).")],
+    out: Annotated[
+        Path,
+        typer.Option("--out", help="Output folder (a PNG with --compare-real and no --map)."),
+    ],
     world: Annotated[
         str | None, typer.Option("--world", help="'town' (procedural) or 'map' (needs --map).")
     ] = None,
@@ -78,7 +81,13 @@ def simulate_command(
     so the dataset readers read it unchanged; out/world.json and out/config.yaml record how to
     reproduce it. Re-running the same command keeps the sessions already finished with the same
     settings, so an interrupted run resumes. With --compare-real, simulated and real radar
-    scans are drawn side by side.
+    scans are drawn side by side, with their intensity statistics. With --compare-real, --map
+    and --poses ROUTE as well, the real scans are placed in the map by their GPS track (as
+    `benchmark real` does), the route's first 1500 poses are simulated, and the cross-modal
+    realism measure compares real and simulated radar against the same lidar: Scan Context
+    distance to the true place, margin to the best wrong place, image mean and 99th
+    percentile, and the share of bright radar cells near lidar occupancy (OUT/
+    cross_modal_realism.json and .png).
 
     [bold]Examples[/]:
 
@@ -89,6 +98,9 @@ def simulate_command(
         radar2lidar simulate --map maps/kaist/map.yaml --poses A.txt B.txt --stride 2 --out sim/k
 
         radar2lidar simulate --compare-real real/oxford-radar-partial --out cmp.png
+
+        radar2lidar simulate --preset cpu --compare-real real/oxford-radar-partial --map
+        real/maps/oxford/map.yaml --poses real/maps/oxford/poses_seq01.txt --stride 2 --out xm
     """
     if map_yaml is not None and world is None:
         world = "map"
@@ -103,6 +115,11 @@ def simulate_command(
     )
     cfg = build_config(preset, config, [*(overrides or []), *sets])
     sim = cfg.simulation
+    if compare_real is not None and map_yaml is not None:
+        if not poses:
+            raise ConfigError("--compare-real with --map needs --poses ROUTE (the database drive)")
+        _compare_cross_modal(compare_real, map_yaml, poses[0], out, cfg, progress)
+        return
     if compare_real is not None:
         _compare(compare_real, out, sim.seed, sim.radar_sub_rays)
         return
@@ -148,6 +165,26 @@ def _compare(real_dir: Path, out: Path, seed: int, sub_rays: int) -> None:
     columns = ["statistic", "simulated", "real", "accepted band"]
     console.print(rich_table("radar intensity / 255 within 80 m", columns, rows))
     console.print(f"wrote {out}")
+
+
+def _compare_cross_modal(
+    real_dir: Path, map_yaml: Path, route: Path, out: Path, cfg, progress: bool
+) -> None:
+    from radar2lidar.io_utils import write_json_atomic
+    from radar2lidar.pipelines.real_radar import compare_cross_modal, place_and_render
+    from radar2lidar.pipelines.report import rich_table
+    from radar2lidar.pipelines.stages import StageTimer
+
+    scene = place_and_render(
+        real_dir, map_yaml, route, out, cfg, StageTimer(3, console.print), progress=progress
+    )
+    res = compare_cross_modal(scene.queries, scene.database, out)
+    write_json_atomic(out / "cross_modal_realism.json", res)
+    real, sim = res["real"]["mean"], res["simulated"]["mean"]
+    rows = [[k, f"{real[k]:.3f}", f"{sim[k]:.3f}", f"{sim[k] - real[k]:+.3f}"] for k in real]
+    title = f"cross-modal realism, means over {res['real']['scans']} scans"
+    console.print(rich_table(title, ["measure", "real", "simulated", "difference"], rows))
+    console.print(f"wrote {out / 'cross_modal_realism.json'}, {out / res['figure']}")
 
 
 def register(app: typer.Typer) -> None:

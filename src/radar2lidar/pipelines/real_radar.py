@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -155,6 +156,73 @@ def score_queries(
     }
 
 
+@dataclass
+class RealScene:
+    """Real queries placed in the map, and the simulated drives rendered along the route."""
+
+    queries: Path  # prepared real radar scans with their map-frame poses
+    database: Path  # the simulated database drive, in the map frame
+    drives_prepared: list[Path]  # every simulated drive (database first), for training
+    drives: list[Path]  # their pose files
+    fit: TrackAlignment
+    gps: Path
+    scans: int
+
+
+def place_and_render(
+    queries_dir: Path,
+    map_yaml: Path,
+    route: Path,
+    out: Path,
+    cfg: Radar2LidarConfig,
+    timer: StageTimer,
+    *,
+    gps: Path | None = None,
+    route_frames: int = 1500,
+    train_routes: Sequence[Path] = (),
+    progress: bool = True,
+) -> RealScene:
+    """Place the real scans in the map by their GPS track; simulate and prepare the route's
+    first `route_frames` poses (the database) and each of `train_routes`. Re-runs reuse both."""
+    queries_dir, map_yaml, route, out = Path(queries_dir), Path(map_yaml), Path(route), Path(out)
+    gps = Path(gps) if gps is not None else queries_dir / "gps" / "gps.csv"
+    out.mkdir(parents=True, exist_ok=True)
+    cfg.save(out / "config.yaml")
+    route_xy = load_pose_file(route)
+    queries, fit = timer(
+        "place the real scans", lambda: real_queries(queries_dir, gps, route_xy, cfg.representation)
+    )
+    q_path = out / "real_queries.npz"
+    save_prepared(q_path, queries)
+    prefix = _route_prefix(route, route_frames, out / "route")
+    drives = [prefix, *map(Path, train_routes)]
+    prepared = drive_pair(cfg, map_yaml, drives, out, timer, max_km=None, progress=progress)
+    db_path = _in_map_frame(prepared[0], out / "simulation")
+    return RealScene(q_path, db_path, prepared, drives, fit, gps, len(queries))
+
+
+def compare_cross_modal(q_path: Path, db_path: Path, out: Path) -> dict[str, Any]:
+    """The cross-modal realism measure of the real scans and of the simulated radar at the
+    database frames nearest to them, against the same lidar; writes its figure into `out`."""
+    from scipy.spatial import cKDTree
+
+    from radar2lidar.plotting.realism import cross_modal_figure
+    from radar2lidar.simulation.realism import cross_modal_measure
+
+    db, q = load_sessions(db_path, q_path)
+    _, nearest = cKDTree(db.poses[:, :2]).query(q.poses[:, :2])
+    lidar, sim_radar = db.lidar_images(), db.radar_images()[nearest]
+    try:
+        real = cross_modal_measure(q.radar_images(), q.poses, lidar, db.poses)
+        sim = cross_modal_measure(sim_radar, db.poses[nearest], lidar, db.poses)
+    except ValueError as e:
+        raise DatasetError(q_path, f"cannot be compared with {db_path.name}: {e}") from e
+    figure = cross_modal_figure(
+        out / "cross_modal_realism.png", q.radar_images(), sim_radar, lidar, real, sim
+    )
+    return {"real": real, "simulated": sim, "figure": figure.name}
+
+
 def run_real_benchmark(
     queries_dir: Path,
     map_yaml: Path,
@@ -178,50 +246,42 @@ def run_real_benchmark(
     and on each of `train_routes` (other drives of the route, cut to the database stretch),
     which give training the revisits it needs.
     """
-    queries_dir, map_yaml, route, out = Path(queries_dir), Path(map_yaml), Path(route), Path(out)
-    gps = Path(gps) if gps is not None else queries_dir / "gps" / "gps.csv"
-    out.mkdir(parents=True, exist_ok=True)
-    cfg.save(out / "config.yaml")
     given = {k: v for k, v in (runs or {}).items() if v is not None}
     missing = [m for m in TRAINING_METHODS if m not in given]
     timer = StageTimer(4 + bool(missing), log)  # place, simulate, prepare, train, evaluate
-    route_xy = load_pose_file(route)
-    queries, fit = timer(
-        "place the real scans", lambda: real_queries(queries_dir, gps, route_xy, cfg.representation)
-    )
-    q_path = out / "real_queries.npz"
-    save_prepared(q_path, queries)
-    prefix = _route_prefix(route, route_frames, out / "route")
-    drives = [prefix, *map(Path, train_routes)]
-    sim_db, *others = drive_pair(cfg, map_yaml, drives, out, timer, max_km=None, progress=progress)
+    scene = place_and_render(
+        queries_dir, map_yaml, route, out, cfg, timer,
+        gps=gps, route_frames=route_frames, train_routes=train_routes, progress=progress,
+    )  # fmt: skip
     # side by side, one thread each: the command's 5-minute budget on 2 cores
     trained = train_methods(
         cfg,
-        [sim_db, *others],
+        scene.drives_prepared,
         out / "runs",
         timer,
         methods=missing,
         progress=progress,
         parallel=True,
     )
-    db_path = _in_map_frame(sim_db, out / "simulation")
+    q_path, db_path = scene.queries, scene.database
     all_runs = {**trained, **given}
 
     scored = timer(
         "evaluate", lambda: score_queries(db_path, q_path, all_runs, cfg.evaluation, out, progress)
     )
     result = {
-        "queries": {"path": str(queries_dir), "gps": str(gps), "scans": len(queries)},
+        "queries": {"path": str(queries_dir), "gps": str(scene.gps), "scans": scene.scans},
         "database": {
             "map": str(map_yaml),
             "route": str(route),
             "route_frames": route_frames,
             "frames": scored["database_frames"],
         },
-        "alignment": fit.summary(),
-        "query_poses": queries.poses.tolist(),
+        "alignment": scene.fit.summary(),
+        "query_poses": load_prepared(q_path).poses.tolist(),
         "models": {k: str(v) for k, v in all_runs.items()},
-        "trained": {"methods": missing, "on": [str(p) for p in drives]},
+        "trained": {"methods": missing, "on": [str(p) for p in scene.drives]},
+        "cross_modal_realism": compare_cross_modal(q_path, db_path, out),
         "methods": scored["metrics"],
         "top1": scored["top1"],
         "figures": scored["figures"],

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from radar2lidar.plotting.common import save_figure
+from radar2lidar.plotting.common import new_figure, save_figure
 from radar2lidar.preprocessing.cartesian import clockwise_scan, radar_to_cartesian
 from radar2lidar.simulation.realism import intensity_stats
 
@@ -68,3 +68,42 @@ def compare_figure(
     fig.tight_layout()
     save_figure(fig, out)
     return {"simulated": s_stats, "real": r_stats}
+
+
+def cross_modal_figure(
+    out: Path,
+    real_radar: np.ndarray,
+    sim_radar: np.ndarray,
+    lidar: np.ndarray,
+    real: dict,
+    sim: dict,
+) -> Path:
+    """Real radar, simulated radar and lidar scan contexts at one place (the scan of median
+    true-place distance), beside every scan's true-place distance and margin, real against
+    simulated: the cross-modal gap at a glance."""
+    k = int(np.argsort(real["per_scan"]["true_distance"])[len(real["true_index"]) // 2])
+    fig = new_figure(17, 3.6)
+    axes = fig.subplots(1, 4, width_ratios=[1, 1, 1, 0.8])
+    panels = [
+        (f"real radar (distance {real['per_scan']['true_distance'][k]:.2f})", real_radar[k]),
+        (f"simulated radar (distance {sim['per_scan']['true_distance'][k]:.2f})", sim_radar[k]),
+        ("lidar at the true place", lidar[real["true_index"][k]]),
+    ]
+    for ax, (title, img) in zip(axes[:3], panels, strict=True):
+        ax.imshow(img, aspect="auto", cmap="inferno", origin="lower", vmin=0, vmax=1)
+        ax.set(title=title, xlabel="sector", ylabel="ring")
+    ax = axes[3]
+    for i, (name, stats) in enumerate([("real", real), ("simulated", sim)]):
+        for j, key in enumerate(("true_distance", "margin")):
+            values = np.asarray(stats["per_scan"][key])
+            x = j * 3 + i + np.linspace(-0.15, 0.15, len(values))
+            label = name if j == 0 else None
+            ax.scatter(x, values, s=14, color=f"C{i}", label=label)
+            ax.hlines(values.mean(), x.min() - 0.1, x.max() + 0.1, color=f"C{i}")
+    ax.axhline(0, color="0.6", lw=0.8)
+    ax.set_xticks(
+        [0.5, 3.5], ["distance to the\ntrue-place lidar", "margin to the best\nwrong place"]
+    )
+    ax.set(title="per scan (line: mean)", ylabel="Scan Context distance")
+    ax.legend(loc="upper right")
+    return save_figure(fig, out)

@@ -106,3 +106,63 @@ def town_scan_sample(
     so the town preset is judged on a pool, as the real figures pool 11 scans."""
     parts = [sample_town_scans(s, n_each, sub_rays=sub_rays) for s in seeds]
     return np.concatenate([p[0] for p in parts]), parts[0][1]
+
+
+def cross_modal_measure(
+    radar: np.ndarray,
+    radar_xy: np.ndarray,
+    lidar: np.ndarray,
+    lidar_xy: np.ndarray,
+    *,
+    true_radius: float = 10.0,
+    wrong_radius: float = 25.0,
+    bright: float = 0.5,
+) -> dict:
+    """How much radar scan contexts look like the lidar ones, per radar scan and on average.
+
+    radar [Q, R, S] and lidar [M, R, S] scan contexts in [0, 1] with positions [Q, 2], [M, 2]
+    in one frame. Per scan: the Scan Context distance (best of all shifts) to the nearest
+    lidar image within `true_radius` (its true place), the margin to the best lidar image
+    beyond `wrong_radius` (positive: the true place wins), the mean and 99th percentile of the
+    radar image, and the share of its bright cells (>= `bright`) that have lidar occupancy
+    within one cell of the true place's image, aligned by the best shift. Scans with no lidar
+    image within `true_radius` are left out.
+    """
+    from scipy.ndimage import maximum_filter
+    from scipy.spatial.distance import cdist
+
+    from radar2lidar.baselines.scan_context import sc_distance_matrix, sc_distance_pairs
+
+    radar, lidar = np.asarray(radar, np.float32), np.asarray(lidar, np.float32)
+    dist = sc_distance_matrix(radar, lidar)
+    metres = cdist(np.asarray(radar_xy)[:, :2], np.asarray(lidar_xy)[:, :2])
+    near = metres <= true_radius
+    keep = near.any(axis=1) & (metres > wrong_radius).any(axis=1)
+    if not keep.any():
+        raise ValueError(
+            f"no radar scan has lidar within {true_radius} m and beyond {wrong_radius} m"
+        )
+    dist, metres, near, radar = dist[keep], metres[keep], near[keep], radar[keep]
+    true_idx = np.where(near, dist, np.inf).argmin(axis=1)
+    true_d = dist[np.arange(len(dist)), true_idx]
+    wrong_d = np.where(metres > wrong_radius, dist, np.inf).min(axis=1)
+    _, shift = sc_distance_pairs(radar, lidar[true_idx])
+    aligned = np.stack(
+        [np.roll(li, -s, axis=-1) for li, s in zip(lidar[true_idx], shift, strict=True)]
+    )
+    occupied = maximum_filter(aligned > 0, size=(1, 3, 3), mode=("nearest", "nearest", "wrap"))
+    lit = radar >= bright
+    per_scan = {
+        "true_distance": true_d,
+        "margin": wrong_d - true_d,
+        "mean": radar.mean(axis=(1, 2)),
+        "p99": np.percentile(radar.reshape(len(radar), -1), 99, axis=1),
+        "bright_near_lidar": (lit & occupied).sum(axis=(1, 2))
+        / np.maximum(lit.sum(axis=(1, 2)), 1),
+    }
+    return {
+        "scans": int(keep.sum()),
+        "mean": {k: float(v.mean()) if len(v) else float("nan") for k, v in per_scan.items()},
+        "per_scan": {k: v.tolist() for k, v in per_scan.items()},
+        "true_index": true_idx.tolist(),
+    }
