@@ -114,3 +114,21 @@ def test_weather_degrades_lidar_only():
     near = lambda p: (np.hypot(p[:, 0], p[:, 1]) < 3).sum()  # noqa: E731
     assert far(fog) < 0.3 * far(clear)
     assert near(fog) > near(clear) + 100  # droplet echoes
+
+
+def test_radar_randomisation_draws_inside_its_ranges_and_keeps_defaults_inside():
+    from dataclasses import asdict
+
+    from radar2lidar.simulation.radar import RANDOMISED_RANGES, RadarModel, randomised
+
+    base = RadarModel()
+    for key, (lo, hi) in RANDOMISED_RANGES.items():
+        assert lo <= asdict(base)[key] <= hi, key  # today's radar is one of the draws' radars
+    draws = [randomised(base, np.random.default_rng([s, 5150])) for s in range(50)]
+    for key, (lo, hi) in RANDOMISED_RANGES.items():
+        values = np.array([getattr(d, key) for d in draws])
+        assert (values >= lo).all() and (values <= hi).all()
+        assert values.std() > 0.15 * (hi - lo)  # spread across the range, not one value
+    assert randomised(base, np.random.default_rng([3, 5150])) == draws[3]  # seeded
+    untouched = set(asdict(base)) - set(RANDOMISED_RANGES)
+    assert all(getattr(draws[0], k) == getattr(base, k) for k in untouched)

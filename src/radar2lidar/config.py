@@ -69,6 +69,11 @@ class SimulationConfig(Section):
     weather: Literal["clear", "fog", "rain"] = "clear"
     weather_from_session: int = Field(1, ge=0, description="sessions from this index get weather")
     radar_sub_rays: int = Field(5, ge=1, description="rays cast per radar azimuth")
+    radar_randomise: bool = Field(
+        False,
+        description="each session draws its radar's parameters from simulation.radar."
+        "RANDOMISED_RANGES (domain randomisation)",
+    )
     radar_echo_range: float | None = Field(
         None, gt=0, description="metres of simulated radar echoes; beyond, noise only (None: all)"
     )

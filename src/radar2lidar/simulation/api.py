@@ -23,7 +23,7 @@ from radar2lidar.geometry import compose
 from radar2lidar.io_utils import atomic_directory, json_default, write_json_atomic
 from radar2lidar.simulation.jobs import SessionJob, map_jobs, town_jobs
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, LidarModel, simulate_lidar
-from radar2lidar.simulation.radar import RadarSimulator
+from radar2lidar.simulation.radar import RANDOMISED_RANGES, RadarSimulator, randomised
 from radar2lidar.simulation.sessions import Actors, SessionSpec
 from radar2lidar.simulation.trajectory import Drive
 from radar2lidar.simulation.world import World
@@ -167,6 +167,8 @@ def simulate_session(
     radar_model = replace(
         writer.radar_model, sub_rays=cfg.radar_sub_rays, echo_range=cfg.radar_echo_range
     )
+    if cfg.radar_randomise:
+        radar_model = randomised(radar_model, np.random.default_rng([spec.seed, 5150]))
     radar = RadarSimulator(radar_model, spec.seed)
     lidar_model: LidarModel = LIDAR_PRESETS[cfg.lidar_model].with_columns(cfg.lidar_columns)
     lidar_rng = np.random.default_rng([spec.seed, 7300])
@@ -199,6 +201,9 @@ def simulate_session(
         "lidar_frames": len(sched.lidar_ts),
         "bytes": nbytes,
         "lidar_model": asdict(lidar_model) | {"elevations_deg": len(lidar_model.elevations_deg)},
+        "radar_randomised": {k: getattr(radar_model, k) for k in RANDOMISED_RANGES}
+        if cfg.radar_randomise
+        else None,
     }
 
 
@@ -274,8 +279,14 @@ def simulate(
         jobs, description["world"] = map_jobs(cfg, map_yaml, pose_files)
     else:
         jobs, description["world"] = town_jobs(cfg)
-    # Session k does not depend on how many follow it, so asking for more sessions keeps these.
-    settings = {k: v for k, v in description["config"].items() if k != "sessions"}
+    # Session k does not depend on how many follow it, so asking for more sessions keeps these;
+    # `towns` is read by `pretrain` only, and a radar left unrandomised is today's radar, so
+    # neither makes sessions simulated before these settings existed look stale.
+    settings = {
+        k: v
+        for k, v in description["config"].items()
+        if k not in ("sessions", "towns") and not (k == "radar_randomise" and not v)
+    }
     finals = [out / f"session_{job.spec.index:02d}" for job in jobs]
     records = [
         _as_json({"config": settings, "spec": job.spec.describe(), **job.inputs}) for job in jobs

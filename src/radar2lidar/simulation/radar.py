@@ -16,7 +16,7 @@ Signal chain per sweep (all in linear power, then quantised like the real sensor
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
@@ -64,6 +64,30 @@ class RadarModel:
     @property
     def max_range(self) -> float:
         return self.bins * self.range_resolution
+
+
+# Domain randomisation (simulation.radar_randomise): each session draws these parameters
+# uniformly from [low, high], so that a model trained on many sessions has met a spread of
+# radars. The defaults above sit inside every range; the ranges reach towards what the real
+# scans show beside today's model (docs/benchmarks.md, cross-modal realism): returns spread
+# wider in azimuth and range, more clutter, more streaks, stronger sidelobes, and gain that
+# varies from sweep to sweep.
+RANDOMISED_RANGES: dict[str, tuple[float, float]] = {
+    "beam_fwhm_deg": (1.5, 3.5),
+    "psf_bins": (2.0, 5.0),
+    "sidelobe_db": (-85.0, -65.0),
+    "gain_db": (109.0, 116.0),
+    "clutter_db": (0.0, 12.0),
+    "facet_sigma_db": (6.0, 12.0),
+    "streak_probability": (0.1, 0.8),
+    "tail_db": (-90.0, -75.0),
+}
+
+
+def randomised(model: RadarModel, rng: np.random.Generator) -> RadarModel:
+    """`model` with each of RANDOMISED_RANGES drawn uniformly by `rng`."""
+    drawn = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in RANDOMISED_RANGES.items()}
+    return replace(model, **drawn)
 
 
 OXFORD_RADAR_MODEL = RadarModel(range_resolution=0.0438, bins=3768)
