@@ -77,18 +77,21 @@ def test_cli_embed_and_evaluate_use_the_shipped_model(tmp_path):
 
 
 def test_pretrain_recipe_end_to_end_and_resumes(tmp_path):
-    cfg = load_config(
-        PRETRAINED,
-        overrides=["simulation.towns=2", "simulation.sessions=2", "simulation.route_length=150",
-                   "model.base_channels=4", "training.epochs=1", "training.batch_size=4",
-                   "training.triplets_per_epoch=8", "training.num_threads=1"],
-        environ={},
-    )  # fmt: skip
-    card = run_pretraining(tmp_path, cfg, progress=False, log=lambda s: None)
+    """`radar2lidar pretrain`, shrunk: two towns, each its own world, exported and resumable."""
+    tiny = ["simulation.towns=2", "simulation.sessions=2", "simulation.route_length=150",
+            "model.base_channels=4", "training.epochs=1", "training.batch_size=4",
+            "training.triplets_per_epoch=8", "training.num_threads=1"]  # fmt: skip
+    args = ["pretrain", "--out", str(tmp_path), "--quiet"]
+    for o in tiny:
+        args += ["--set", o]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
     exported = tmp_path / PRETRAINED
-    assert model_card(exported)["sha256"] == card["sha256"]
+    card = model_card(exported)
+    assert "2 simulated towns" in card["trained_on"] and card["sha256"][:16] in r.output
     assert load_embedder(exported).method == "joint"
     sources = json.loads((tmp_path / "run" / "run.json").read_text())["sources"]
     assert [s["world"] for s in sources] == [0, 0, 1, 1]
+    cfg = load_config(PRETRAINED, overrides=tiny, environ={})
     again = run_pretraining(tmp_path, cfg, progress=False, log=lambda s: None)
     assert again["sha256"] == card["sha256"]  # resumed: nothing retrained

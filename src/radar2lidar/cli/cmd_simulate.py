@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -19,6 +19,9 @@ from radar2lidar.cli.common import (
     reflow,
 )
 from radar2lidar.errors import ConfigError
+
+if TYPE_CHECKING:
+    from radar2lidar.config import Radar2LidarConfig
 
 
 @friendly_errors
@@ -168,7 +171,7 @@ def _compare(real_dir: Path, out: Path, seed: int, sub_rays: int) -> None:
 
 
 def _compare_cross_modal(
-    real_dir: Path, map_yaml: Path, route: Path, out: Path, cfg, progress: bool
+    real_dir: Path, map_yaml: Path, route: Path, out: Path, cfg: Radar2LidarConfig, progress: bool
 ) -> None:
     from radar2lidar.io_utils import write_json_atomic
     from radar2lidar.pipelines.real_radar import compare_cross_modal, place_and_render
