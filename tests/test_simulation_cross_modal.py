@@ -66,3 +66,13 @@ def test_real_scans_measure_inside_their_bands(oxford_partial: Path, real_maps: 
         assert lo <= real[key] <= hi, (key, real[key])
     assert all(np.isfinite(v) for v in sim.values())
     assert (tmp_path / "xm" / res["figure"]).stat().st_size > 10_000
+
+
+def test_compare_real_with_a_map_needs_the_route(tmp_path):
+    (tmp_path / "real").mkdir()
+    (tmp_path / "map.yaml").write_text("image: map.png\n")
+    args = ["simulate", "--compare-real", str(tmp_path / "real"), "--map",
+            str(tmp_path / "map.yaml"), "--out", str(tmp_path / "xm")]  # fmt: skip
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 2 and "--poses" in r.output
+    assert not (tmp_path / "xm").exists()
