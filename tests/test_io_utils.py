@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import os
 import stat
+import subprocess
+import sys
 
 import pytest
 
 from radar2lidar import io_utils
-from radar2lidar.io_utils import atomic_directory, write_text_atomic
+from radar2lidar.errors import OutputInUseError
+from radar2lidar.io_utils import atomic_directory, locks_output, output_lock, write_text_atomic
 
 
 def _mode(path) -> int:
@@ -34,3 +38,69 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
         raise RuntimeError("crash")
     assert target.read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt"]
+
+
+HOLD = """
+import sys, time
+from radar2lidar.io_utils import output_lock
+with output_lock(sys.argv[1]):
+    print("held", flush=True)
+    time.sleep(60)
+"""
+
+
+def _holder(path):
+    """A second process holding `path`'s lock, started and holding when this returns."""
+    proc = subprocess.Popen([sys.executable, "-c", HOLD, str(path)], stdout=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_second_writer_stops_at_once_naming_the_first(tmp_path):
+    calls = []
+
+    @locks_output
+    def write(db: str, out, extra: int = 0) -> str:
+        calls.append(out)
+        return "done"
+
+    holder = _holder(tmp_path / "res")
+    try:
+        for call in (
+            lambda: write("x", tmp_path / "res"),
+            lambda: write("x", out=tmp_path / "res"),
+        ):
+            with pytest.raises(OutputInUseError, match=f"in use by PID {holder.pid}"):
+                call()
+        assert calls == [] and write("x", tmp_path / "other") == "done"  # other outputs are free
+    finally:
+        holder.kill()  # SIGKILL: the kernel drops its lock, nothing stale is left
+        holder.wait()
+    assert (tmp_path / "res" / ".lock").exists()  # the killed holder's, unlocked: taken over
+    assert write("x", tmp_path / "res") == "done"
+    assert not (tmp_path / "res" / ".lock").exists()
+
+
+def test_the_other_order_and_the_cli_message(tmp_path):
+    from training_util import write_prepared_sessions
+    from typer.testing import CliRunner
+
+    from radar2lidar.cli.main import app
+
+    out = tmp_path / "res"
+    with output_lock(out):  # this process first: another one is refused
+        r = subprocess.run([sys.executable, "-c", HOLD, str(out)], capture_output=True, text=True)
+        assert r.returncode != 0 and f"in use by PID {os.getpid()}" in r.stderr
+    assert not (out / ".lock").exists()  # released: nothing left behind
+    db, q = write_prepared_sessions(tmp_path / "data", frames_per_session=20)[:2]
+    holder = _holder(out)
+    try:
+        args = ["evaluate", "--database", str(db), "--query", str(q), "--out", str(out),
+                "--no-progress", "--no-figures", "--checkpoint", str(tmp_path)]  # fmt: skip
+        r = CliRunner().invoke(app, args)
+        assert r.exit_code == 2 and f"in use by PID {holder.pid}" in " ".join(r.output.split())
+        assert not (out / "metrics.json").exists()
+    finally:
+        holder.kill()
+        holder.wait()

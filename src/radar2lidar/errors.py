@@ -20,3 +20,14 @@ class DatasetError(Radar2LidarError):
 
 class ConfigError(Radar2LidarError):
     """An invalid configuration file, preset or override."""
+
+
+class OutputInUseError(Radar2LidarError):
+    """Another process is writing the same output right now."""
+
+    def __init__(self, path: str | Path, pid: str):
+        self.path = Path(path)
+        super().__init__(
+            f"{self.path}: in use by PID {pid or '?'}, which is writing it now; wait for it to "
+            "finish, or choose another output"
+        )

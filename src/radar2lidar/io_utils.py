@@ -4,16 +4,27 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
+import inspect
 import io
 import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
+
+from radar2lidar.errors import OutputInUseError
+
+T = TypeVar("T")
+
+try:  # POSIX; elsewhere outputs are not locked
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None
 
 
 def _process_umask() -> int:
@@ -24,6 +35,62 @@ def _process_umask() -> int:
 
 
 _UMASK = _process_umask()
+
+
+def _lock_file(path: Path) -> int:
+    """An open descriptor holding the flock of `path`, which is still that file's name."""
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip()
+            os.close(fd)
+            raise OutputInUseError(path.parent, holder) from None
+        try:
+            if os.stat(path).st_ino == os.fstat(fd).st_ino:
+                return fd
+        except FileNotFoundError:
+            pass
+        os.close(fd)  # the holder before us removed it as we opened it: take the new one
+
+
+@contextlib.contextmanager
+def output_lock(output: str | Path) -> Iterator[None]:
+    """Hold the output folder `output` for this process while the block runs.
+
+    A second process asking for the same folder gets OutputInUseError at once, naming the PID
+    that holds it, instead of interleaving its writes with the first one's. The lock is an
+    flock on `output/.lock` (the folder is created), removed on release. The kernel drops
+    the flock when its holder exits, even by SIGKILL, so a crashed run leaves at most an
+    unlocked `.lock`, which the next run takes over.
+    """
+    output = Path(output)
+    output.mkdir(parents=True, exist_ok=True)
+    if fcntl is None:  # pragma: no cover
+        yield
+        return
+    path = output / ".lock"
+    fd = _lock_file(path)
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        path.unlink(missing_ok=True)  # while still held: a waiting opener then retries
+        os.close(fd)
+
+
+def locks_output(fn: Callable[..., T]) -> Callable[..., T]:
+    """Run `fn` holding `output_lock` on its `out` folder: one writer per output at a time."""
+    signature = inspect.signature(fn)
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> T:
+        with output_lock(signature.bind(*args, **kwargs).arguments["out"]):
+            return fn(*args, **kwargs)
+
+    return wrapper
 
 
 @contextlib.contextmanager

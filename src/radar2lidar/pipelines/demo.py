@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from radar2lidar.config import Radar2LidarConfig
-from radar2lidar.io_utils import write_json_atomic
+from radar2lidar.io_utils import locks_output, write_json_atomic
 from radar2lidar.pipelines.splits import split_by_region
 from radar2lidar.pipelines.stages import (
     StageTimer,
@@ -20,6 +20,7 @@ from radar2lidar.pipelines.stages import (
 )
 
 
+@locks_output
 def run_demo(
     out: Path,
     cfg: Radar2LidarConfig,

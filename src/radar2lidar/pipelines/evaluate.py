@@ -30,6 +30,7 @@ from radar2lidar.evaluation.retrieval import (
     retrieve_scan_context,
 )
 from radar2lidar.evaluation.scoring import task_metrics
+from radar2lidar.io_utils import locks_output
 from radar2lidar.pipelines.descriptors import (
     DescriptorBank,
     load_embedders,
@@ -132,6 +133,7 @@ def _session_info(path: Path, seq: PreparedSequence) -> dict:
     return {"path": str(path), "name": seq.name, "frames": len(seq), "source": seq.source}
 
 
+@locks_output
 def evaluate(
     database: Path,
     query: Path,

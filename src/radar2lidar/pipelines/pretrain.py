@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from radar2lidar.config import Radar2LidarConfig
-from radar2lidar.io_utils import atomic_directory, write_json_atomic
+from radar2lidar.io_utils import atomic_directory, locks_output, write_json_atomic
 from radar2lidar.pipelines.stages import StageTimer, prepare_all
 
 
@@ -47,6 +47,7 @@ def export_for_inference(run: Path, out: Path, card: dict[str, Any]) -> dict[str
     return full
 
 
+@locks_output
 def run_pretraining(
     out: Path,
     cfg: Radar2LidarConfig,

@@ -30,7 +30,7 @@ from radar2lidar.datasets.oxford import OxfordSequence
 from radar2lidar.errors import DatasetError
 from radar2lidar.evaluation.scoring import task_metrics
 from radar2lidar.geometry import transform_points
-from radar2lidar.io_utils import atomic_path, write_json_atomic, write_text_atomic
+from radar2lidar.io_utils import atomic_path, locks_output, write_json_atomic, write_text_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders, load_sessions
 from radar2lidar.pipelines.evaluate import run_tasks
 from radar2lidar.pipelines.map_drives import drive_pair
@@ -223,6 +223,7 @@ def compare_cross_modal(q_path: Path, db_path: Path, out: Path) -> dict[str, Any
     return {"real": real, "simulated": sim, "figure": figure.name}
 
 
+@locks_output
 def run_real_benchmark(
     queries_dir: Path,
     map_yaml: Path,

@@ -20,7 +20,7 @@ from radar2lidar.config import SimulationConfig
 from radar2lidar.datasets.base import Mount
 from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import compose
-from radar2lidar.io_utils import atomic_directory, json_default, write_json_atomic
+from radar2lidar.io_utils import atomic_directory, json_default, locks_output, write_json_atomic
 from radar2lidar.simulation.jobs import SessionJob, map_jobs, town_jobs
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, LidarModel, simulate_lidar
 from radar2lidar.simulation.radar import RANDOMISED_RANGES, RadarSimulator, randomised
@@ -246,6 +246,7 @@ def _simulate_into(
     return summary
 
 
+@locks_output
 def simulate(
     cfg: SimulationConfig,
     out: Path,

@@ -23,7 +23,7 @@ from tqdm import tqdm
 from radar2lidar.config import Radar2LidarConfig, RadarAugmentConfig
 from radar2lidar.device import autocast, setup
 from radar2lidar.errors import ConfigError, DatasetError
-from radar2lidar.io_utils import write_csv_atomic, write_json_atomic
+from radar2lidar.io_utils import locks_output, write_csv_atomic, write_json_atomic
 from radar2lidar.model.checkpoint import (
     CONFIG_NAME,
     latest_checkpoint,
@@ -219,6 +219,7 @@ def _check_resumable(out: Path, cfg: Radar2LidarConfig, sources: list[dict[str, 
             raise ConfigError(f"{info_path}: cannot resume on different training data")
 
 
+@locks_output
 def train(
     cfg: Radar2LidarConfig,
     train_paths: Sequence[Path],
