@@ -88,3 +88,39 @@ def test_pickle_is_never_executed(run, tmp_path):
 def test_not_a_run(tmp_path):
     with pytest.raises(DatasetError, match="no finished checkpoint"):
         load_embedder(tmp_path)
+
+
+def _run_copy(run: Path, tmp_path: Path) -> tuple[Path, Path]:
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    return copy, latest_checkpoint(copy) / MODEL_FILE
+
+
+def test_torch_pickles_are_refused_by_name_and_by_content(run, tmp_path):
+    pt = tmp_path / "model.pt"
+    torch.save({"w": torch.zeros(2)}, pt)
+    with pytest.raises(DatasetError, match="never unpickles") as e:
+        load_embedder(pt)
+    assert str(pt) in str(e.value)
+    copy, weights = _run_copy(run, tmp_path)
+    shutil.copyfile(pt, weights)  # a torch.save zip under the safetensors name
+    with pytest.raises(DatasetError, match="never unpickles"):
+        load_embedder(copy)
+
+
+def test_safetensors_that_do_not_fit_are_refused_before_loading(run, tmp_path):
+    from safetensors.torch import load_file, save_file
+
+    copy, weights = _run_copy(run, tmp_path)
+    tensors = load_file(str(weights))
+    save_file({k: v.double() if v.is_floating_point() else v for k, v in tensors.items()},
+              str(weights))  # fmt: skip
+    with pytest.raises(DatasetError, match="is F64, the model expects F32"):
+        load_embedder(copy)
+    weights.write_bytes((2**40).to_bytes(8, "little") + b"{}")  # declares a 1 TB header
+    with pytest.raises(DatasetError, match="not a readable safetensors"):
+        load_embedder(copy)
+    header = b'{"w":{"dtype":"F32","shape":[1000000],"data_offsets":[0,4000000]}}'
+    weights.write_bytes(len(header).to_bytes(8, "little") + header + b"\0" * 16)  # too short
+    with pytest.raises(DatasetError, match="not a readable safetensors"):
+        load_embedder(copy)

@@ -22,6 +22,7 @@ from radar2lidar.model.checkpoint import (
     latest_checkpoint,
     load_weights,
     read_run_config,
+    refuse_pickle,
 )
 from radar2lidar.model.fusion import fold_batchnorm
 from radar2lidar.model.network import PlaceNetwork
@@ -70,6 +71,9 @@ class Embedder:
 def _resolve(path: Path) -> tuple[Path, Path]:
     """(run dir, checkpoint dir) from either a run dir or one of its epoch directories."""
     path = Path(path)
+    if path.is_file():
+        refuse_pickle(path)
+        raise DatasetError(path, "is a file; give the training run's directory (or an epoch's)")
     if (path / MODEL_FILE).is_file():
         return path.parent.parent, path
     ckpt = latest_checkpoint(path)
@@ -83,6 +87,7 @@ def load_embedder(run_dir: Path, device: str | None = None) -> Embedder:
     run, ckpt = _resolve(Path(run_dir))
     cfg = read_run_config(run)
     weights = ckpt / MODEL_FILE
+    refuse_pickle(weights)
     try:
         with safe_open(str(weights), framework="pt") as f:
             meta = f.metadata() or {}

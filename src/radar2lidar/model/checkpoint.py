@@ -17,7 +17,7 @@ from typing import Any
 import torch
 import yaml
 from pydantic import ValidationError
-from safetensors import SafetensorError
+from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 from torch import nn
 
@@ -53,22 +53,65 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     return max(found)[1] if found else None
 
 
+_PICKLE_SUFFIXES = (".pt", ".pth", ".ckpt", ".pkl", ".pickle")
+_SAFETENSORS_DTYPES = {torch.float32: "F32", torch.float64: "F64", torch.float16: "F16",
+                       torch.bfloat16: "BF16", torch.int64: "I64", torch.int32: "I32"}  # fmt: skip
+
+
+def refuse_pickle(path: Path) -> None:
+    """Stop at any file that is (or is named as) a pickle: loading one can run any code."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(9)
+    except OSError:
+        head = b""
+    safetensors = head[8:9] == b"{"  # 8-byte header length, then the JSON header
+    pickled = head[:1] == b"\x80" and head[1:2] in (b"\x02", b"\x03", b"\x04", b"\x05")
+    zipped = head[:4] == b"PK\x03\x04"  # torch.save's zip of pickles
+    if path.suffix.lower() in _PICKLE_SUFFIXES or (not safetensors and (pickled or zipped)):
+        raise DatasetError(
+            path,
+            "is a PyTorch pickle (torch.save), and radar2lidar never unpickles files: a pickle "
+            "can run any code. Load it yourself where you trust it and save its state dict with "
+            "safetensors.torch.save_file, or train with `radar2lidar train`",
+        )
+
+
 def _load_tensors(path: Path) -> dict[str, torch.Tensor]:
     if not path.is_file():
         raise DatasetError(path, "checkpoint file is missing")
+    refuse_pickle(path)
     try:
         return load_file(str(path))
     except (SafetensorError, OSError, ValueError) as e:
         raise DatasetError(path, f"not a readable safetensors file ({e})") from e
 
 
+def _header(path: Path) -> dict[str, tuple[tuple[int, ...], str]]:
+    """Names, shapes and dtypes from the safetensors header alone (no tensor data is read)."""
+    if not path.is_file():
+        raise DatasetError(path, "checkpoint file is missing")
+    refuse_pickle(path)
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            slices = {name: f.get_slice(name) for name in f.keys()}  # noqa: SIM118 (not a dict)
+            return {k: (tuple(v.get_shape()), v.get_dtype()) for k, v in slices.items()}
+    except (SafetensorError, OSError, ValueError) as e:
+        raise DatasetError(path, f"not a readable safetensors file ({e})") from e
+
+
 def load_weights(path: Path, module: nn.Module) -> None:
-    """Load weights into `module`, naming the file and the first mismatch if they don't fit."""
+    """Load weights into `module`, naming the file and the first mismatch if they don't fit.
+
+    Names, shapes and dtypes are checked against the header before any tensor is read, so a
+    file that does not fit is refused without allocating what it declares.
+    """
     path = Path(path)
-    tensors = _load_tensors(path)
+    header = _header(path)
     expected = module.state_dict()
-    missing = sorted(set(expected) - set(tensors))
-    extra = sorted(set(tensors) - set(expected))
+    missing = sorted(set(expected) - set(header))
+    extra = sorted(set(header) - set(expected))
     if missing or extra:
         raise DatasetError(
             path,
@@ -76,13 +119,18 @@ def load_weights(path: Path, module: nn.Module) -> None:
             "was it trained with another model.variant or method?",
         )
     for key, value in expected.items():
-        if tensors[key].shape != value.shape:
+        shape, dtype = header[key]
+        if shape != tuple(value.shape):
             raise DatasetError(
                 path,
-                f"{key} has shape {tuple(tensors[key].shape)}, the model expects "
+                f"{key} has shape {shape}, the model expects "
                 f"{tuple(value.shape)}; was it trained with another model.base_channels?",
             )
-    module.load_state_dict(tensors)
+        if dtype != _SAFETENSORS_DTYPES.get(value.dtype, dtype):
+            raise DatasetError(
+                path, f"{key} is {dtype}, the model expects {_SAFETENSORS_DTYPES[value.dtype]}"
+            )
+    module.load_state_dict(_load_tensors(path))
 
 
 def _split_optimizer(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
