@@ -114,6 +114,13 @@ def load_prepared(path: str | Path) -> PreparedSequence:
             raise DatasetError(path, f"{key} has shape {data[key].shape}, expected {shape}")
     if data["poses"].shape != (n, 3):
         raise DatasetError(path, f"poses have shape {data['poses'].shape}, expected ({n}, 3)")
+    kinds = {"radar_sc": "u", "lidar_sc": "u", "poses": "f", "timestamps": "iu"}
+    for key, kind in kinds.items():
+        if data[key].dtype.kind not in kind or (kind == "u" and data[key].dtype != np.uint8):
+            want = "uint8" if kind == "u" else ("floats" if kind == "f" else "integers")
+            raise DatasetError(path, f"{key} is {data[key].dtype}, expected {want}")
+    if not np.isfinite(data["poses"]).all():
+        raise DatasetError(path, "poses hold NaN or infinite values")
     return PreparedSequence(
         name=str(data.get("name", path.stem)),
         source=str(data.get("source", "")),
