@@ -14,6 +14,7 @@ from radar2lidar.cli.common import (
     DiscoRadarOption,
     PresetOption,
     SetOption,
+    StrideOption,
     build_config,
     command_group,
     console,
@@ -29,7 +30,6 @@ MaxKmOption = Annotated[
     float | None,
     typer.Option("--max-km", help="Drive only the first KM of each trajectory (all: omit)."),
 ]
-StrideOption = Annotated[int, typer.Option("--stride", help="Use every k-th pose of the drives.")]
 OXFORD_SEQ01 = Path("../shared/real/maps/oxford/poses_seq01.txt")
 
 

@@ -43,6 +43,7 @@ SetOption = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override one field, e.g. --set training.epochs=3 (repeatable)."),
 ]
+StrideOption = Annotated[int, typer.Option("--stride", help="Use every k-th pose of the drives.")]
 ProgressOption = Annotated[
     bool,
     typer.Option("--progress/--no-progress", help="Show progress on stderr."),
@@ -137,11 +138,6 @@ def friendly_errors(fn: F) -> F:
             raise typer.Exit(2) from e
 
     return wrapper  # type: ignore[return-value]
-
-
-def coming(name: str, what: str) -> None:
-    """What a reserved command will do once implemented."""
-    console.print(f"[yellow]radar2lidar {name}[/] is coming: {what}")
 
 
 def reflow(doc: str | None) -> str:

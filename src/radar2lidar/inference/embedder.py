@@ -41,6 +41,7 @@ class Embedder:
         self.method = method
         self.device = device
         self.shape = tuple(shape)  # (rings, sectors) the network was trained on
+        self.weights: Path | None = None  # the file it was loaded from, for cache keys
 
     def _batches(self, images: np.ndarray, batch_size: int):
         images = np.asarray(images, np.float32)
@@ -108,7 +109,9 @@ def load_embedder(run_dir: Path, device: str | None = None) -> Embedder:
     network = PlaceNetwork(cfg.model, method)
     load_weights(weights, network)
     shape = (cfg.representation.rings, cfg.representation.sectors)
-    return Embedder(network, method, pick_device(device), shape)
+    embedder = Embedder(network, method, pick_device(device), shape)
+    embedder.weights = weights
+    return embedder
 
 
 def embed_sequence(

@@ -3,6 +3,7 @@ step every map benchmark shares (paper protocol, any map, the real-radar databas
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +12,10 @@ from radar2lidar.config import Radar2LidarConfig
 from radar2lidar.datasets.occupancy_map import load_pose_file
 from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import distance_along
+from radar2lidar.io_utils import atomic_path
 from radar2lidar.pipelines.splits import matching_stretch
 from radar2lidar.pipelines.stages import StageTimer, prepare_all
+from radar2lidar.preprocessing.store import load_prepared, save_prepared
 
 MATCH_RADIUS = 10.0  # metres: a query frame belongs to the database stretch within this
 MAX_GAP_FRAMES = 20  # a pass along the reference stretch may leave it this long (junctions)
@@ -88,3 +91,26 @@ def drive_pair(
     return timer(
         f"prepare {out.name}", lambda: prepare_all(cfg, sessions, out / "prepared", progress)
     )
+
+
+def route_prefix(route: Path, frames: int, out: Path) -> Path:
+    """The route's first `frames` poses as their own pose file (the database drive)."""
+    poses = load_pose_file(route)[:frames]
+    if len(poses) < 2:
+        raise DatasetError(route, f"needs at least 2 poses, has {len(poses)}")
+    path = out / f"{route.stem}_first{len(poses)}.txt"
+    with atomic_path(path) as tmp:
+        np.savetxt(tmp, poses, fmt="%.6f")
+    return path
+
+
+def in_map_frame(prepared: Path, simulation: Path) -> Path:
+    """A copy of a simulated, prepared drive with its poses in the map's frame: the readers
+    put simulated drives at a UTM-like offset (world.json's reader_offset_xy), the real
+    queries are placed in the map frame itself."""
+    offset = json.loads((simulation / "world.json").read_text())["reader_offset_xy"]
+    seq = load_prepared(prepared)
+    seq.poses = seq.poses - np.array([offset[0], offset[1], 0.0])
+    path = prepared.with_name(f"{prepared.stem}_map_frame.npz")
+    save_prepared(path, seq)
+    return path

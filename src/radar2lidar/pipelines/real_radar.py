@@ -13,7 +13,6 @@ train it too).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +22,7 @@ import numpy as np
 
 from radar2lidar.alignment import TrackAlignment, poses_along_track
 from radar2lidar.config import EvaluationConfig, Radar2LidarConfig, RepresentationConfig
+from radar2lidar.datasets.base import Sequence as Recording
 from radar2lidar.datasets.conventions import NAVTECH_SWEEP_US
 from radar2lidar.datasets.gps import fit_track, read_utm_track
 from radar2lidar.datasets.occupancy_map import load_pose_file
@@ -30,10 +30,10 @@ from radar2lidar.datasets.oxford import OxfordSequence
 from radar2lidar.errors import DatasetError
 from radar2lidar.evaluation.scoring import task_metrics
 from radar2lidar.geometry import transform_points
-from radar2lidar.io_utils import atomic_path, locks_output, write_json_atomic, write_text_atomic
+from radar2lidar.io_utils import locks_output, write_json_atomic, write_text_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders, load_sessions
 from radar2lidar.pipelines.evaluate import run_tasks
-from radar2lidar.pipelines.map_drives import drive_pair
+from radar2lidar.pipelines.map_drives import drive_pair, in_map_frame, route_prefix
 from radar2lidar.pipelines.report import markdown_table
 from radar2lidar.pipelines.stages import StageTimer, make_logger, train_methods
 from radar2lidar.preprocessing.polar_images import quantise, radar_scan_context
@@ -44,18 +44,27 @@ HEADLINE_M = 10.0
 REPORTED_M = (3.0, 5.0, 10.0)
 
 
-def real_queries(
-    queries_dir: Path, gps: Path, route_xy: np.ndarray, cfg: RepresentationConfig
-) -> tuple[PreparedSequence, TrackAlignment]:
-    """The drive's radar scan contexts with their ground-truth poses in the route's frame."""
-    seq = OxfordSequence(queries_dir, lidar="none")
+def gps_truth(
+    seq: Recording, gps: Path, route_xy: np.ndarray
+) -> tuple[np.ndarray, TrackAlignment]:
+    """Each radar scan's pose in the route's frame, from the drive's GPS track fitted onto the
+    route, at mid-sweep (a scan's timestamp is its first azimuth's)."""
     track_t, track_xy = read_utm_track(gps)
     fit = fit_track(gps, track_xy, route_xy)
     mid_sweep = seq.timestamps + NAVTECH_SWEEP_US // 2
     try:
         poses = poses_along_track(mid_sweep, track_t, transform_points(fit.transform, track_xy))
     except ValueError as e:
-        raise DatasetError(gps, f"does not cover the radar scans of {queries_dir}: {e}") from e
+        raise DatasetError(gps, f"does not cover the radar scans of {seq.root}: {e}") from e
+    return poses, fit
+
+
+def real_queries(
+    queries_dir: Path, gps: Path, route_xy: np.ndarray, cfg: RepresentationConfig
+) -> tuple[PreparedSequence, TrackAlignment]:
+    """The drive's radar scan contexts with their ground-truth poses in the route's frame."""
+    seq = OxfordSequence(queries_dir, lidar="none")
+    poses, fit = gps_truth(seq, gps, route_xy)
     radar_sc = np.stack([quantise(radar_scan_context(seq.radar(i), cfg)) for i in range(len(seq))])
     prepared = PreparedSequence(
         name=f"{seq.name}_real_radar",
@@ -67,29 +76,6 @@ def real_queries(
         config=cfg,
     )
     return prepared, fit
-
-
-def _route_prefix(route: Path, frames: int, out: Path) -> Path:
-    """The route's first `frames` poses as their own pose file (the database drive)."""
-    poses = load_pose_file(route)[:frames]
-    if len(poses) < 2:
-        raise DatasetError(route, f"needs at least 2 poses, has {len(poses)}")
-    path = out / f"{route.stem}_first{len(poses)}.txt"
-    with atomic_path(path) as tmp:
-        np.savetxt(tmp, poses, fmt="%.6f")
-    return path
-
-
-def _in_map_frame(prepared: Path, simulation: Path) -> Path:
-    """A copy of a simulated, prepared drive with its poses in the map's frame: the readers
-    put simulated drives at a UTM-like offset (world.json's reader_offset_xy), the real
-    queries are placed in the map frame itself."""
-    offset = json.loads((simulation / "world.json").read_text())["reader_offset_xy"]
-    seq = load_prepared(prepared)
-    seq.poses = seq.poses - np.array([offset[0], offset[1], 0.0])
-    path = prepared.with_name(f"{prepared.stem}_map_frame.npz")
-    save_prepared(path, seq)
-    return path
 
 
 def table_title(result: Mapping[str, Any]) -> str:
@@ -194,10 +180,10 @@ def place_and_render(
     )
     q_path = out / "real_queries.npz"
     save_prepared(q_path, queries)
-    prefix = _route_prefix(route, route_frames, out / "route")
+    prefix = route_prefix(route, route_frames, out / "route")
     drives = [prefix, *map(Path, train_routes)]
     prepared = drive_pair(cfg, map_yaml, drives, out, timer, max_km=None, progress=progress)
-    db_path = _in_map_frame(prepared[0], out / "simulation")
+    db_path = in_map_frame(prepared[0], out / "simulation")
     return RealScene(q_path, db_path, prepared, drives, fit, gps, len(queries))
 
 

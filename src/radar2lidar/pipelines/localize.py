@@ -1,0 +1,390 @@
+"""`localize`: radar scans to metric poses in a lidar map, stage by stage, into OUT.
+
+1. place: the database places nearest by signature, re-ranked by the shift search of the
+   learned embeddings (or exhaustive Scan Context);
+2. yaw: the best shift against the chosen place, refined below a sector;
+3. sequence (optional): a Bayes filter over places along the last N scans' motion;
+4. metric refinement (optional): radar detections registered to the occupancy map;
+5. accept or reject each pose by its score.
+Each stage's poses are scored when the queries have ground truth, so the summary shows what
+every stage adds.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from tqdm import tqdm
+
+from radar2lidar.config import Radar2LidarConfig
+from radar2lidar.datasets.base import Sequence
+from radar2lidar.datasets.factory import open_sequence
+from radar2lidar.datasets.occupancy_map import load_pose_file
+from radar2lidar.errors import DatasetError
+from radar2lidar.evaluation.localization import accepted_pr, localization_metrics, pose_errors
+from radar2lidar.evaluation.rerank import shift_to_yaw
+from radar2lidar.io_utils import locks_output, write_csv_atomic, write_json_atomic
+from radar2lidar.localization.detections import Detector, detect
+from radar2lidar.localization.matching import correlate, unit_spectra
+from radar2lidar.localization.registration import map_window, points_field, register
+from radar2lidar.localization.sequence import sequence_filter, step_lengths
+from radar2lidar.pipelines import localize_database as dbs
+from radar2lidar.pipelines.stages import StageTimer
+from radar2lidar.preprocessing.polar_images import quantise, radar_scan_context
+
+Method = Literal["joint", "scan-context"]
+LOCALIZE_METHODS: tuple[str, ...] = ("joint", "scan-context")
+RECALL_M = (3.0, 5.0, 10.0)
+WINDOW_SNAP_M = 20.0  # map windows are centred on this grid, so scans share them
+APART_M = 25.0  # a place this far from the chosen one is another place
+
+
+@dataclass
+class LocalizeOptions:
+    method: Method = "joint"
+    candidates: int = 25  # signature top-k that the shift search re-ranks (0: every place)
+    refine: bool = True
+    detector: Detector = "k-strongest"
+    per_azimuth: int = 12  # detections kept per azimuth
+    sequence: int = 1  # scans fused by the filter (1: single scan)
+    accept: float = 0.15  # poses whose distinctiveness is below are flagged rejected
+    correct_m: float = 3.0  # a pose this close to the truth is correct (PR, errors)
+    figure_scan: int | None = None  # the scan drawn onto the map (default: the middle one)
+
+
+@dataclass
+class Queries:
+    seq: Sequence
+    images: np.ndarray  # uint8 [Q, R, S] radar scan contexts
+    detections: list[np.ndarray] | None  # [N_i, 2] vehicle-frame points per scan, if needed
+    truth: np.ndarray | None  # [Q, 3] in the database's frame, when known
+    truth_source: str
+
+
+def _truth(
+    seq: Sequence, gps: Path | None, route: np.ndarray, db: dbs.Database
+) -> tuple[np.ndarray | None, str]:
+    """Ground truth in the database's frame: the GPS track fitted to the whole `route`, or the
+    reader's poses (moved into the map frame for a simulated drive that records its offset)."""
+    if gps is not None:
+        from radar2lidar.pipelines.real_radar import gps_truth
+
+        return gps_truth(seq, gps, route)[0], f"GPS {gps} fitted to the route"
+    try:
+        poses = np.asarray(seq.poses, np.float64).copy()
+    except DatasetError:
+        return None, "none (the query holds no poses)"
+    world = seq.root.parent / "world.json"
+    if db.map_frame and world.is_file():
+        import json
+
+        poses[:, :2] -= json.loads(world.read_text())["reader_offset_xy"]
+        return poses, f"reader poses less the simulation's offset ({world})"
+    return poses, "reader poses"
+
+
+def _per_scan(seq: Sequence, fn: Callable[[Any], Any], desc: str, progress: bool) -> list:
+    """`fn(scan)` of every radar scan in order, read on a few threads (decoding and the
+    numpy work release the GIL)."""
+    with ThreadPoolExecutor(min(4, os.cpu_count() or 1)) as pool:
+        jobs = pool.map(lambda i: fn(seq.radar(i)), range(len(seq)))
+        return list(tqdm(jobs, total=len(seq), desc=desc, disable=not progress, leave=False))
+
+
+def read_detections(seq: Sequence, opts: LocalizeOptions, max_range: float, progress: bool):
+    """Every scan's radar detections [N_i, 2] in the vehicle frame."""
+    return _per_scan(
+        seq,
+        lambda scan: detect(scan, seq.radar_mount, opts.detector, opts.per_azimuth, max_range),
+        "detections",
+        progress,
+    )
+
+
+def read_queries(
+    seq: Sequence,
+    db: dbs.Database,
+    truth_from: tuple[Path | None, np.ndarray],
+    opts: LocalizeOptions,
+    progress: bool,
+    with_detections: bool,
+) -> Queries:
+    """Every scan's radar scan context (and detections, when asked), and the truth if any."""
+    cfg = db.prepared.config
+    images = _per_scan(seq, lambda scan: quantise(radar_scan_context(scan, cfg)), "scans", progress)
+    points = read_detections(seq, opts, cfg.max_range, progress) if with_detections else None
+    truth, source = _truth(seq, *truth_from, db)
+    return Queries(seq, np.stack(images), points, truth, source)
+
+
+def place_distances(
+    q: Queries, db: dbs.Database, opts: LocalizeOptions, embedder, out: Path
+) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
+    """(match distance to every place [Q, M], inf where not a candidate; a function giving the
+    sub-sector shift of each query against one chosen place [Q])."""
+    sectors = db.prepared.config.sectors
+    m = len(db.prepared)
+    if opts.method == "scan-context":
+        from radar2lidar.baselines.scan_context import sc_distance_matrix
+
+        q_feat, db_feat = q.images, db.prepared.lidar_sc
+        dist = sc_distance_matrix(q_feat, db_feat).astype(np.float64)
+    else:
+        from radar2lidar.evaluation.knn import knn
+
+        db_sig, db_feat = dbs.joint_features(embedder, db, out)
+        radar = q.images.astype(np.float32) / 255.0
+        q_feat = embedder.embeddings(radar, "radar")
+        k = m if opts.candidates <= 0 else min(opts.candidates, m)
+        _, cand = knn(db_sig, embedder.signatures(radar, "radar"), k)
+        d, _ = correlate(q_feat, unit_spectra(db_feat), sectors, cand)
+        dist = np.full((len(q_feat), m), np.inf)
+        np.put_along_axis(dist, cand, d, axis=1)
+    spectra = unit_spectra(db_feat)
+
+    def shift_to(chosen: np.ndarray) -> np.ndarray:
+        return correlate(q_feat, spectra, sectors, chosen[:, None])[1][:, 0]
+
+    return dist, shift_to
+
+
+def distinctiveness(
+    dist: np.ndarray, chosen: np.ndarray, places_xy: np.ndarray, apart_m: float = APART_M
+) -> np.ndarray:
+    """How much better each scan's chosen place matches than the best place `apart_m` away,
+    relative to that: 0 when another part of the map fits as well (an unknown or aliased
+    place), towards 1 when only here fits. A ratio, so it holds across distance scales."""
+    xy = np.asarray(places_xy)[:, :2]
+    far = np.hypot(*(xy[None, :, :] - xy[chosen][:, None, :]).transpose(2, 0, 1)) > apart_m
+    rows = np.arange(len(chosen))
+    best = dist[rows, chosen]
+    other = np.where(far & np.isfinite(dist), dist, np.inf).min(axis=1)
+    other = np.where(np.isfinite(other), other, 1.0)  # no candidate elsewhere: the worst match
+    score = (other - best) / np.maximum(other, 1e-9)
+    return np.clip(np.where(np.isfinite(best), score, 0.0), 0.0, 1.0)
+
+
+def _poses_at(db: dbs.Database, chosen: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """Each scan at its chosen place, turned by the yaw its shift gives."""
+    place = db.prepared.poses[chosen]
+    yaw = place[:, 2] + shift_to_yaw(shift, db.prepared.config.sectors)
+    return np.column_stack([place[:, :2], np.arctan2(np.sin(yaw), np.cos(yaw))])
+
+
+def refine_poses(
+    q: Queries, db: dbs.Database, chosen: np.ndarray, initial: np.ndarray, progress: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """(refined poses [Q, 3], fitness [Q]); the map's distance field is made per window."""
+    radius = db.prepared.config.max_range + 10.0 + WINDOW_SNAP_M  # covers the search too
+    fields: dict[tuple[int, int], Any] = {}
+    poses, fitness = initial.copy(), np.zeros(len(initial))
+    for i in tqdm(range(len(initial)), desc="refine", disable=not progress, leave=False):
+        key = tuple(np.round(initial[i, :2] / WINDOW_SNAP_M).astype(int).tolist())
+        if key not in fields:  # neighbouring scans share a window on a WINDOW_SNAP_M grid
+            fields[key] = map_window(db.occupancy, np.array(key) * WINDOW_SNAP_M, radius)
+        reg = register(fields[key], q.detections[i], initial[i])
+        poses[i], fitness[i] = reg.pose, reg.fitness
+    return poses, fitness
+
+
+def registered_steps(detections: list[np.ndarray]) -> np.ndarray:
+    """Distance moved between scans by scan-to-scan registration, when no odometry exists."""
+    steps, motion = np.zeros(len(detections)), np.zeros(3)
+    for t in range(1, len(detections)):
+        motion = register(points_field(detections[t - 1]), detections[t], motion).pose
+        steps[t] = float(np.hypot(motion[0], motion[1]))
+    return steps
+
+
+def _stage(name: str, poses: np.ndarray, q: Queries, opts: LocalizeOptions) -> dict[str, Any]:
+    out: dict[str, Any] = {"stage": name}
+    if q.truth is not None:
+        out.update(localization_metrics(poses, q.truth, RECALL_M, opts.correct_m))
+    return out
+
+
+def _tum(path: Path, timestamps: np.ndarray, poses: np.ndarray) -> None:
+    """TUM trajectory lines `t x y z qx qy qz qw` (seconds), as evo reads them."""
+    from radar2lidar.io_utils import write_text_atomic
+
+    half = poses[:, 2] / 2.0
+    rows = np.column_stack(
+        [poses[:, 0], poses[:, 1], np.zeros((len(poses), 3)), np.sin(half), np.cos(half)]
+    )
+    lines = (
+        f"{t // 1_000_000}.{t % 1_000_000:06d} " + " ".join(f"{v:.6f}" for v in r) + "\n"
+        for t, r in zip(np.asarray(timestamps, np.int64).tolist(), rows, strict=True)
+    )
+    write_text_atomic(path, "".join(lines))
+
+
+@locks_output
+def run_localization(
+    query_dir: Path,
+    out: Path,
+    cfg: Radar2LidarConfig,
+    opts: LocalizeOptions,
+    *,
+    map_yaml: Path | None = None,
+    route: Path | None = None,
+    database: Path | None = None,
+    route_frames: int | None = None,
+    checkpoint: Path | None = None,
+    gps: Path | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Localise every scan of `query_dir`; writes OUT/poses.csv, poses.tum (and truth.tum),
+    summary.json and figures, and returns the summary."""
+    if (database is None) == (route is None):
+        raise ValueError("give either a prepared database, or a map and a route")
+    if route is not None and map_yaml is None:
+        raise ValueError("a route needs its map (--map)")
+    if opts.method not in LOCALIZE_METHODS:
+        raise ValueError(f"unknown method {opts.method!r}; choose from {LOCALIZE_METHODS}")
+    query_dir, out = Path(query_dir), Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    timer = StageTimer(3 + opts.refine + (route is not None), log)  # map: simulate + prepare
+    seq = open_sequence(query_dir)  # bad queries fail before any rendering
+    if len(seq) == 0:
+        raise DatasetError(query_dir, "holds no radar scans")
+    embedder = None
+    if opts.method == "joint":
+        from radar2lidar.inference.embedder import load_embedder
+        from radar2lidar.inference.pretrained import joint_run
+
+        embedder = load_embedder(joint_run(checkpoint, log=log))
+        if embedder.shape != (cfg.representation.rings, cfg.representation.sectors):
+            raise DatasetError(
+                Path(checkpoint or "the shipped model"),
+                f"takes {embedder.shape} polar images, the settings give "
+                f"{(cfg.representation.rings, cfg.representation.sectors)}",
+            )
+    if database is not None:
+        db = timer(
+            "database",
+            lambda: dbs.from_prepared(database, map_yaml, out, cfg.representation, log, progress),
+        )
+    else:  # its simulate and prepare stages report to the timer themselves
+        db = dbs.from_map(map_yaml, route, out, cfg, timer, route_frames, progress)
+    t0 = time.perf_counter()
+    # the GPS fit needs the whole route: its track covers the drive, not the database's stretch
+    truth_from = (gps, db.prepared.poses if route is None else load_pose_file(route))
+    refine = opts.refine and db.occupancy is not None
+    q = timer("read queries", lambda: read_queries(seq, db, truth_from, opts, progress, refine))
+    dist, shift_to = timer("place", lambda: place_distances(q, db, opts, embedder, out))
+    single = np.argmin(dist, axis=1)
+    stages = [_stage("place and yaw", _poses_at(db, single, shift_to(single)), q, opts)]
+    try:
+        steps, odometry = step_lengths(q.seq.poses), "the query's poses"
+    except DatasetError:
+        if q.detections is None:
+            q.detections = read_detections(seq, opts, db.prepared.config.max_range, progress)
+        steps, odometry = registered_steps(q.detections), "scan-to-scan registration"
+    chosen = single
+    if opts.sequence > 1:
+        chosen = sequence_filter(dist, steps, db.prepared.poses, opts.sequence)[0]
+    poses = _poses_at(db, chosen, shift_to(chosen))
+    if opts.sequence > 1:
+        stages.append(_stage(f"sequence {opts.sequence}", poses, q, opts))
+    score = distinctiveness(dist, chosen, db.prepared.poses)
+    place_s = time.perf_counter() - t0
+    fitness, refine_s = np.full(len(poses), np.nan), 0.0
+    if refine:
+        t1 = time.perf_counter()
+        poses, fitness = timer("refine", lambda: refine_poses(q, db, chosen, poses, progress))
+        refine_s = time.perf_counter() - t1
+        stages.append(_stage("metric refinement", poses, q, opts))
+    accepted = score >= opts.accept
+    summary = _write_outputs(out, q, db, poses, chosen, (score, fitness), accepted, stages, opts)
+    summary.update(
+        {
+            "query": str(query_dir),
+            "database": str(db.path),
+            "map": None if db.occupancy is None else str(db.occupancy.path),
+            "method": opts.method,
+            "options": asdict(opts),
+            "odometry": odometry,
+            "truth": q.truth_source,
+            "refined": refine,
+            "speed_scans_per_s": {
+                "place_yaw_sequence": len(q.images) / max(place_s, 1e-9),
+                "refinement": len(q.images) / refine_s if refine_s else None,
+            },
+            "timings_s": timer.timings,
+        }
+    )
+    if q.truth is not None and opts.sequence > 1:
+        summary["recall_by_sequence"] = _recall_by_sequence(q, db, dist, steps, opts)
+    summary["figures"] = _figures(out, q, db, poses, accepted, summary, opts)
+    write_json_atomic(out / "summary.json", summary)
+    return summary
+
+
+def _recall_by_sequence(q, db, dist, steps, opts) -> dict[str, dict[str, float]]:
+    """Place recall for every window 1..N (before refinement): what fusing more scans buys."""
+    out = {}
+    for n in range(1, opts.sequence + 1):
+        chosen = sequence_filter(dist, steps, db.prepared.poses, n)[0]
+        err = np.hypot(*(db.prepared.poses[chosen, :2] - q.truth[:, :2]).T)
+        out[str(n)] = {f"{d:g}": float(np.mean(err <= d)) for d in RECALL_M}
+    return out
+
+
+def _write_outputs(out, q, db, poses, chosen, scores, accepted, stages, opts) -> dict[str, Any]:
+    score, fitness = scores
+    stamps = np.asarray(q.seq.timestamps, np.int64)
+    rows = [
+        {
+            "timestamp": int(stamps[i]),
+            "x": f"{poses[i, 0]:.3f}",
+            "y": f"{poses[i, 1]:.3f}",
+            "yaw": f"{poses[i, 2]:.5f}",
+            "score": f"{score[i]:.4f}",
+            "fitness": "" if np.isnan(fitness[i]) else f"{fitness[i]:.3f}",
+            "database_index": int(chosen[i]),
+            "accepted": int(accepted[i]),
+        }
+        for i in range(len(poses))
+    ]
+    write_csv_atomic(out / "poses.csv", rows)
+    _tum(out / "poses.tum", stamps, poses)
+    summary: dict[str, Any] = {
+        "scans": len(poses),
+        "accepted": int(accepted.sum()),
+        "stages": stages,
+    }
+    if q.truth is not None:
+        _tum(out / "truth.tum", stamps, q.truth)
+        err = pose_errors(poses, q.truth)[0]
+        pr = accepted_pr(score, err, opts.correct_m)
+        ok = err <= opts.correct_m
+        summary["accepted_precision"] = float(ok[accepted].mean()) if accepted.any() else None
+        summary["accepted_recall"] = float((ok & accepted).mean())
+        summary["pr"] = pr.summary()
+    return summary
+
+
+def _figures(out, q, db, poses, accepted, summary, opts) -> list[str]:
+    from radar2lidar.plotting.localization import plot_accepted_pr, plot_localization, plot_recall
+
+    i = opts.figure_scan if opts.figure_scan is not None else len(poses) // 2
+    i = int(np.clip(i, 0, len(poses) - 1))
+    if q.detections is not None:
+        points = q.detections[i]
+    else:
+        scan, cfg = q.seq.radar(i), db.prepared.config
+        points = detect(scan, q.seq.radar_mount, opts.detector, opts.per_azimuth, cfg.max_range)
+    figs = [plot_localization(out / "localization.png", db, poses, accepted, q.truth, i, points)]
+    if "pr" in summary:
+        figs.append(plot_accepted_pr(out / "accepted_pr.png", summary["pr"], opts.correct_m))
+    if "recall_by_sequence" in summary:
+        figs.append(plot_recall(out / "recall_by_sequence.png", summary["recall_by_sequence"]))
+    return [f.name for f in figs]

@@ -1,0 +1,154 @@
+"""`radar2lidar localize` end to end on tiny simulated maps, and its answers to bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from map_world_util import hand_made_world
+from typer.testing import CliRunner
+
+from radar2lidar.cli.main import app
+from radar2lidar.config import load_config
+from radar2lidar.preprocessing.prepare import prepare_sequence
+from radar2lidar.preprocessing.store import load_prepared, save_prepared
+from radar2lidar.simulation.api import simulate
+
+FAST = ["simulation.lidar_columns=360"]
+
+
+def _run(args: list[str]):
+    return CliRunner().invoke(app, ["localize", *args, "--no-progress"])
+
+
+@pytest.fixture(scope="module")
+def town(tmp_path_factory) -> dict[str, Path]:
+    """Two sessions of a small simulated town, the first prepared as the database."""
+    root = tmp_path_factory.mktemp("town")
+    cfg = load_config("cpu", None, [*FAST, "simulation.route_length=150", "simulation.sessions=2"])
+    sessions = simulate(cfg.simulation, root / "sim", progress=False)
+    db = prepare_sequence(sessions[0], root / "prep", cfg.representation, progress=False)
+    return {"root": root, "database": db, "query": sessions[1]}
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.slow
+def test_localize_a_town_drive_against_a_prepared_database(town):
+    out = town["root"] / "loc"
+    res = _run(
+        [str(town["query"]), "--database", str(town["database"]), "--out", str(out),
+         "--sequence", "3"]
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    rows = _rows(out / "poses.csv")
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(rows) == summary["scans"] > 20
+    assert [s["stage"] for s in summary["stages"]] == [
+        "place and yaw", "sequence 3", "metric refinement"
+    ]  # fmt: skip
+    place, refined = summary["stages"][0], summary["stages"][-1]
+    assert place["recall"]["3"] >= 0.8
+    # refinement reaches well below the database spacing on correct places
+    assert refined["correct"]["position_error_m"]["median"] < 0.5
+    assert refined["correct"]["yaw_error_deg"]["median"] < 1.0
+    assert (
+        refined["correct"]["position_error_m"]["median"]
+        < (place["correct"]["position_error_m"]["median"])
+    )
+    # the TUM trajectory reads back as the CSV's poses, at the same times
+    tum = np.loadtxt(out / "poses.tum")
+    xy = np.array([[float(r["x"]), float(r["y"])] for r in rows])
+    np.testing.assert_allclose(tum[:, 1:3], xy, atol=1e-3)
+    yaw = 2 * np.arctan2(tum[:, 6], tum[:, 7])
+    np.testing.assert_allclose(yaw, [float(r["yaw"]) for r in rows], atol=1e-4)
+    np.testing.assert_allclose(tum[:, 0] * 1e6, [int(r["timestamp"]) for r in rows], atol=2)
+    assert np.loadtxt(out / "truth.tum").shape == tum.shape
+    assert set(summary["recall_by_sequence"]) == {"1", "2", "3"}
+    for fig in summary["figures"]:
+        assert (out / fig).stat().st_size > 1000
+    assert (out / "database_map" / "map.yaml").is_file()  # accumulated from the drive's lidar
+
+
+@pytest.mark.slow
+def test_localize_against_a_map_and_route(tmp_path: Path):
+    map_yaml, route = hand_made_world(tmp_path)
+    cfg = load_config(
+        "cpu", None, [*FAST, "simulation.world=map", "simulation.layout=oxford",
+                      "simulation.max_frames=30"]
+    )  # fmt: skip
+    (drive,) = simulate(
+        cfg.simulation, tmp_path / "drive", map_yaml=map_yaml, pose_files=[route], progress=False
+    )
+    out = tmp_path / "loc"
+    args = [str(drive), "--map", str(map_yaml), "--route", str(route), "--out", str(out)]
+    res = _run(
+        [*args, "--stride", "1", "--method", "scan-context", *sum((["--set", o] for o in FAST), [])]
+    )
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert "offset" in summary["truth"]  # the simulated drive's poses moved into the map frame
+    refined = summary["stages"][-1]
+    assert refined["stage"] == "metric refinement"
+    # the map is a grid of walls, hard to tell places apart in: what is scored here is that
+    # the places found are refined to well below the route's 2 m spacing
+    assert refined["recall"]["3"] >= 0.3
+    assert refined["correct"]["position_error_m"]["median"] < 0.5
+    assert refined["correct"]["yaw_error_deg"]["median"] < 1.0
+
+
+def test_a_folder_without_radar_is_one_line_naming_it(tmp_path: Path, town):
+    empty = tmp_path / "nothing"
+    empty.mkdir()
+    res = _run([str(empty), "--database", str(town["database"]), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert str(empty) in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "o" / "poses.csv").exists()
+
+
+def test_a_route_off_the_map_fails_before_any_work(tmp_path: Path):
+    map_yaml, route = hand_made_world(tmp_path)
+    far = np.loadtxt(route) + [5000.0, 0.0, 0.0]
+    np.savetxt(tmp_path / "far.txt", far)
+    (tmp_path / "q" / "radar").mkdir(parents=True)
+    (tmp_path / "q" / "radar" / "1.png").write_bytes(b"")  # never read: the route fails first
+    out = tmp_path / "o"
+    res = _run(
+        [str(tmp_path / "q"), "--map", str(map_yaml), "--route", str(tmp_path / "far.txt"),
+         "--out", str(out)]
+    )  # fmt: skip
+    assert res.exit_code == 2, res.output
+    assert "lie on the map" in res.output and "far.txt" in res.output
+    assert not (out / "database").exists()
+
+
+def test_a_database_of_another_representation_is_refused(tmp_path: Path, town):
+    seq = load_prepared(town["database"])
+    seq.config = seq.config.model_copy(update={"sectors": 60})
+    seq.radar_sc, seq.lidar_sc = seq.radar_sc[:, :, ::2], seq.lidar_sc[:, :, ::2]
+    other = tmp_path / "other.npz"
+    save_prepared(other, seq)
+    res = _run([str(town["query"]), "--database", str(other), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert "another representation" in res.output and "sectors 60" in res.output
+
+
+@pytest.mark.slow
+def test_queries_from_elsewhere_are_rejected_not_crashed(tmp_path: Path, town):
+    cfg = load_config(
+        "cpu", None, [*FAST, "simulation.route_length=120", "simulation.sessions=1",
+                      "simulation.seed=7"]
+    )  # fmt: skip
+    (elsewhere,) = simulate(cfg.simulation, tmp_path / "sim", progress=False)
+    out = tmp_path / "o"
+    res = _run([str(elsewhere), "--database", str(town["database"]), "--out", str(out),
+                "--no-refine"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    rows = _rows(out / "poses.csv")
+    assert np.mean([r["accepted"] == "1" for r in rows]) < 0.25
