@@ -36,7 +36,7 @@ PLACES = 750
 
 def database(work: Path) -> tuple[Path, Path]:
     """(prepared 750-place database, query session folder), simulated once."""
-    cfg = load_config("cpu", None, ["simulation.route_length=1700"])
+    cfg = load_config("cpu", None, ["simulation.route_length=1850"])
     sessions = simulate(cfg.simulation, work / "sim", progress=False)  # reuses finished ones
     full = prepare_sequence(sessions[0], work / "prep", cfg.representation, progress=False)
     seq = load_prepared(full)

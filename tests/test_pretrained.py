@@ -41,6 +41,14 @@ def test_shipped_model_matches_its_card_and_recipe():
     assert emb.method == "joint" and np.isfinite(emb.signatures(x, "radar")).all()
 
 
+def test_one_pass_gives_the_embeddings_and_signatures_of_two():
+    emb = load_embedder(pretrained_dir())
+    images = np.random.default_rng(0).random((5, *emb.shape)).astype(np.float32)
+    e, s = emb.embeddings_and_signatures(images, "radar")
+    np.testing.assert_array_equal(e, emb.embeddings(images, "radar"))
+    np.testing.assert_array_equal(s, emb.signatures(images, "radar"))
+
+
 def test_damaged_model_is_refused(tmp_path):
     copy = shutil.copytree(pretrained_dir(), tmp_path / "copy")
     card = json.loads((copy / MODEL_CARD).read_text())

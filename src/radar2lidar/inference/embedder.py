@@ -26,6 +26,7 @@ from radar2lidar.model.checkpoint import (
 )
 from radar2lidar.model.fusion import fold_batchnorm
 from radar2lidar.model.network import PlaceNetwork
+from radar2lidar.model.signature import fft_signature
 from radar2lidar.preprocessing.store import PreparedSequence
 from radar2lidar.vocabulary import check_modality
 
@@ -67,6 +68,24 @@ class Embedder:
             self.network.embed(b, modality)[:, 0].cpu() for b in self._batches(images, batch_size)
         ]
         return torch.cat(out).numpy() if out else np.zeros((0, *self.shape), np.float32)
+
+    @torch.inference_mode()
+    def embeddings_and_signatures(
+        self, images: np.ndarray, modality: str, batch_size: int = 256
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Both from one forward pass (the signature is the embedding's FFT magnitude):
+        ([N, R, S] embeddings, [N, signature_size**2] signatures)."""
+        check_modality(modality)
+        emb, sig = [], []
+        for b in self._batches(images, batch_size):
+            e = self.network.embed(b, modality)
+            emb.append(e[:, 0].float().cpu())
+            sig.append(fft_signature(e, self.network.signature_size).cpu())
+        if not emb:
+            return np.zeros((0, *self.shape), np.float32), np.zeros(
+                (0, self.network.signature_size**2), np.float32
+            )
+        return torch.cat(emb).numpy(), torch.cat(sig).numpy()
 
 
 def _resolve(path: Path) -> tuple[Path, Path]:

@@ -140,10 +140,9 @@ def place_distances(
         from radar2lidar.evaluation.knn import knn
 
         db_sig, db_feat = dbs.joint_features(embedder, db, out)
-        radar = q.images.astype(np.float32) / 255.0
-        q_feat = embedder.embeddings(radar, "radar")
+        q_feat, q_sig = embedder.embeddings_and_signatures(q.images / np.float32(255), "radar")
         k = m if opts.candidates <= 0 else min(opts.candidates, m)
-        _, cand = knn(db_sig, embedder.signatures(radar, "radar"), k)
+        _, cand = knn(db_sig, q_sig, k)
         d, _ = correlate(q_feat, unit_spectra(db_feat), sectors, cand)
         dist = np.full((len(q_feat), m), np.inf)
         np.put_along_axis(dist, cand, d, axis=1)

@@ -119,8 +119,6 @@ def joint_features(embedder, db: Database, out: Path) -> tuple[np.ndarray, np.nd
         with np.load(path, allow_pickle=False) as z:
             if str(z["key"]) == key:
                 return z["signatures"], z["embeddings"]
-    images = db.prepared.lidar_images()
-    sigs = embedder.signatures(images, "lidar")
-    emb = embedder.embeddings(images, "lidar")
+    emb, sigs = embedder.embeddings_and_signatures(db.prepared.lidar_images(), "lidar")
     savez_atomic(path, key=np.array(key), signatures=sigs, embeddings=emb)
     return sigs, emb
