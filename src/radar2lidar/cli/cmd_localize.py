@@ -62,8 +62,12 @@ def localize_command(
     ] = True,
     detector: Annotated[str, typer.Option(help="k-strongest or cfar.")] = "k-strongest",
     accept: Annotated[
-        float, typer.Option(help="Reject poses whose place distinctiveness is below this.")
-    ] = 0.15,
+        float | None,
+        typer.Option(
+            help="Reject poses whose place distinctiveness is below this (default: 0.15 for "
+            "joint, 0.08 for scan-context)."
+        ),
+    ] = None,
     correct_m: Annotated[float, typer.Option(help="A pose this close is correct.", min=0)] = 3.0,
     gps: Annotated[
         Path | None,

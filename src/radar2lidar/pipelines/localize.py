@@ -43,6 +43,9 @@ Method = Literal["joint", "scan-context"]
 LOCALIZE_METHODS: tuple[str, ...] = ("joint", "scan-context")
 RECALL_M = (3.0, 5.0, 10.0)
 WINDOW_SNAP_M = 20.0  # map windows are centred on this grid, so scans share them
+# accept thresholds per method, set on simulated towns only: the right town against another
+# (docs/benchmarks.md); the methods' distinctiveness differs in scale
+ACCEPT = {"joint": 0.15, "scan-context": 0.08}
 APART_M = 25.0  # a place this far from the chosen one is another place
 
 
@@ -54,7 +57,7 @@ class LocalizeOptions:
     detector: Detector = "k-strongest"
     per_azimuth: int = 12  # detections kept per azimuth
     sequence: int = 1  # scans fused by the filter (1: single scan)
-    accept: float = 0.15  # poses whose distinctiveness is below are flagged rejected
+    accept: float | None = None  # distinctiveness below which poses are rejected (None: ACCEPT)
     correct_m: float = 3.0  # a pose this close to the truth is correct (PR, errors)
     figure_scan: int | None = None  # the scan drawn onto the map (default: the middle one)
 
@@ -301,7 +304,8 @@ def run_localization(
         poses, fitness = timer("refine", lambda: refine_poses(q, db, chosen, poses, progress))
         refine_s = time.perf_counter() - t1
         stages.append(_stage("metric refinement", poses, q, opts))
-    accepted = score >= opts.accept
+    threshold = ACCEPT[opts.method] if opts.accept is None else opts.accept
+    accepted = score >= threshold
     summary = _write_outputs(out, q, db, poses, chosen, (score, fitness), accepted, stages, opts)
     summary.update(
         {
@@ -310,6 +314,7 @@ def run_localization(
             "map": None if db.occupancy is None else str(db.occupancy.path),
             "method": opts.method,
             "options": asdict(opts),
+            "accept_threshold": threshold,
             "odometry": odometry,
             "truth": q.truth_source,
             "refined": refine,
