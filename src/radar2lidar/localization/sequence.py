@@ -1,11 +1,11 @@
 """Stage 4: sequence fusion. A discrete Bayes filter (an HMM forward pass, as in SeqSLAM's
 successors) over the database places keeps the chosen places consistent with the motion.
 
-The state is a database place. Between two scans the vehicle moves a known distance (from
-odometry); a place can follow another when they lie about that far apart, with Gaussian
-slack. The evidence of each scan is its match distance to every candidate place, standardised per
-scan so that methods with different distance scales behave alike. For scan t the filter runs
-over the window of the last N scans, so each answer uses the N most recent scans only.
+The state is a spot of the database route (its places binned on a 1 m grid). Between two
+scans the vehicle moves a known distance (from odometry); a spot can follow another when they
+lie about that far apart, with Gaussian slack. The evidence of each scan is its best match
+distance at every spot, standardised per scan so that methods with different distance scales
+behave alike. For scan t the filter runs over the window of the last N scans only.
 """
 
 from __future__ import annotations
