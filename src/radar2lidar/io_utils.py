@@ -5,11 +5,13 @@ from __future__ import annotations
 import contextlib
 import csv
 import functools
+import glob
 import inspect
 import io
 import json
 import os
 import shutil
+import signal
 import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -93,45 +95,127 @@ def locks_output(fn: Callable[..., T]) -> Callable[..., T]:
     return wrapper
 
 
+def _held(path: Path) -> int | None:
+    """A descriptor holding `path`'s flock, or None when a live writer holds it (or it is gone)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
+def _sweep_stale(final: Path, suffix: str) -> None:
+    """Remove the temporaries of `final` left by writers that died (SIGKILL, power loss).
+
+    A live writer holds an flock on its temporary until the rename, and the kernel drops it when
+    the writer dies, so a temporary whose flock can be taken is abandoned: the next write of the
+    same output cleans up after a crash instead of leaving hidden files to pile up.
+    """
+    for path in final.parent.glob(f".{glob.escape(final.name)}.*{suffix}"):
+        fd = _held(path)
+        if fd is not None:
+            try:
+                _remove(path)
+            finally:
+                os.close(fd)
+
+
+@contextlib.contextmanager
+def _temporary(final: Path, suffix: str, make: Callable[[], str]) -> Iterator[Path]:
+    """A new temporary beside `final` from `make`, flocked while the block runs (so no sweep
+    takes it), after sweeping away the temporaries of dead writers; removed unless renamed."""
+    final.parent.mkdir(parents=True, exist_ok=True)
+    if fcntl is None:  # pragma: no cover
+        fd, tmp = None, Path(make())
+    else:
+        _sweep_stale(final, suffix)
+        while True:
+            tmp = Path(make())
+            fd = os.open(tmp, os.O_RDONLY)
+            fcntl.flock(fd, fcntl.LOCK_EX)  # waits only while a sweep of another run removes it
+            with contextlib.suppress(FileNotFoundError):
+                if os.stat(tmp).st_ino == os.fstat(fd).st_ino:
+                    break
+            os.close(fd)
+    try:
+        yield tmp
+    finally:
+        if tmp.exists() or tmp.is_symlink():
+            _remove(tmp)
+        if fd is not None:
+            os.close(fd)
+
+
+def _mkstemp(final: Path) -> str:
+    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)
+    os.close(fd)
+    return tmp
+
+
 @contextlib.contextmanager
 def atomic_path(final: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside `final`; rename it onto `final` only if the block succeeds.
 
     The result gets the permissions an ordinary open() would give it (0666 less the umask),
-    not mkstemp's private 0600, so collaborators on shared storage can read it.
+    not mkstemp's private 0600, so collaborators on shared storage can read it. Temporaries
+    that killed writers left beside `final` are removed first.
     """
     final = Path(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        os.chmod(tmp_path, 0o666 & ~_UMASK)
-        os.replace(tmp_path, final)
-    finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
+    with _temporary(final, ".tmp", lambda: _mkstemp(final)) as tmp:
+        yield tmp
+        os.chmod(tmp, 0o666 & ~_UMASK)
+        os.replace(tmp, final)
+
+
+def _mkdtemp(final: Path) -> str:
+    return tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial", dir=final.parent)
 
 
 @contextlib.contextmanager
 def atomic_directory(final: str | Path) -> Iterator[Path]:
     """Yield a temporary directory beside `final`; it replaces `final` if the block succeeds.
 
-    Like `atomic_path`, the directory gets the umask's permissions, not mkdtemp's 0700.
+    Like `atomic_path`, the directory gets the umask's permissions, not mkdtemp's 0700. An old
+    `final` is renamed away before it is deleted, so a crash never leaves it half deleted under
+    its own name (where its surviving files would look like a finished result).
     """
     final = Path(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial", dir=final.parent))
-    try:
+    with _temporary(final, ".partial", lambda: _mkdtemp(final)) as tmp:
         yield tmp
         os.chmod(tmp, 0o777 & ~_UMASK)
         if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
+            old = Path(_mkdtemp(final))  # unlocked: a sweep removes it if we die now
+            os.replace(final, old)
+            os.replace(tmp, final)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, final)
+
+
+def die_with_parent(parent: int) -> None:
+    """Process-pool initializer: the worker is killed when the process that started it dies.
+
+    Otherwise the workers of a SIGKILLed run go on writing into an output whose lock died with
+    their parent, racing the run that resumes it (Linux; elsewhere a no-op past the check).
+    """
+    with contextlib.suppress(OSError, AttributeError):
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the parent died before the prctl
+        os._exit(1)
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:

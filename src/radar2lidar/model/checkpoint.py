@@ -18,7 +18,7 @@ import torch
 import yaml
 from pydantic import ValidationError
 from safetensors import SafetensorError, safe_open
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file, save
 from torch import nn
 
 from radar2lidar.config import Radar2LidarConfig
@@ -156,6 +156,23 @@ def _join_optimizer(tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> d
     return {"state": state, "param_groups": meta["param_groups"]}
 
 
+def save_safetensors(
+    tensors: dict[str, torch.Tensor], path: Path, metadata: dict[str, str] | None = None
+) -> None:
+    """safetensors.torch.save_file, with the metadata in sorted order: safetensors writes it from
+    a hash map, in an order that changes from run to run, so the same weights would give files
+    that differ in bytes (and a resumed run could not be checked against an uninterrupted one)."""
+    data = save(tensors, metadata=metadata)
+    n = int.from_bytes(data[:8], "little")
+    header = json.loads(data[8 : 8 + n])
+    if "__metadata__" in header:
+        header["__metadata__"] = dict(sorted(header["__metadata__"].items()))
+    text = json.dumps(header, separators=(",", ":"), ensure_ascii=False).encode()
+    if len(text) <= n:  # the same entries reordered: the same length, padded as before
+        data = data[:8] + text.ljust(n) + data[8 + n :]
+    Path(path).write_bytes(data)
+
+
 def save_checkpoint(
     run_dir: Path,
     epoch: int,
@@ -177,8 +194,8 @@ def save_checkpoint(
     opt_tensors, opt_meta = _split_optimizer(optimizer.state_dict())
     opt_tensors["rng.torch"] = torch.get_rng_state()
     with atomic_directory(final) as tmp:
-        save_file(weights, str(tmp / MODEL_FILE), metadata=meta)
-        save_file(opt_tensors, str(tmp / OPTIM_FILE))
+        save_safetensors(weights, tmp / MODEL_FILE, meta)
+        save_safetensors(opt_tensors, tmp / OPTIM_FILE)
         write_json_atomic(
             tmp / STATE_FILE,
             {

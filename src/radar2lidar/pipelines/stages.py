@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from radar2lidar.config import Radar2LidarConfig
+from radar2lidar.io_utils import die_with_parent
 from radar2lidar.vocabulary import TRAINING_METHODS
 
 
@@ -84,7 +85,12 @@ def train_methods(
 
     def train_all() -> dict[str, Path]:
         ctx = mp.get_context("spawn")  # fork is unsafe once torch threads exist
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with cf.ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=die_with_parent,  # workers die with a SIGKILLed parent
+            initargs=(os.getpid(),),
+        ) as pool:
             futures = {
                 m: pool.submit(
                     train, c, list(train_paths), Path(runs_dir) / m, resume=True, progress=False

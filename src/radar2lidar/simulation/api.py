@@ -20,7 +20,13 @@ from radar2lidar.config import SimulationConfig
 from radar2lidar.datasets.base import Mount
 from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import compose
-from radar2lidar.io_utils import atomic_directory, json_default, locks_output, write_json_atomic
+from radar2lidar.io_utils import (
+    atomic_directory,
+    die_with_parent,
+    json_default,
+    locks_output,
+    write_json_atomic,
+)
 from radar2lidar.simulation.jobs import SessionJob, map_jobs, town_jobs
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, LidarModel, simulate_lidar
 from radar2lidar.simulation.radar import RANDOMISED_RANGES, RadarSimulator, randomised
@@ -305,7 +311,12 @@ def simulate(
         # one process per session: a session runs on about one core (its numba kernels and
         # writer thread use 1.25), and sessions are independent, seeded by their own spec
         ctx = mp.get_context("spawn")  # fork is unsafe once numba or torch threads exist
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with cf.ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=die_with_parent,  # workers die with a SIGKILLed parent
+            initargs=(os.getpid(),),
+        ) as pool:
             done = list(pool.map(_simulate_into, *zip(*args, strict=True)))
     for k, summary in zip(todo, done, strict=True):
         summaries[k] = summary

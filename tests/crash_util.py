@@ -1,0 +1,308 @@
+"""Kill a command at a seeded random moment, resume it, and compare with an uninterrupted run.
+
+Shared by tests/test_crash_resume.py (a few rounds per command) and benchmarks/crash_resume.py
+(many). Each command runs as a CLI subprocess in its own process group; only its main process
+is SIGKILLed (as the OOM killer does), so workers it started must die with it. After each kill,
+every file under a finished name must read back complete with the project's readers (a file in
+a hidden path, `.name.*.tmp`, `.name.*.partial`, `.lock`, `.x.chunks/`, is a temporary by name);
+after the resume, the output must equal the uninterrupted run's, timing fields aside, with no
+temporary left behind.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from fnmatch import fnmatch
+from pathlib import Path
+
+import numpy as np
+
+# fields that hold durations; everything else must match exactly
+TIMING_KEYS = frozenset({"seconds", "timings", "timings_s"})
+TIMING_FILES = frozenset({"timings.json"})  # the whole file is durations
+
+
+@dataclass
+class Command:
+    name: str
+    args: list[str]  # after `radar2lidar`, with OUT for the output folder
+    resume: list[str] = field(default_factory=list)  # added when re-running after a kill
+    evolving: tuple[str, ...] = ()  # globs of files a kill may leave at an earlier finished state
+
+
+def cli(args: list[str]) -> list[str]:
+    return [sys.executable, "-m", "radar2lidar.cli.main", *args]
+
+
+def make_commands(work: Path) -> dict[str, Command]:
+    """Small inputs in `work` and the commands that run on them (a few seconds each)."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    from preprocessing_util import write_mulran_scene
+    from training_util import tiny_config, write_prepared_sessions
+
+    from radar2lidar.training.trainer import train
+
+    work.mkdir(parents=True, exist_ok=True)
+    drive = work / "drive"
+    if not drive.exists():
+        write_mulran_scene(drive, frames=24)
+    prepared = work / "prepared"
+    if not prepared.exists():
+        write_prepared_sessions(prepared, frames_per_session=40)
+    db, q = sorted(str(p) for p in prepared.glob("*.npz"))
+    run = work / "run"
+    if not run.exists():
+        train(tiny_config("joint", "training.epochs=1"), [Path(db), Path(q)], run, progress=False)
+    small_train = ["--set", "model.base_channels=4", "--set", "training.batch_size=4",
+                   "--set", "training.triplets_per_epoch=8", "--set", "training.num_threads=1"]  # fmt: skip
+    return {
+        "simulate": Command("simulate", [
+            "simulate", "--preset", "cpu", "--world", "town", "--sessions", "2", "--seed", "0",
+            "--max-frames", "6", "--set", "simulation.route_length=300",
+            "--set", "simulation.lidar_columns=360", "--no-progress", "--out", "OUT"]),  # fmt: skip
+        "prepare": Command("prepare", ["prepare", str(drive), "--out", "OUT", "--no-progress"]),
+        "train": Command(
+            "train",
+            ["train", "--preset", "cpu", "--out", "OUT", "--train", db, "--train", q,
+             "--no-progress", *small_train, "--set", "training.epochs=4"],  # fmt: skip
+            resume=["--resume"],
+            evolving=("metrics.csv",),
+        ),
+        "evaluate": Command("evaluate", [
+            "evaluate", "--database", db, "--query", q, "--checkpoint", str(run), "--out", "OUT",
+            "--no-progress"]),  # fmt: skip
+        "demo": Command(
+            "demo",
+            ["demo", "--out", "OUT", "--quiet", "--set", "simulation.route_length=200",
+             "--set", "simulation.lidar_columns=360", "--set", "training.epochs=1",
+             "--set", "training.triplets_per_epoch=16", "--set", "training.batch_size=8",
+             "--set", "training.bn_recalibration_batches=1", "--set", "model.base_channels=4",
+             "--set", "evaluation.pr_top_k=20"],  # fmt: skip
+            evolving=("runs/*/metrics.csv",),
+        ),
+    }
+
+
+def _argv(cmd: Command, out: Path, again: bool) -> list[str]:
+    return cli([str(out) if a == "OUT" else a for a in cmd.args] + (cmd.resume if again else []))
+
+
+def is_temporary(rel: Path) -> bool:
+    return any(part.startswith(".") for part in rel.parts)
+
+
+def files(root: Path) -> dict[Path, Path]:
+    """Relative path -> path of every file under `root`, temporaries included."""
+    return {p.relative_to(root): p for p in sorted(root.rglob("*")) if not p.is_dir()}
+
+
+def _drop_timings(obj: object) -> object:
+    if isinstance(obj, dict):
+        return {k: _drop_timings(v) for k, v in obj.items() if k not in TIMING_KEYS}
+    if isinstance(obj, list):
+        return [_drop_timings(v) for v in obj]
+    return obj
+
+
+def normalised(path: Path) -> object:
+    """What must match between runs: the bytes, less the timing fields of JSON and CSV files."""
+    if path.name in TIMING_FILES:
+        return sorted(json.loads(path.read_text()))  # the stages timed, not how long they took
+    if path.suffix == ".json":
+        return _drop_timings(json.loads(path.read_text()))
+    if path.suffix == ".csv":
+        rows = list(csv.DictReader(io.StringIO(path.read_text())))
+        return [_drop_timings(r) for r in rows]
+    return path.read_bytes()
+
+
+def check_readable(path: Path) -> None:
+    """Read `path` completely with the reader its kind has; raises if it is not whole."""
+    from PIL import Image
+    from safetensors.numpy import load_file
+
+    from radar2lidar.preprocessing.store import load_prepared
+
+    s = path.suffix
+    if s == ".npz":
+        with np.load(path, allow_pickle=False) as z:
+            prepared = "radar_sc" in z.files and "config_hash" in z.files
+            for k in z.files:
+                z[k]
+        if prepared:
+            load_prepared(path)
+    elif s == ".safetensors":
+        load_file(str(path))
+    elif s == ".json":
+        json.loads(path.read_text())
+    elif s == ".yaml":
+        import yaml
+
+        assert isinstance(yaml.safe_load(path.read_text()), dict), path
+    elif s == ".csv":
+        rows = list(csv.reader(io.StringIO(path.read_text())))
+        assert rows and len({len(r) for r in rows}) == 1, path
+    elif s == ".png":
+        with Image.open(path) as im:
+            im.load()
+    elif s == ".bin":
+        assert path.stat().st_size % 16 == 0, path  # Ouster: x, y, z, intensity float32
+    elif s == ".txt":
+        np.loadtxt(path)
+    else:
+        path.read_text()
+
+
+@dataclass
+class Tally:
+    kills: int = 0
+    resumes: int = 0  # rounds whose resumed output equals the uninterrupted one
+    rounds: int = 0
+    finished_before_kill: int = 0
+    files_checked: int = 0  # finished-named files read back after kills
+    partial: list[str] = field(default_factory=list)  # finished-named files that did not read
+    mismatches: list[str] = field(default_factory=list)
+    leftovers: list[str] = field(default_factory=list)
+    orphans: int = 0
+    seconds: float = 0.0
+
+    def summary(self, name: str) -> str:
+        return (
+            f"{name}: {self.kills} kills, {self.resumes} identical resumes, "
+            f"{len(self.partial)} partial files read ({self.files_checked} files checked after "
+            f"kills), {len(self.leftovers)} temporaries left, {self.orphans} orphan workers, "
+            f"{self.finished_before_kill} runs finished before their kill, {self.seconds:.0f} s"
+        )
+
+
+def _run(argv: list[str], timeout: float) -> None:
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(argv)} failed ({r.returncode}):\n{r.stderr[-3000:]}")
+
+
+def _kill_at(argv: list[str], delay: float) -> tuple[bool, int]:
+    """Start `argv`, SIGKILL its main process after `delay` s; (killed, orphans it left)."""
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)  # fmt: skip
+    try:
+        proc.wait(delay)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{' '.join(argv)} failed:\n{proc.stderr.read()[-3000:]}")
+        return False, 0
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    finally:
+        proc.stderr.close()
+    # workers share the process group; they must die with the main process
+    orphans = 0
+    for _ in range(40):
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            return True, 0
+        time.sleep(0.05)
+    orphans = 1
+    os.killpg(proc.pid, signal.SIGKILL)
+    return True, orphans
+
+
+def _same(a: Path, b: Path) -> bool:
+    try:
+        return normalised(a) == normalised(b)
+    except (OSError, ValueError):
+        return False
+
+
+def check_after_kill(out: Path, ref: Path, cmd: Command, tally: Tally) -> None:
+    for rel, path in files(out).items():
+        if is_temporary(rel):
+            continue
+        tally.files_checked += 1
+        if (ref / rel).is_file() and _same(path, ref / rel):
+            continue
+        try:
+            check_readable(path)
+        except Exception as e:  # noqa: BLE001 - any failure to read is a partial file read
+            tally.partial.append(f"{cmd.name}: {rel}: {type(e).__name__}: {e}")
+            continue
+        if not any(fnmatch(str(rel), g) for g in cmd.evolving):
+            tally.partial.append(f"{cmd.name}: {rel}: complete but not the finished file")
+
+
+def compare(out: Path, ref: Path, cmd: Command, tally: Tally) -> bool:
+    got, want = files(out), files(ref)
+    left = [str(r) for r in got if is_temporary(r)]
+    tally.leftovers += [f"{cmd.name}: {r}" for r in left]
+    final = {r for r in got if not is_temporary(r)}
+    expected = {r for r in want if not is_temporary(r)}
+    bad = [f"{cmd.name}: missing {r}" for r in sorted(expected - final)]
+    bad += [f"{cmd.name}: extra {r}" for r in sorted(final - expected)]
+    bad += [f"{cmd.name}: {r} differs" for r in sorted(final & expected) if not _same(got[r],
+                                                                                       want[r])]  # fmt: skip
+    tally.mismatches += bad
+    return not bad and not left
+
+
+def reference(cmd: Command, work: Path, timeout: float = 300) -> tuple[Path, float]:
+    """An uninterrupted run into `work/<name>/out`, moved to `work/<name>/ref`; (ref, seconds).
+
+    Every round writes the same `out` path, so outputs that record their own path still match.
+    """
+    base = work / cmd.name
+    ref, out = base / "ref", base / "out"
+    shutil.rmtree(base, ignore_errors=True)
+    t0 = time.perf_counter()
+    _run(_argv(cmd, out, False), timeout)
+    seconds = time.perf_counter() - t0
+    out.rename(ref)
+    return ref, seconds
+
+
+def crash_rounds(
+    cmd: Command,
+    work: Path,
+    rounds: int,
+    seed: int,
+    log: Callable[[str], None] = lambda s: None,
+    max_kills: int = 1,
+) -> Tally:
+    """`rounds` times: kill `cmd` 1..max_kills times at seeded random moments, resume it to the
+    end, and compare with the uninterrupted run."""
+    tally = Tally()
+    t_start = time.perf_counter()
+    ref, duration = reference(cmd, work)
+    rng = np.random.default_rng([seed, sum(map(ord, cmd.name))])
+    out = work / cmd.name / "out"
+    for r in range(rounds):
+        shutil.rmtree(out, ignore_errors=True)
+        tally.rounds += 1
+        killed_once = False
+        for k in range(int(rng.integers(1, max_kills + 1))):
+            delay = float(rng.uniform(0.02, 0.98) * duration)
+            killed, orphans = _kill_at(_argv(cmd, out, k > 0 or killed_once), delay)
+            tally.orphans += orphans
+            if not killed:
+                tally.finished_before_kill += 1
+                break
+            killed_once = True
+            tally.kills += 1
+            if out.exists():
+                check_after_kill(out, ref, cmd, tally)
+        _run(_argv(cmd, out, killed_once), 10 * duration + 60)
+        if compare(out, ref, cmd, tally) and killed_once:
+            tally.resumes += 1
+        log(f"{cmd.name} round {r + 1}/{rounds}: {tally.kills} kills so far")
+    tally.seconds = time.perf_counter() - t_start
+    return tally
