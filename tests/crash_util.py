@@ -30,6 +30,8 @@ import numpy as np
 # fields that hold durations; everything else must match exactly
 TIMING_KEYS = frozenset({"seconds", "timings", "timings_s"})
 TIMING_FILES = frozenset({"timings.json"})  # the whole file is durations
+# one thread per process: on a shared 2-core machine, oversubscribed torch threads are 4x slower
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
 
 
 @dataclass
@@ -63,34 +65,40 @@ def make_commands(work: Path) -> dict[str, Command]:
     run = work / "run"
     if not run.exists():
         train(tiny_config("joint", "training.epochs=1"), [Path(db), Path(q)], run, progress=False)
-    small_train = ["--set", "model.base_channels=4", "--set", "training.batch_size=4",
-                   "--set", "training.triplets_per_epoch=8", "--set", "training.num_threads=1"]  # fmt: skip
+    sets = {  # the smallest settings the other tests use, as --set options
+        "train": "model.base_channels=4 training.batch_size=4 training.triplets_per_epoch=8 "
+        "training.num_threads=1 training.epochs=3",
+        "demo": "simulation.route_length=200 simulation.lidar_columns=360 training.epochs=1 "
+        "training.triplets_per_epoch=16 training.batch_size=8 model.base_channels=4 "
+        "training.bn_recalibration_batches=1 evaluation.pr_top_k=20",
+        "simulate": "simulation.route_length=300 simulation.lidar_columns=360",
+    }
+    opts = {k: [a for s in v.split() for a in ("--set", s)] for k, v in sets.items()}
+    town = _words("--preset cpu --world town --sessions 2 --seed 0 --max-frames 6")
+    train_args = ["train", "--preset", "cpu", "--out", "OUT", "--train", db, "--train", q]
+    evaluate_args = ["evaluate", "--database", db, "--query", q, "--checkpoint", str(run)]
     return {
-        "simulate": Command("simulate", [
-            "simulate", "--preset", "cpu", "--world", "town", "--sessions", "2", "--seed", "0",
-            "--max-frames", "6", "--set", "simulation.route_length=300",
-            "--set", "simulation.lidar_columns=360", "--no-progress", "--out", "OUT"]),  # fmt: skip
+        "simulate": Command(
+            "simulate", ["simulate", *town, *opts["simulate"], "--no-progress", "--out", "OUT"]
+        ),
         "prepare": Command("prepare", ["prepare", str(drive), "--out", "OUT", "--no-progress"]),
         "train": Command(
             "train",
-            ["train", "--preset", "cpu", "--out", "OUT", "--train", db, "--train", q,
-             "--no-progress", *small_train, "--set", "training.epochs=4"],  # fmt: skip
+            [*train_args, "--no-progress", *opts["train"]],
             resume=["--resume"],
             evolving=("metrics.csv",),
         ),
-        "evaluate": Command("evaluate", [
-            "evaluate", "--database", db, "--query", q, "--checkpoint", str(run), "--out", "OUT",
-            "--no-progress"]),  # fmt: skip
+        "evaluate": Command("evaluate", [*evaluate_args, "--out", "OUT", "--no-progress"]),
         "demo": Command(
             "demo",
-            ["demo", "--out", "OUT", "--quiet", "--set", "simulation.route_length=200",
-             "--set", "simulation.lidar_columns=360", "--set", "training.epochs=1",
-             "--set", "training.triplets_per_epoch=16", "--set", "training.batch_size=8",
-             "--set", "training.bn_recalibration_batches=1", "--set", "model.base_channels=4",
-             "--set", "evaluation.pr_top_k=20"],  # fmt: skip
+            ["demo", "--out", "OUT", "--quiet", *opts["demo"]],
             evolving=("runs/*/metrics.csv",),
         ),
     }
+
+
+def _words(s: str) -> list[str]:
+    return s.split()
 
 
 def _argv(cmd: Command, out: Path, again: bool) -> list[str]:
@@ -175,18 +183,20 @@ class Tally:
     leftovers: list[str] = field(default_factory=list)
     orphans: int = 0
     seconds: float = 0.0
+    reference_seconds: float = 0.0
 
     def summary(self, name: str) -> str:
         return (
             f"{name}: {self.kills} kills, {self.resumes} identical resumes, "
             f"{len(self.partial)} partial files read ({self.files_checked} files checked after "
             f"kills), {len(self.leftovers)} temporaries left, {self.orphans} orphan workers, "
-            f"{self.finished_before_kill} runs finished before their kill, {self.seconds:.0f} s"
+            f"{self.finished_before_kill} runs finished before their kill; "
+            f"{self.seconds:.0f} s in all, an uninterrupted run {self.reference_seconds:.1f} s"
         )
 
 
 def _run(argv: list[str], timeout: float) -> None:
-    r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout, env=ENV)
     if r.returncode != 0:
         raise RuntimeError(f"{' '.join(argv)} failed ({r.returncode}):\n{r.stderr[-3000:]}")
 
@@ -194,7 +204,7 @@ def _run(argv: list[str], timeout: float) -> None:
 def _kill_at(argv: list[str], delay: float) -> tuple[bool, int]:
     """Start `argv`, SIGKILL its main process after `delay` s; (killed, orphans it left)."""
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)  # fmt: skip
+                            start_new_session=True, env=ENV)  # fmt: skip
     try:
         proc.wait(delay)
         if proc.returncode != 0:
@@ -249,8 +259,8 @@ def compare(out: Path, ref: Path, cmd: Command, tally: Tally) -> bool:
     expected = {r for r in want if not is_temporary(r)}
     bad = [f"{cmd.name}: missing {r}" for r in sorted(expected - final)]
     bad += [f"{cmd.name}: extra {r}" for r in sorted(final - expected)]
-    bad += [f"{cmd.name}: {r} differs" for r in sorted(final & expected) if not _same(got[r],
-                                                                                       want[r])]  # fmt: skip
+    both = sorted(final & expected)
+    bad += [f"{cmd.name}: {r} differs" for r in both if not _same(got[r], want[r])]
     tally.mismatches += bad
     return not bad and not left
 
@@ -283,25 +293,35 @@ def crash_rounds(
     tally = Tally()
     t_start = time.perf_counter()
     ref, duration = reference(cmd, work)
+    tally.reference_seconds = duration
     rng = np.random.default_rng([seed, sum(map(ord, cmd.name))])
     out = work / cmd.name / "out"
     for r in range(rounds):
         shutil.rmtree(out, ignore_errors=True)
         tally.rounds += 1
-        killed_once = False
-        for k in range(int(rng.integers(1, max_kills + 1))):
-            delay = float(rng.uniform(0.02, 0.98) * duration)
-            killed, orphans = _kill_at(_argv(cmd, out, k > 0 or killed_once), delay)
-            tally.orphans += orphans
-            if not killed:
-                tally.finished_before_kill += 1
+        killed, window = 0, duration
+        planned = int(rng.integers(1, max_kills + 1))
+        for _ in range(planned + 3):  # a run that beats its kill is redone with an earlier one
+            if killed == planned:
                 break
-            killed_once = True
+            t0 = time.perf_counter()
+            hit, orphans = _kill_at(
+                _argv(cmd, out, killed > 0), float(rng.uniform(0.02, 0.98) * window)
+            )
+            tally.orphans += orphans
+            if not hit:
+                tally.finished_before_kill += 1
+                if killed:  # the resume finished: the round goes on to its check
+                    break
+                window = min(window, time.perf_counter() - t0)
+                shutil.rmtree(out)
+                continue
+            killed += 1
             tally.kills += 1
             if out.exists():
                 check_after_kill(out, ref, cmd, tally)
-        _run(_argv(cmd, out, killed_once), 10 * duration + 60)
-        if compare(out, ref, cmd, tally) and killed_once:
+        _run(_argv(cmd, out, killed > 0), 10 * duration + 60)
+        if compare(out, ref, cmd, tally) and killed:
             tally.resumes += 1
         log(f"{cmd.name} round {r + 1}/{rounds}: {tally.kills} kills so far")
     tally.seconds = time.perf_counter() - t_start
