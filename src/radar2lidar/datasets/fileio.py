@@ -14,18 +14,30 @@ from PIL import Image, UnidentifiedImageError
 from radar2lidar.datasets.base import Mount
 from radar2lidar.errors import DatasetError
 
+MAX_POINT_M = 1e5
+MAX_PIXELS = 20_000_000  # 13x a full Oxford scan: a larger header is refused before decoding
+
 
 def read_gray_png(path: Path) -> np.ndarray:
-    """An 8-bit greyscale PNG as uint8 [H, W]; missing, truncated or corrupt files raise."""
+    """An 8-bit greyscale PNG as uint8 [H, W]; missing, truncated or corrupt files raise, and so
+    does a header declaring an image too large to be a radar scan (before any allocation)."""
     if not path.is_file():
         raise DatasetError(path, "file not found")
     try:
         with Image.open(path) as im:
-            im.load()
             if im.mode != "L":
                 raise DatasetError(path, f"expected an 8-bit greyscale image, got mode {im.mode}")
+            if im.width * im.height > MAX_PIXELS:
+                raise DatasetError(path, f"declares {im.width} x {im.height} pixels: too large")
+            im.load()
             return np.asarray(im)
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as e:
+    except (
+        UnidentifiedImageError,
+        OSError,
+        SyntaxError,
+        ValueError,
+        Image.DecompressionBombError,
+    ) as e:
         raise DatasetError(path, f"corrupt or truncated PNG ({e})") from e
 
 
@@ -47,6 +59,11 @@ def read_points_bin(path: Path, channel_major: bool) -> np.ndarray:
     if bad.any():
         first = int(np.argmax(bad))
         problem = f"{int(bad.sum())} point(s) with NaN or inf (first: point {first})"
+        raise DatasetError(path, problem)
+    far = np.abs(pts[:, :3]).max(axis=1, initial=0.0) > MAX_POINT_M
+    if far.any():  # no sensor sees that far; moved to the vehicle frame it would overflow
+        first = int(np.argmax(far))
+        problem = f"{int(far.sum())} point(s) farther than {MAX_POINT_M:g} m (first: point {first})"
         raise DatasetError(path, problem)
     return np.ascontiguousarray(pts, dtype=np.float32)
 
@@ -99,12 +116,13 @@ def _parse_column(
     """A str column as `dtype`; the first value that does not parse names its line."""
     try:
         return np.char.strip(column).astype(dtype)
-    except ValueError:
+    except (ValueError, OverflowError):
         parse = int if dtype is np.int64 else float
         for k, v in enumerate(column):
             try:
-                parse(v)
-            except ValueError:
+                if not -(2**63) <= parse(v) < 2**63:
+                    raise OverflowError
+            except (ValueError, OverflowError):
                 raise DatasetError(
                     path, f"line {k + first_line}: {name} {v.strip()!r} is not {what}"
                 ) from None

@@ -108,7 +108,7 @@ def _read_map_image(path: Path) -> np.ndarray:
             if im.mode not in ("L", "1", "P"):
                 im = im.convert("L")
             return np.asarray(im)
-    except (UnidentifiedImageError, OSError, SyntaxError) as e:
+    except (UnidentifiedImageError, OSError, SyntaxError, Image.DecompressionBombError) as e:
         raise DatasetError(path, f"unreadable or truncated image ({e})") from e
 
 
@@ -203,5 +203,5 @@ def _image_size(path: Path) -> tuple[int, int]:
     try:
         with Image.open(path) as im:
             return im.size
-    except (FileNotFoundError, UnidentifiedImageError, OSError) as e:
+    except (UnidentifiedImageError, OSError, Image.DecompressionBombError) as e:
         raise DatasetError(path, f"map image missing or unreadable ({e})") from e

@@ -155,9 +155,21 @@ class OxfordSequence(Sequence):
         )
 
     def azimuth_timestamps(self, i: int) -> np.ndarray:
-        """int64 [400] per-azimuth timestamps of radar frame i (for motion compensation)."""
-        img = read_gray_png(self.radar_path(i))
-        return np.ascontiguousarray(img[:, :8]).view("<i8").ravel()
+        """int64 [400] per-azimuth timestamps of radar frame i (for motion compensation); a sweep
+        whose azimuths are not stamped in strictly increasing order is refused."""
+        path = self.radar_path(i)
+        img = read_gray_png(path)
+        if img.ndim != 2 or img.shape[1] < 8:
+            raise DatasetError(path, f"wrong shape {img.shape}: no azimuth timestamp columns")
+        stamps = np.ascontiguousarray(img[:, :8]).view("<i8").ravel()
+        bad = np.nonzero(np.diff(stamps) <= 0)[0]
+        if len(bad):
+            k = int(bad[0]) + 1
+            problem = (
+                f"azimuth {k} is stamped {stamps[k]}, not after azimuth {k - 1}'s {stamps[k - 1]}"
+            )
+            raise DatasetError(path, problem)
+        return stamps
 
     # --- poses ---------------------------------------------------------------------------
     @property
@@ -319,13 +331,15 @@ class OxfordSequence(Sequence):
 
 def _read_timestamps_file(path: Path) -> np.ndarray:
     """`<ts> <flag>` lines (Oxford *.timestamps) -> int64 timestamps."""
-    stamps = []
-    for lineno, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
-        parts = line.split()
-        if not parts:
-            continue
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as e:
+        raise DatasetError(path, f"not a text file ({e})") from e
+    rows = [(k, parts[0]) for k, ln in enumerate(lines, start=1) if (parts := ln.split())]
+    stamps = np.zeros(len(rows), np.int64)
+    for j, (lineno, word) in enumerate(rows):
         try:
-            stamps.append(int(parts[0]))
-        except ValueError:
-            raise DatasetError(path, f"line {lineno}: {parts[0]!r} is not a timestamp") from None
-    return np.asarray(stamps, dtype=np.int64)
+            stamps[j] = int(word)
+        except (ValueError, OverflowError):
+            raise DatasetError(path, f"line {lineno}: {word!r} is not a timestamp") from None
+    return stamps

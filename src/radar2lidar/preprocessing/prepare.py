@@ -15,6 +15,8 @@ import concurrent.futures as cf
 import multiprocessing as mp
 import os
 import shutil
+import zipfile
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 
@@ -39,6 +41,7 @@ from radar2lidar.preprocessing.store import PreparedSequence, save_prepared
 from radar2lidar.preprocessing.submaps import SubmapAccumulator, SubmapPlan, plan_submaps
 
 CHUNK_FRAMES = 128
+UNREADABLE = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
 Opener = Callable[[Path], Sequence]
 Log = Callable[[str], None]
 
@@ -134,7 +137,7 @@ def _load_chunk(path: Path, n: int, cfg: RepresentationConfig) -> dict[str, np.n
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in ("radar_sc", "lidar_sc", "valid", "problems")}
-    except (OSError, ValueError, KeyError, EOFError):
+    except UNREADABLE:
         return None
     if data["radar_sc"].shape != (n, cfg.rings, cfg.sectors) or data["valid"].shape != (n,):
         return None
@@ -147,7 +150,7 @@ def _stored_header(path: Path) -> tuple[str, str, int] | None:
         with np.load(path, allow_pickle=False) as z:
             digest = str(z["source_digest"]) if "source_digest" in z.files else ""
             return str(z["config_hash"]), digest, len(z["timestamps"])
-    except (OSError, ValueError, KeyError, EOFError):
+    except UNREADABLE:
         return None
 
 

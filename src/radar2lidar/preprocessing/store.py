@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -104,9 +105,14 @@ def load_prepared(path: str | Path) -> PreparedSequence:
             if missing:
                 raise DatasetError(path, f"not a prepared sequence: missing {missing}")
             data = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
+    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError) as e:
         raise DatasetError(path, f"corrupt or truncated prepared file ({e})") from e
-    config = RepresentationConfig.model_validate(json.loads(str(data["config_json"])))
+    try:
+        config = RepresentationConfig.model_validate(json.loads(str(data["config_json"])))
+    except (ValueError, TypeError) as e:  # pydantic's ValidationError is a ValueError
+        raise DatasetError(path, f"unreadable representation config ({e})") from e
+    if data["timestamps"].ndim != 1:
+        raise DatasetError(path, f"timestamps have shape {data['timestamps'].shape}, expected [N]")
     n = len(data["timestamps"])
     shape = (n, config.rings, config.sectors)
     for key in ("radar_sc", "lidar_sc"):
@@ -114,7 +120,12 @@ def load_prepared(path: str | Path) -> PreparedSequence:
             raise DatasetError(path, f"{key} has shape {data[key].shape}, expected {shape}")
     if data["poses"].shape != (n, 3):
         raise DatasetError(path, f"poses have shape {data['poses'].shape}, expected ({n}, 3)")
+    frame_index = data.get("frame_index")
+    if frame_index is not None and frame_index.shape != (n,):
+        raise DatasetError(path, f"frame_index has shape {frame_index.shape}, expected ({n},)")
     kinds = {"radar_sc": "u", "lidar_sc": "u", "poses": "f", "timestamps": "iu"}
+    if frame_index is not None:
+        kinds["frame_index"] = "iu"
     for key, kind in kinds.items():
         if data[key].dtype.kind not in kind or (kind == "u" and data[key].dtype != np.uint8):
             want = "uint8" if kind == "u" else ("floats" if kind == "f" else "integers")
@@ -129,6 +140,6 @@ def load_prepared(path: str | Path) -> PreparedSequence:
         radar_sc=data["radar_sc"],
         lidar_sc=data["lidar_sc"],
         config=config,
-        frame_index=data.get("frame_index"),
+        frame_index=frame_index,
         source_digest=str(data.get("source_digest", "")),
     )
