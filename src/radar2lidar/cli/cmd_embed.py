@@ -31,10 +31,12 @@ def embed_command(
 ) -> None:
     """Compute the FFT signatures of every frame, for both sensors, in one .npz.
 
-    Keys: radar [N, 1024], lidar [N, 1024], poses [N, 3], timestamps [N], method, name.
+    Keys: radar [N, 1024], lidar [N, 1024], poses [N, 3], timestamps [N], method, name,
+    signature_size.
 
-    Load it with [bold]np.load(path)[/] (no pickles needed). Without --checkpoint it uses the
-    shipped pretrained model, and says so.
+    Load it with [bold]np.load(path)[/] (no pickles needed), or with
+    radar2lidar.inference.embedder.load_signatures, which also checks every shape and dtype.
+    Without --checkpoint it uses the shipped pretrained model, and says so.
 
     [bold]Example[/]:
 
@@ -55,7 +57,7 @@ def embed_command(
             f"{embedder.shape[0]}x{embedder.shape[1]}",
         )
     sigs = embed_sequence(embedder, seq, batch_size)
-    save_signatures(out, sigs, embedder.method, seq.name)
+    save_signatures(out, sigs, embedder.method, seq.name, embedder.network.signature_size)
     console.print(f"[green]wrote[/] {out}: {len(seq)} frames, {sigs['radar'].shape[1]} values each")
 
 

@@ -8,6 +8,8 @@ pairs a disco-radar embedder (queries) with a disco-lidar embedder (database).
 from __future__ import annotations
 
 import json
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +29,7 @@ from radar2lidar.model.checkpoint import (
 from radar2lidar.model.fusion import fold_batchnorm
 from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.preprocessing.store import PreparedSequence
-from radar2lidar.vocabulary import check_modality
+from radar2lidar.vocabulary import TRAINING_METHODS, check_modality
 
 
 class Embedder:
@@ -123,6 +125,45 @@ def embed_sequence(
     }
 
 
-def save_signatures(path: Path, sigs: dict[str, np.ndarray], method: str, name: str) -> None:
-    """One npz that `np.load(path)` opens without pickles."""
-    savez_atomic(path, method=np.array(method), name=np.array(name), **sigs)
+def save_signatures(
+    path: Path, sigs: dict[str, np.ndarray], method: str, name: str, signature_size: int
+) -> None:
+    """One npz that `np.load(path)` opens without pickles, with the settings that shape it."""
+    meta = {"method": np.array(method), "name": np.array(name)}
+    savez_atomic(path, **meta, signature_size=np.array(signature_size, np.int64), **sigs)
+
+
+SIGNATURE_KEYS = ("radar", "lidar", "poses", "timestamps", "method", "signature_size")
+
+
+def load_signatures(path: Path) -> dict[str, np.ndarray]:
+    """A signature bank from `save_signatures`, checked as untrusted input: no pickles, and
+    every array's shape and dtype agree with the recorded frame count and signature size."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            bank = {k: z[k] for k in z.files}
+    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError) as e:
+        raise DatasetError(path, f"not a readable signature bank ({e})") from e
+    missing = [k for k in SIGNATURE_KEYS if k not in bank]
+    if missing:
+        raise DatasetError(path, f"not a signature bank: missing {missing}")
+    size, method = bank["signature_size"], str(bank["method"])
+    if size.shape != () or size.dtype.kind not in "iu" or not 0 < size <= 4096:
+        raise DatasetError(path, f"signature_size {size!r} is not a positive integer")
+    if method not in TRAINING_METHODS:
+        raise DatasetError(path, f"method {method!r} is not one of {TRAINING_METHODS}")
+    if bank["timestamps"].ndim != 1:
+        raise DatasetError(path, f"timestamps have shape {bank['timestamps'].shape}, not [N]")
+    n, d = len(bank["timestamps"]), int(size) ** 2
+    want = {"radar": ((n, d), "f"), "lidar": ((n, d), "f"), "poses": ((n, 3), "f")}
+    want["timestamps"] = ((n,), "iu")
+    for key, (shape, kinds) in want.items():
+        a = bank[key]
+        if a.shape != shape or a.dtype.kind not in kinds:
+            kind = "floats" if kinds == "f" else "integers"
+            problem = f"{key} is {a.dtype} {list(a.shape)}, expected {kind} {list(shape)}"
+            raise DatasetError(path, problem)
+        if a.dtype.kind == "f" and not np.isfinite(a).all():
+            raise DatasetError(path, f"{key} holds NaN or infinite values")
+    return bank

@@ -40,7 +40,7 @@ def read_run_config(run_dir: Path) -> Radar2LidarConfig:
         raise DatasetError(path, "not a training run: config.yaml is missing")
     try:
         return Radar2LidarConfig.model_validate(yaml.safe_load(path.read_text()))
-    except (yaml.YAMLError, ValidationError, OSError) as e:
+    except (yaml.YAMLError, ValidationError, OSError, UnicodeDecodeError) as e:
         raise DatasetError(path, f"unreadable run config: {e}") from e
 
 
