@@ -11,6 +11,7 @@ temporary left behind.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -215,17 +216,17 @@ def _kill_at(argv: list[str], delay: float) -> tuple[bool, int]:
         proc.wait()
     finally:
         proc.stderr.close()
-    # workers share the process group; they must die with the main process
-    orphans = 0
-    for _ in range(40):
+    # Workers share the process group and must die with the main process. One still starting
+    # up (importing) notices at its initializer, which may take a few seconds under load.
+    for _ in range(200):
         try:
             os.killpg(proc.pid, 0)
         except ProcessLookupError:
             return True, 0
         time.sleep(0.05)
-    orphans = 1
-    os.killpg(proc.pid, signal.SIGKILL)
-    return True, orphans
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
+    return True, 1
 
 
 def _same(a: Path, b: Path) -> bool:
