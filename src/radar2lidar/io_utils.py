@@ -151,6 +151,10 @@ def _temporary(final: Path, suffix: str, make: Callable[[], str]) -> Iterator[Pa
             os.close(fd)
     try:
         yield tmp
+    except OSError as e:
+        if e.filename is None:  # a failed write() names no file: name the output, not `tmp`
+            e.filename = str(final)
+        raise
     finally:
         if tmp.exists() or tmp.is_symlink():
             _remove(tmp)

@@ -7,6 +7,7 @@ command module, and each command imports what it needs inside its function.
 
 from __future__ import annotations
 
+import errno
 import functools
 import inspect
 from collections.abc import Callable, Iterable
@@ -125,8 +126,13 @@ def command_group(help: str) -> typer.Typer:
     return typer.Typer(help=help, rich_markup_mode="rich", no_args_is_help=True)
 
 
+# a full disk, a quota, a read-only or failing file system: the user's to fix, not a bug
+DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO, errno.EFBIG})
+
+
 def friendly_errors(fn: F) -> F:
-    """Turn our own errors into one red line and exit code 2, instead of a traceback."""
+    """Turn our own errors, and a full or failing disk, into one red line and exit code 2,
+    instead of a traceback."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -134,6 +140,15 @@ def friendly_errors(fn: F) -> F:
             return fn(*args, **kwargs)
         except Radar2LidarError as e:
             err_console.print(f"[bold red]error:[/] {e}")
+            raise typer.Exit(2) from e
+        except OSError as e:
+            if e.errno not in DISK_ERRNOS:
+                raise
+            where = e.filename or "the output"
+            err_console.print(
+                f"[bold red]error:[/] {where}: {e.strerror}; outputs are written atomically, so "
+                "nothing half-written was kept: make room and run again"
+            )
             raise typer.Exit(2) from e
 
     return wrapper  # type: ignore[return-value]

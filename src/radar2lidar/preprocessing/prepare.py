@@ -283,6 +283,7 @@ def prepare_sequence(
     out = out_dir / f"{name}.npz"
     digest, fingerprint = cfg.digest(), sequence_fingerprint(seq)
     if _is_up_to_date(out, digest, fingerprint, n, skip_bad_frames, say):
+        _finish(out_dir, name, cfg)  # a run stopped after the .npz left these undone
         return out
 
     plan = plan_submaps(seq, cfg)  # cheap; fails early on missing or inconsistent lidar
@@ -306,12 +307,23 @@ def prepare_sequence(
         dataset_dir, seq, cfg, spans, chunk_dir, fingerprint, skip_bad_frames
     )
     save_prepared(out, prepared)
-    write_text_atomic(out_dir / f"{name}.yaml", _config_yaml(cfg))
-    shutil.rmtree(chunk_root, ignore_errors=True)
+    _finish(out_dir, name, cfg)
     if problems:
         say(f"skipped {len(problems)} bad frames of {name}; first: {problems[0]}")
     say(f"wrote {out}: {len(prepared.frame_index)} frames")
     return out
+
+
+def _finish(out_dir: Path, name: str, cfg: RepresentationConfig) -> None:
+    """After `<name>.npz`: its `<name>.yaml` (unless already there) and no chunks left."""
+    yaml_path, text = out_dir / f"{name}.yaml", _config_yaml(cfg)
+    try:
+        current = yaml_path.read_text()
+    except (OSError, ValueError):
+        current = None
+    if current != text:
+        write_text_atomic(yaml_path, text)
+    shutil.rmtree(out_dir / f".{name}.chunks", ignore_errors=True)
 
 
 def _config_yaml(cfg: RepresentationConfig) -> str:

@@ -287,5 +287,6 @@ def train(
     if history:
         from radar2lidar.plotting.training import plot_loss
 
+        write_csv_atomic(out / "metrics.csv", history)  # again: a resumed run may lack it
         plot_loss(out / "loss_curve.png", history)
     return out
