@@ -7,6 +7,7 @@ readers. Prints, per command, "N kills, N identical resumes, 0 partial files rea
 
     python benchmarks/crash_resume.py --rounds 100                  # every command
     python benchmarks/crash_resume.py --rounds 20 --commands train demo --max-kills 2
+    python benchmarks/crash_resume.py --races 20 --rounds 0    # two runs into one output
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from crash_util import crash_rounds, make_commands  # noqa: E402
+from crash_util import crash_rounds, make_commands, race_rounds  # noqa: E402
 
 NAMES = ["simulate", "prepare", "train", "evaluate", "demo"]
 
@@ -29,13 +30,21 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=100)
     ap.add_argument("--commands", nargs="+", default=NAMES, choices=NAMES)
     ap.add_argument("--max-kills", type=int, default=1, help="kills per round, at most")
+    ap.add_argument("--races", type=int, default=0, help="rounds of two concurrent runs")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, help="also write the tallies here")
     args = ap.parse_args()
     results, ok = {}, True
     with tempfile.TemporaryDirectory(prefix="r2l-crash-") as tmp:
         commands = make_commands(Path(tmp))
-        for name in args.commands:
+        for name in args.commands if args.races else []:
+            race = race_rounds(commands[name], Path(tmp), args.races, args.seed)
+            print(race.summary(name), flush=True)
+            for problem in race.problems:
+                print("  ", problem)
+            ok &= not race.problems
+            results[f"{name} races"] = dict(vars(race))
+        for name in args.commands if args.rounds else []:
             tally = crash_rounds(commands[name], Path(tmp), args.rounds, args.seed,
                                  log=lambda s: print(s, file=sys.stderr, flush=True),
                                  max_kills=args.max_kills)  # fmt: skip
@@ -44,7 +53,7 @@ def main() -> int:
                 print("  ", problem)
             ok &= not (tally.partial or tally.mismatches or tally.leftovers or tally.orphans)
             ok &= tally.resumes == tally.rounds
-            results[name] = {k: v for k, v in vars(tally).items()}
+            results[name] = dict(vars(tally))
     if args.json:
         args.json.write_text(json.dumps(results, indent=2) + "\n")
     return 0 if ok else 1

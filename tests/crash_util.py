@@ -327,3 +327,51 @@ def crash_rounds(
         log(f"{cmd.name} round {r + 1}/{rounds}: {tally.kills} kills so far")
     tally.seconds = time.perf_counter() - t_start
     return tally
+
+
+@dataclass
+class Race:
+    rounds: int = 0
+    both_finished: int = 0
+    second_refused: int = 0  # stopped at once with "in use by PID"
+    problems: list[str] = field(default_factory=list)
+
+    def summary(self, name: str) -> str:
+        return (
+            f"{name}: {self.rounds} races of two runs into one output, {self.both_finished} with "
+            f"both finishing, {self.second_refused} with one refused as in use, "
+            f"{len(self.problems)} problems"
+        )
+
+
+def race_rounds(cmd: Command, work: Path, rounds: int, seed: int) -> Race:
+    """`rounds` times: start the command twice into one output, the second after a seeded
+    delay; each must finish, or stop with "in use by PID", and the output must equal the
+    uninterrupted run's, with no temporary left."""
+    race = Race()
+    ref, duration = reference(cmd, work)
+    rng = np.random.default_rng([seed, 7, sum(map(ord, cmd.name))])
+    out = work / cmd.name / "out"
+    for _ in range(rounds):
+        shutil.rmtree(out, ignore_errors=True)
+        race.rounds += 1
+        argv = _argv(cmd, out, False)
+        popen = {"stdout": subprocess.DEVNULL, "stderr": subprocess.PIPE, "text": True, "env": ENV}
+        first = subprocess.Popen(argv, **popen)
+        time.sleep(float(rng.uniform(0, 0.5)) * duration)
+        second = subprocess.Popen(argv, **popen)
+        results = [(p.wait(10 * duration + 60), p.stderr.read()) for p in (first, second)]
+        for p in (first, second):
+            p.stderr.close()
+        codes = [rc for rc, _ in results]
+        refused = [rc == 2 and "in use by PID" in " ".join(err.split()) for rc, err in results]
+        if codes == [0, 0]:
+            race.both_finished += 1
+        elif sorted(codes) == [0, 2] and any(refused):
+            race.second_refused += 1
+        else:
+            race.problems.append(f"{cmd.name}: exit codes {codes}: {results[1][1][-500:]}")
+        tally = Tally()
+        if not compare(out, ref, cmd, tally):
+            race.problems += tally.mismatches + tally.leftovers
+    return race

@@ -9,7 +9,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from crash_util import Command, Tally, check_after_kill, compare, crash_rounds, make_commands
+from crash_util import (
+    Command,
+    Tally,
+    check_after_kill,
+    compare,
+    crash_rounds,
+    make_commands,
+    race_rounds,
+)
 
 ROUNDS = {"simulate": 1, "prepare": 2, "train": 1, "evaluate": 1, "demo": 1}
 
@@ -54,3 +62,10 @@ def test_the_checks_catch_a_partial_file_and_a_leftover(tmp_path):
     assert not compare(out, ref, cmd, tally)
     assert tally.leftovers == ["fake: .a.npz.x1.tmp"]
     assert tally.mismatches == ["fake: a.npz differs", "fake: b.json differs"]
+
+
+def test_two_prepare_runs_into_one_folder_both_finish(commands, work):
+    """prepare takes no lock: two runs at once both finish, with the uninterrupted result."""
+    race = race_rounds(commands["prepare"], work, 2, seed=16)
+    print(race.summary("prepare"))
+    assert race.problems == [] and race.both_finished == 2
