@@ -6,6 +6,7 @@ import os
 import stat
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -104,3 +105,49 @@ def test_the_other_order_and_the_cli_message(tmp_path):
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_temporaries_of_dead_writers_are_swept_and_live_ones_kept(tmp_path):
+    """A killed writer leaves `.name.*.tmp` behind, unlocked: the next write of `name` removes
+    it. A live writer's temporary is flocked, and stays."""
+    import fcntl
+
+    dead = tmp_path / ".a.txt.dead.tmp"
+    dead.write_text("half")
+    (tmp_path / ".b.dead.partial").mkdir()
+    live = tmp_path / ".a.txt.live.tmp"
+    live.write_text("being written")
+    fd = os.open(live, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # another open file description: held as a live writer's
+    try:
+        write_text_atomic(tmp_path / "a.txt", "done")
+        with atomic_directory(tmp_path / "a.txt.d"):
+            pass
+    finally:
+        os.close(fd)
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == [".a.txt.live.tmp", ".b.dead.partial", "a.txt", "a.txt.d"]
+    with atomic_directory(tmp_path / "b"):  # a folder's write sweeps its `.partial` twins
+        pass
+    assert not (tmp_path / ".b.dead.partial").exists() and (tmp_path / "b").is_dir()
+
+
+def test_a_replaced_folder_is_never_half_deleted_under_its_name(tmp_path, monkeypatch):
+    final = tmp_path / "session"
+    with atomic_directory(final) as tmp:
+        (tmp / "session.json").write_text("{}")
+        (tmp / "data.bin").write_bytes(b"x")
+    seen = []
+    real_rmtree = io_utils.shutil.rmtree
+
+    def rmtree(path, *a, **k):
+        seen.append(Path(path).name)
+        assert not final.exists() or (final / "new.txt").exists()  # never the old one, partly
+        real_rmtree(path, *a, **k)
+
+    monkeypatch.setattr(io_utils.shutil, "rmtree", rmtree)
+    with atomic_directory(final) as tmp:
+        (tmp / "new.txt").write_text("new")
+    assert sorted(p.name for p in final.iterdir()) == ["new.txt"]
+    assert seen and all(name.startswith(".session.") for name in seen)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["session"]
