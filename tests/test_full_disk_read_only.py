@@ -159,10 +159,10 @@ def test_simulate_on_a_full_disk(tmp_path, monkeypatch, budget):
     _full_disk_then_room(args, out, monkeypatch, budget)
 
 
-@pytest.mark.parametrize("budget", [2, 4, -2, -1])
+@pytest.mark.parametrize("budget", [2, 4, -3, -2, -1])
 def test_a_checkpoint_save_on_a_full_disk(inputs, tmp_path, monkeypatch, budget):
-    """2: the first model.safetensors fails; 4: its state.json; -2: the last metrics.csv;
-    -1: loss_curve.png."""
+    """2: the first model.safetensors fails; 4: its state.json; -3: metrics.csv after the last
+    checkpoint; -2: metrics.csv rewritten at the end; -1: loss_curve.png."""
     out = tmp_path / "out"
     args = ["train", "--preset", "cpu", "--out", str(out), "--train", str(inputs["db"]),
             "--train", str(inputs["q"]), "--no-progress", "--set", "model.base_channels=4",
