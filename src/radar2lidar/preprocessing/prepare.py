@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing as mp
+import os
 import shutil
+import zipfile
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 
@@ -23,7 +26,7 @@ from tqdm import tqdm
 from radar2lidar.config import RepresentationConfig
 from radar2lidar.datasets.base import Sequence
 from radar2lidar.errors import DatasetError
-from radar2lidar.io_utils import savez_atomic, write_text_atomic
+from radar2lidar.io_utils import die_with_parent, savez_atomic, write_text_atomic
 from radar2lidar.preprocessing.polar_images import (
     lidar_scan_context,
     quantise,
@@ -38,6 +41,7 @@ from radar2lidar.preprocessing.store import PreparedSequence, save_prepared
 from radar2lidar.preprocessing.submaps import SubmapAccumulator, SubmapPlan, plan_submaps
 
 CHUNK_FRAMES = 128
+UNREADABLE = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
 Opener = Callable[[Path], Sequence]
 Log = Callable[[str], None]
 
@@ -133,7 +137,7 @@ def _load_chunk(path: Path, n: int, cfg: RepresentationConfig) -> dict[str, np.n
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in ("radar_sc", "lidar_sc", "valid", "problems")}
-    except (OSError, ValueError, KeyError, EOFError):
+    except UNREADABLE:
         return None
     if data["radar_sc"].shape != (n, cfg.rings, cfg.sectors) or data["valid"].shape != (n,):
         return None
@@ -146,7 +150,7 @@ def _stored_header(path: Path) -> tuple[str, str, int] | None:
         with np.load(path, allow_pickle=False) as z:
             digest = str(z["source_digest"]) if "source_digest" in z.files else ""
             return str(z["config_hash"]), digest, len(z["timestamps"])
-    except (OSError, ValueError, KeyError, EOFError):
+    except UNREADABLE:
         return None
 
 
@@ -279,6 +283,7 @@ def prepare_sequence(
     out = out_dir / f"{name}.npz"
     digest, fingerprint = cfg.digest(), sequence_fingerprint(seq)
     if _is_up_to_date(out, digest, fingerprint, n, skip_bad_frames, say):
+        _finish(out_dir, name, cfg)  # a run stopped after the .npz left these undone
         return out
 
     plan = plan_submaps(seq, cfg)  # cheap; fails early on missing or inconsistent lidar
@@ -302,12 +307,23 @@ def prepare_sequence(
         dataset_dir, seq, cfg, spans, chunk_dir, fingerprint, skip_bad_frames
     )
     save_prepared(out, prepared)
-    write_text_atomic(out_dir / f"{name}.yaml", _config_yaml(cfg))
-    shutil.rmtree(chunk_root, ignore_errors=True)
+    _finish(out_dir, name, cfg)
     if problems:
         say(f"skipped {len(problems)} bad frames of {name}; first: {problems[0]}")
     say(f"wrote {out}: {len(prepared.frame_index)} frames")
     return out
+
+
+def _finish(out_dir: Path, name: str, cfg: RepresentationConfig) -> None:
+    """After `<name>.npz`: its `<name>.yaml` (unless already there) and no chunks left."""
+    yaml_path, text = out_dir / f"{name}.yaml", _config_yaml(cfg)
+    try:
+        current = yaml_path.read_text()
+    except (OSError, ValueError):
+        current = None
+    if current != text:
+        write_text_atomic(yaml_path, text)
+    shutil.rmtree(out_dir / f".{name}.chunks", ignore_errors=True)
 
 
 def _config_yaml(cfg: RepresentationConfig) -> str:
@@ -348,7 +364,12 @@ def _run_chunks(
         return
     workers = min(workers, len(todo))
     ctx = mp.get_context("spawn")  # fork is unsafe once torch or BLAS threads exist
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with cf.ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=ctx,
+        initializer=die_with_parent,  # workers die with a SIGKILLed parent
+        initargs=(os.getpid(),),
+    ) as pool:
         futures = {
             pool.submit(
                 _chunk_task, opener, path, cfg, s, e, skip_bad_frames, chunk_dir / _chunk_name(s, e)
