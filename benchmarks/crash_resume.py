@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from crash_util import crash_rounds, make_commands, race_rounds  # noqa: E402
 
-NAMES = ["simulate", "prepare", "train", "evaluate", "demo"]
+NAMES = ["simulate", "prepare", "train", "evaluate", "localize", "demo"]
 
 
 def main() -> int:

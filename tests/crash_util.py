@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 # fields that hold durations; everything else must match exactly
-TIMING_KEYS = frozenset({"seconds", "timings", "timings_s"})
+TIMING_KEYS = frozenset({"seconds", "timings", "timings_s", "speed_scans_per_s"})
 TIMING_FILES = frozenset({"timings.json"})  # the whole file is durations
 # one thread per process: on a shared 2-core machine, oversubscribed torch threads are 4x slower
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
@@ -63,6 +63,13 @@ def make_commands(work: Path) -> dict[str, Command]:
     if not prepared.exists():
         write_prepared_sessions(prepared, frames_per_session=40)
     db, q = sorted(str(p) for p in prepared.glob("*.npz"))
+    drive_db = work / "drive_prepared" / f"{drive.name}.npz"
+    if not drive_db.exists():  # localize's database: the drive itself, prepared
+        from radar2lidar.config import load_config
+        from radar2lidar.preprocessing.prepare import prepare_sequence
+
+        rep = load_config("cpu").representation
+        prepare_sequence(drive, drive_db.parent, rep, progress=False)
     run = work / "run"
     if not run.exists():
         train(tiny_config("joint", "training.epochs=1"), [Path(db), Path(q)], run, progress=False)
@@ -90,6 +97,11 @@ def make_commands(work: Path) -> dict[str, Command]:
             evolving=("metrics.csv",),
         ),
         "evaluate": Command("evaluate", [*evaluate_args, "--out", "OUT", "--no-progress"]),
+        "localize": Command(
+            "localize",
+            ["localize", str(drive), "--database", str(drive_db), "--sequence", "3",
+             "--out", "OUT", "--no-progress"],
+        ),  # fmt: skip
         "demo": Command(
             "demo",
             ["demo", "--out", "OUT", "--quiet", *opts["demo"]],

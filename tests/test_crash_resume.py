@@ -19,7 +19,7 @@ from crash_util import (
     race_rounds,
 )
 
-ROUNDS = {"simulate": 1, "prepare": 2, "train": 1, "evaluate": 1, "demo": 1}
+ROUNDS = {"simulate": 1, "prepare": 2, "train": 1, "evaluate": 1, "localize": 1, "demo": 1}
 
 
 @pytest.fixture(scope="module")
