@@ -222,6 +222,20 @@ def die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
+def spawn_pool(workers: int):
+    """A process pool of `workers` spawned workers (fork is unsafe once torch, numba or BLAS
+    threads exist) that die with a SIGKILLed parent."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    return cf.ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=die_with_parent,
+        initargs=(os.getpid(),),
+    )
+
+
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)

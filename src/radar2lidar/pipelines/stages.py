@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -11,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from radar2lidar.config import Radar2LidarConfig
-from radar2lidar.io_utils import die_with_parent
+from radar2lidar.io_utils import spawn_pool
 from radar2lidar.vocabulary import TRAINING_METHODS
 
 
@@ -84,13 +82,7 @@ def train_methods(
     workers = min(len(todo), os.cpu_count() or 1)
 
     def train_all() -> dict[str, Path]:
-        ctx = mp.get_context("spawn")  # fork is unsafe once torch threads exist
-        with cf.ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=ctx,
-            initializer=die_with_parent,  # workers die with a SIGKILLed parent
-            initargs=(os.getpid(),),
-        ) as pool:
+        with spawn_pool(workers) as pool:
             futures = {
                 m: pool.submit(
                     train, c, list(train_paths), Path(runs_dir) / m, resume=True, progress=False

@@ -12,8 +12,6 @@ re-running with both unchanged does nothing.
 from __future__ import annotations
 
 import concurrent.futures as cf
-import multiprocessing as mp
-import os
 import shutil
 import zipfile
 import zlib
@@ -26,7 +24,7 @@ from tqdm import tqdm
 from radar2lidar.config import RepresentationConfig
 from radar2lidar.datasets.base import Sequence
 from radar2lidar.errors import DatasetError
-from radar2lidar.io_utils import die_with_parent, savez_atomic, write_text_atomic
+from radar2lidar.io_utils import savez_atomic, spawn_pool, write_text_atomic
 from radar2lidar.preprocessing.polar_images import (
     lidar_scan_context,
     quantise,
@@ -363,13 +361,7 @@ def _run_chunks(
             savez_atomic(chunk_dir / _chunk_name(s, e), **data)
         return
     workers = min(workers, len(todo))
-    ctx = mp.get_context("spawn")  # fork is unsafe once torch or BLAS threads exist
-    with cf.ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=ctx,
-        initializer=die_with_parent,  # workers die with a SIGKILLed parent
-        initargs=(os.getpid(),),
-    ) as pool:
+    with spawn_pool(workers) as pool:
         futures = {
             pool.submit(
                 _chunk_task, opener, path, cfg, s, e, skip_bad_frames, chunk_dir / _chunk_name(s, e)

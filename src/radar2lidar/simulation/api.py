@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import json
-import multiprocessing as mp
 import os
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -22,9 +20,9 @@ from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import compose
 from radar2lidar.io_utils import (
     atomic_directory,
-    die_with_parent,
     json_default,
     locks_output,
+    spawn_pool,
     write_json_atomic,
 )
 from radar2lidar.simulation.jobs import SessionJob, map_jobs, town_jobs
@@ -310,13 +308,7 @@ def simulate(
     else:
         # one process per session: a session runs on about one core (its numba kernels and
         # writer thread use 1.25), and sessions are independent, seeded by their own spec
-        ctx = mp.get_context("spawn")  # fork is unsafe once numba or torch threads exist
-        with cf.ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=ctx,
-            initializer=die_with_parent,  # workers die with a SIGKILLed parent
-            initargs=(os.getpid(),),
-        ) as pool:
+        with spawn_pool(workers) as pool:
             done = list(pool.map(_simulate_into, *zip(*args, strict=True)))
     for k, summary in zip(todo, done, strict=True):
         summaries[k] = summary
