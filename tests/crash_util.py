@@ -382,7 +382,8 @@ def race_rounds(cmd: Command, work: Path, rounds: int, seed: int) -> Race:
         elif sorted(codes) == [0, 2] and any(refused):
             race.second_refused += 1
         else:
-            race.problems.append(f"{cmd.name}: exit codes {codes}: {results[1][1][-500:]}")
+            odd = [err for rc, err in results if rc not in (0, 2)] or [results[1][1]]
+            race.problems.append(f"{cmd.name}: exit codes {codes}: {odd[0][-800:]}")
         tally = Tally()
         if not compare(out, ref, cmd, tally):
             race.problems += tally.mismatches + tally.leftovers
