@@ -71,9 +71,13 @@ def localize_command(
     correct_m: Annotated[float, typer.Option(help="A pose this close is correct.", min=0)] = 3.0,
     gps: Annotated[
         Path | None,
-        typer.Option("--gps", help="The query drive's GPS (gps.csv): truth by fitting it to the "
-                     "route, as `benchmark real` does.", exists=True),
-    ] = None,  # fmt: skip
+        typer.Option(
+            "--gps",
+            help="The query drive's GPS (gps.csv): truth by fitting it to the "
+            "route, as `benchmark real` does.",
+            exists=True,
+        ),
+    ] = None,
     figure_scan: Annotated[int | None, typer.Option(help="Scan drawn onto the map.")] = None,
     preset: PresetOption = "cpu",
     config: ConfigOption = None,

@@ -12,6 +12,7 @@ every stage adds.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable
@@ -30,7 +31,12 @@ from radar2lidar.datasets.occupancy_map import load_pose_file
 from radar2lidar.errors import DatasetError
 from radar2lidar.evaluation.localization import accepted_pr, localization_metrics, pose_errors
 from radar2lidar.evaluation.rerank import shift_to_yaw
-from radar2lidar.io_utils import locks_output, write_csv_atomic, write_json_atomic
+from radar2lidar.io_utils import (
+    locks_output,
+    write_csv_atomic,
+    write_json_atomic,
+    write_text_atomic,
+)
 from radar2lidar.localization.detections import Detector, detect
 from radar2lidar.localization.matching import correlate, unit_spectra
 from radar2lidar.localization.registration import map_window, points_field, register
@@ -86,8 +92,6 @@ def _truth(
         return None, "none (the query holds no poses)"
     world = seq.root.parent / "world.json"
     if db.map_frame and world.is_file():
-        import json
-
         poses[:, :2] -= json.loads(world.read_text())["reader_offset_xy"]
         return poses, f"reader poses less the simulation's offset ({world})"
     return poses, "reader poses"
@@ -146,10 +150,12 @@ def place_distances(
         q_feat, q_sig = embedder.embeddings_and_signatures(q.images / np.float32(255), "radar")
         k = m if opts.candidates <= 0 else min(opts.candidates, m)
         _, cand = knn(db_sig, q_sig, k)
-        d, _ = correlate(q_feat, unit_spectra(db_feat), sectors, cand)
+        spectra = unit_spectra(db_feat)
+        d, _ = correlate(q_feat, spectra, sectors, cand)
         dist = np.full((len(q_feat), m), np.inf)
         np.put_along_axis(dist, cand, d, axis=1)
-    spectra = unit_spectra(db_feat)
+    if opts.method == "scan-context":
+        spectra = unit_spectra(db_feat)
 
     def shift_to(chosen: np.ndarray) -> np.ndarray:
         return correlate(q_feat, spectra, sectors, chosen[:, None])[1][:, 0]
@@ -214,8 +220,6 @@ def _stage(name: str, poses: np.ndarray, q: Queries, opts: LocalizeOptions) -> d
 
 def _tum(path: Path, timestamps: np.ndarray, poses: np.ndarray) -> None:
     """TUM trajectory lines `t x y z qx qy qz qw` (seconds), as evo reads them."""
-    from radar2lidar.io_utils import write_text_atomic
-
     half = poses[:, 2] / 2.0
     rows = np.column_stack(
         [poses[:, 0], poses[:, 1], np.zeros((len(poses), 3)), np.sin(half), np.cos(half)]
