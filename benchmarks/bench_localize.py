@@ -73,16 +73,17 @@ def main() -> None:
     embedder = load_embedder(joint_run(None, log=lambda s: None))
     opts = {m: loc.LocalizeOptions(method=m) for m in loc.LOCALIZE_METHODS}
     truth = (None, db.prepared.poses)
+    k = cfg.evaluation.rerank_candidates
     loc.place_distances(  # untimed: caches the database's features, as a first run does
         loc.read_queries(_Subset(seq, keep[:2]), db, truth, opts["joint"], False, False),
-        db, opts["joint"], embedder, out,
+        db, opts["joint"], embedder, out, k,
     )  # fmt: skip
 
     q, t_read = timed(lambda: loc.read_queries(seq_cut, db, truth, opts["joint"], False, False))
     rows, n = {}, len(keep)
     for method in loc.LOCALIZE_METHODS:
         (dist, shift_to), t_match = timed(
-            lambda m=method: loc.place_distances(q, db, opts[m], embedder, out)
+            lambda m=method: loc.place_distances(q, db, opts[m], embedder, out, k)
         )
         chosen = np.argmin(dist, axis=1)
         poses, t_yaw = timed(lambda c=chosen, f=shift_to: loc._poses_at(db, c, f(c)))

@@ -54,8 +54,13 @@ def localize_command(
     ] = None,
     method: Annotated[str, typer.Option(help="joint or scan-context.")] = "joint",
     candidates: Annotated[
-        int, typer.Option(help="Signature candidates re-ranked by shift search (0: all).", min=0)
-    ] = 25,
+        int | None,
+        typer.Option(
+            help="Signature candidates re-ranked by shift search (0: all; default: "
+            "evaluation.rerank_candidates, as `evaluate` re-ranks).",
+            min=0,
+        ),
+    ] = None,
     sequence: Annotated[int, typer.Option(help="Scans fused by the sequence filter.", min=1)] = 1,
     refine: Annotated[
         bool, typer.Option(help="Register radar detections to the map (needs a map).")

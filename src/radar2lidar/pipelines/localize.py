@@ -58,7 +58,7 @@ APART_M = 25.0  # a place this far from the chosen one is another place
 @dataclass
 class LocalizeOptions:
     method: Method = "joint"
-    candidates: int = 25  # signature top-k that the shift search re-ranks (0: every place)
+    candidates: int | None = None  # signature top-k re-ranked (0: all; None: the config's)
     refine: bool = True
     detector: Detector = "k-strongest"
     per_azimuth: int = 12  # detections kept per azimuth
@@ -132,7 +132,7 @@ def read_queries(
 
 
 def place_distances(
-    q: Queries, db: dbs.Database, opts: LocalizeOptions, embedder, out: Path
+    q: Queries, db: dbs.Database, opts: LocalizeOptions, embedder, out: Path, candidates: int
 ) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
     """(match distance to every place [Q, M], inf where not a candidate; a function giving the
     sub-sector shift of each query against one chosen place [Q])."""
@@ -148,7 +148,7 @@ def place_distances(
 
         db_sig, db_feat = dbs.joint_features(embedder, db, out)
         q_feat, q_sig = embedder.embeddings_and_signatures(q.images / np.float32(255), "radar")
-        k = m if opts.candidates <= 0 else min(opts.candidates, m)
+        k = m if candidates <= 0 else min(candidates, m)
         _, cand = knn(db_sig, q_sig, k)
         spectra = unit_spectra(db_feat)
         d, _ = correlate(q_feat, spectra, sectors, cand)
@@ -285,7 +285,8 @@ def run_localization(
     truth_from = (gps, db.prepared.poses if route is None else load_pose_file(route))
     refine = opts.refine and db.occupancy is not None
     q = timer("read queries", lambda: read_queries(seq, db, truth_from, opts, progress, refine))
-    dist, shift_to = timer("place", lambda: place_distances(q, db, opts, embedder, out))
+    k = cfg.evaluation.rerank_candidates if opts.candidates is None else opts.candidates
+    dist, shift_to = timer("place", lambda: place_distances(q, db, opts, embedder, out, k))
     single = np.argmin(dist, axis=1)
     stages = [_stage("place and yaw", _poses_at(db, single, shift_to(single)), q, opts)]
     try:
