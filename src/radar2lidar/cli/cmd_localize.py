@@ -136,21 +136,25 @@ def localize_command(
 
 
 def _print_summary(summary: dict, out: Path) -> None:
+    """Each stage's recall and its errors on correct places, as the summary holds them."""
     from rich.table import Table
 
+    scored = [st for st in summary["stages"] if "recall" in st]
+    distances = list(scored[0]["recall"]) if scored else []
     table = Table(title=f"{summary['scans']} scans, {summary['accepted']} accepted")
-    for col in ("stage", "R@3 m", "R@5 m", "R@10 m", "pos. err. median (m)", "yaw err. median"):
+    for col in ("stage", *(f"R@{d} m" for d in distances), "pos. err. median", "yaw err. median"):
         table.add_column(col)
     for st in summary["stages"]:
         if "recall" not in st:
-            table.add_row(st["stage"], *["-"] * 5)
+            table.add_row(st["stage"], *["-"] * (len(distances) + 2))
             continue
-        pos, yaw = st["correct"]["position_error_m"]["median"], st["correct"]["yaw_error_deg"]
+        pos = st["correct"]["position_error_m"]["median"]
+        yaw = st["correct"]["yaw_error_deg"]["median"]
         table.add_row(
             st["stage"],
-            *(f"{100 * st['recall'][d]:.1f}" for d in ("3", "5", "10")),
-            "-" if pos is None else f"{pos:.2f}",
-            "-" if yaw["median"] is None else f"{yaw['median']:.2f}°",
+            *(f"{100 * st['recall'][d]:.1f}" for d in distances),
+            "-" if pos is None else f"{pos:.2f} m",
+            "-" if yaw is None else f"{yaw:.2f}°",
         )
     console.print(table)
     console.print(f"[green]wrote[/] {out}/poses.csv, poses.tum, summary.json")

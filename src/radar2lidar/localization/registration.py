@@ -157,10 +157,13 @@ def register(
         method="Powell",
         options={"xtol": 1e-2, "ftol": 1e-5, "maxfev": 200},
     )
-    pose = best + res.x * scale if res.fun <= cost(field, points, best)[0] else best
-    final = float(cost(field, points, pose)[0])
-    if final > start:  # never worse than where it started
-        pose, final = initial, start
+    # the best of Powell's pose, the grid's and the start (in that order on ties): never worse
+    # than where it started
+    final, pose = min(
+        ((float(res.fun), best + res.x * scale), (float(cost(field, points, best)[0]), best),
+         (start, initial)),
+        key=lambda c: c[0],
+    )  # fmt: skip
     fitness = float(np.mean(field.at(_place(points, pose[None]))[0] <= INLIER_M))
     pose = np.array([pose[0], pose[1], float(wrap_angle(pose[2]))])
     return Registration(pose, final, start, fitness)

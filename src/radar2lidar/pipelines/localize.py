@@ -141,8 +141,8 @@ def place_distances(
     if opts.method == "scan-context":
         from radar2lidar.baselines.scan_context import sc_distance_matrix
 
-        q_feat, db_feat = q.images, db.prepared.lidar_sc
-        dist = sc_distance_matrix(q_feat, db_feat).astype(np.float64)
+        q_feat, spectra = q.images, unit_spectra(db.prepared.lidar_sc)
+        dist = sc_distance_matrix(q_feat, db.prepared.lidar_sc).astype(np.float64)
     else:
         from radar2lidar.evaluation.knn import knn
 
@@ -154,8 +154,6 @@ def place_distances(
         d, _ = correlate(q_feat, spectra, sectors, cand)
         dist = np.full((len(q_feat), m), np.inf)
         np.put_along_axis(dist, cand, d, axis=1)
-    if opts.method == "scan-context":
-        spectra = unit_spectra(db_feat)
 
     def shift_to(chosen: np.ndarray) -> np.ndarray:
         return correlate(q_feat, spectra, sectors, chosen[:, None])[1][:, 0]

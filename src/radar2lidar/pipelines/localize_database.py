@@ -103,8 +103,8 @@ def from_prepared(
         log(f"no map for metric refinement ({e}); pass --map to refine")
         return Database(seq, path, None, map_frame=False)
     log(f"accumulated the database's lidar map from {seq.source}")
-    save_occupancy_map(cached.parent, occ)
-    return Database(seq, path, load_occupancy_map(cached), map_frame=False)
+    saved = save_occupancy_map(cached.parent, occ)
+    return Database(seq, path, load_occupancy_map(saved), map_frame=False)
 
 
 def weights_digest(embedder) -> str:

@@ -17,7 +17,7 @@ from PIL import Image
 from tqdm import tqdm
 
 from radar2lidar.datasets.base import Sequence
-from radar2lidar.datasets.occupancy_map import OccupancyMap, load_occupancy_map
+from radar2lidar.datasets.occupancy_map import OccupancyMap
 from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import transform_points
 from radar2lidar.io_utils import atomic_path, write_text_atomic
@@ -68,4 +68,4 @@ def save_occupancy_map(folder: Path, occ: OccupancyMap) -> Path:
         "occupied_value": 255,
     }
     write_text_atomic(folder / "map.yaml", yaml.safe_dump(meta, sort_keys=False))
-    return load_occupancy_map(folder / "map.yaml").path
+    return folder / "map.yaml"
