@@ -11,6 +11,7 @@ from radar2lidar.cli import (
     cmd_demo,
     cmd_embed,
     cmd_evaluate,
+    cmd_export,
     cmd_info,
     cmd_localize,
     cmd_prepare,
@@ -39,6 +40,7 @@ cmd_prepare.register(app)
 cmd_train.register(app)
 cmd_pretrain.register(app)
 cmd_embed.register(app)
+cmd_export.register(app)
 cmd_evaluate.register(app)
 cmd_localize.register(app)
 cmd_sweep.register(app)

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from safetensors import SafetensorError, safe_open
 
+from radar2lidar.config import Radar2LidarConfig
 from radar2lidar.device import pick_device
 from radar2lidar.errors import DatasetError
 from radar2lidar.io_utils import savez_atomic
@@ -45,6 +46,7 @@ class Embedder:
         self.device = device
         self.shape = tuple(shape)  # (rings, sectors) the network was trained on
         self.weights: Path | None = None  # the file it was loaded from, for cache keys
+        self.config: Radar2LidarConfig | None = None  # the run's settings, when loaded from one
 
     def _batches(self, images: np.ndarray, batch_size: int):
         images = np.asarray(images, np.float32)
@@ -132,6 +134,7 @@ def load_embedder(run_dir: Path, device: str | None = None) -> Embedder:
     shape = (cfg.representation.rings, cfg.representation.sectors)
     embedder = Embedder(network, method, pick_device(device), shape)
     embedder.weights = weights
+    embedder.config = cfg
     return embedder
 
 

@@ -24,3 +24,42 @@ def fft_signature(embedding: torch.Tensor, size: int = 32) -> torch.Tensor:
     r0, s0 = r // 2 - size // 2, s // 2 - size // 2
     crop = spectrum[..., r0 : r0 + size, s0 : s0 + size]
     return crop.reshape(crop.shape[0], size * size)
+
+
+def low_frequency_dft(
+    rings: int, sectors: int, size: int = 32
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The two real matrices with which `dft_signature` computes `fft_signature`.
+
+    `left` [2 * size, rings] stacks the cosines over the sines of the ring frequencies, `right`
+    [sectors, 2 * size] does the same for the sectors side by side; the frequencies are the
+    -size/2 .. size/2 - 1 that `fft_signature`'s shifted crop keeps, and the ortho scale is in
+    `left`. Built in float64, stored as float32.
+    """
+    if size > rings or size > sectors:
+        raise ValueError(f"signature size {size} exceeds the {rings}x{sectors} embedding")
+    freq = torch.arange(size, dtype=torch.float64) - size // 2
+    ring_angle = 2 * torch.pi * torch.outer(freq, torch.arange(rings, dtype=torch.float64)) / rings
+    sector_angle = (
+        2 * torch.pi * torch.outer(torch.arange(sectors, dtype=torch.float64), freq) / sectors
+    )
+    left = torch.cat([ring_angle.cos(), ring_angle.sin()]) / (rings * sectors) ** 0.5
+    right = torch.cat([sector_angle.cos(), sector_angle.sin()], dim=1)
+    return left.float(), right.float()
+
+
+def dft_signature(embedding: torch.Tensor, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+    """`fft_signature` as matrix products, for graphs without an FFT (the ONNX export).
+
+    Only the kept frequencies are computed, and runtimes need just MatMul, which every ONNX
+    runtime has and runs at full float32 accuracy (ONNX Runtime's DFT op measured 10x less
+    accurate, docs/benchmarks.md). With E the embedding, C and S the cosines and sines:
+    DFT(E) = (Cr - i Sr) E (Cs - i Ss), so Re = Cr E Cs - Sr E Ss and -Im = Cr E Ss + Sr E Cs.
+    """
+    if embedding.dim() == 4:
+        embedding = embedding.squeeze(1)
+    size = left.shape[0] // 2
+    blocks = left @ (embedding.float() @ right)  # [B, 2 size, 2 size]: [[CEC, CES], [SEC, SES]]
+    real = blocks[:, :size, :size] - blocks[:, size:, size:]
+    imag = blocks[:, :size, size:] + blocks[:, size:, :size]
+    return torch.sqrt(real * real + imag * imag).reshape(-1, size * size)
