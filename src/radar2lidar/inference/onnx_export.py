@@ -101,17 +101,21 @@ def _metadata(embedder: Embedder, modalities: tuple[str, ...]) -> dict[str, str]
     return meta
 
 
-def _export(graph: nn.Module, example: torch.Tensor) -> onnx.ModelProto:
-    """torch's dynamo exporter, quiet: its chatter (deprecations, torchvision's absence) is
-    about torch's own code, not the user's."""
+def export_graph(
+    graph: nn.Module, example: torch.Tensor, padded_conv: bool = True
+) -> onnx.ModelProto:
+    """torch's dynamo exporter with a dynamic batch dimension, quiet (its chatter about
+    deprecations and torchvision's absence concerns torch's code, not the user's).
+
+    `padded_conv` traces with gradients on, so that CircularConv3x3 takes its padded-copy
+    branch, which exports as Concat + Conv; its no-gradient branch (in-place edge sums) exports
+    as ScatterND between Transposes, measured 75 % of onnxruntime's time (docs/benchmarks.md).
+    """
     registry_log = logging.getLogger("torch.onnx._internal.exporter._registration")
     level = registry_log.level
     registry_log.setLevel(logging.ERROR)
     try:
-        # with gradients on, CircularConv3x3 takes its padded-copy branch, which exports as
-        # Concat + Conv; its no-gradient branch (in-place edge sums) exports as ScatterND
-        # between Transposes, measured 75 % of onnxruntime's time (docs/benchmarks.md)
-        with torch.enable_grad(), warnings.catch_warnings():
+        with torch.set_grad_enabled(padded_conv), warnings.catch_warnings():
             warnings.simplefilter("ignore")
             program = torch.onnx.export(
                 graph,
@@ -136,7 +140,7 @@ def to_onnx(embedder: Embedder, modality: str | None = None) -> onnx.ModelProto:
 
     modalities = served_modalities(embedder, modality)
     graph = SignatureGraph(embedder, modalities[0])
-    model = _export(graph, torch.zeros(2, *embedder.shape))  # 2: a 1 would be specialised
+    model = export_graph(graph, torch.zeros(2, *embedder.shape))  # 2: 1 would be specialised
     model.doc_string = (
         f"radar2lidar {embedder.method} network, {'/'.join(modalities)}: {INPUT} float32 "
         f"[{BATCH}, rings, sectors] polar image in [0, 1] -> {OUTPUTS[0]} float32 "
