@@ -74,6 +74,8 @@ def test_shipped_model_matches_pytorch_on_random_images(shipped):
     path, onnx_session, embedder = shipped
     model = onnx.load(str(path))
     onnx.checker.check_model(model, full_check=True)
+    ops = {node.op_type for node in model.graph.node}
+    assert "Conv" in ops and not ops & {"DFT", "ScatterND"}  # portable, and no slow edge sums
     batch = model.graph.input[0].type.tensor_type.shape.dim[0]
     assert batch.dim_param and not batch.dim_value  # dynamic, named
     meta = {p.key: p.value for p in model.metadata_props}
