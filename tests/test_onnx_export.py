@@ -136,6 +136,11 @@ def test_without_the_extra_export_says_how_to_install(monkeypatch, tmp_path):
     assert not (tmp_path / "m.onnx").exists()
 
 
+def test_help_keeps_its_brackets():
+    said = " ".join(runner.invoke(app, ["export", "--help"]).output.split())
+    assert "[batch, 1024]" in said and "pip install 'radar2lidar[onnx]'" in said
+
+
 def test_bad_run_and_modality_are_clear(onnx_extra, tmp_path):
     said = export(str(tmp_path), "--onnx", str(tmp_path / "m.onnx"), code=2)
     assert f"{tmp_path}: no finished checkpoint" in said

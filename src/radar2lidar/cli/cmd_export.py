@@ -32,11 +32,11 @@ def export_command(
 ) -> None:
     """Export the network, polar image to signature, as ONNX with a dynamic batch dimension.
 
-    Input polar_image float32 [batch, rings, sectors] in [0, 1]; outputs signature float32
-    [batch, 1024] and embedding float32 [batch, rings, sectors]. The model's metadata holds the
-    polar grid, the method, the sensors it serves and the weights' SHA-256. Every export is
+    Input polar_image float32 \\[batch, rings, sectors] in [0, 1]; outputs signature float32
+    \\[batch, 1024] and embedding float32 \\[batch, rings, sectors]. The model's metadata holds
+    the polar grid, the method, the sensors it serves and the weights' SHA-256. Every export is
     checked with onnx.checker and against PyTorch in onnxruntime (within 1e-4) before it is
-    written. Needs the optional extra: pip install 'radar2lidar[onnx]'.
+    written. Needs the optional extra: pip install 'radar2lidar\\[onnx]'.
 
     [bold]Example[/]:
 
