@@ -6,8 +6,9 @@ dimension. The modality is baked in: a shared network serves both sensors with o
 separate-variant run exports one file per sensor. The FFT signature is written as two fixed
 matrix products (`model.signature.dft_signature`), so the graph needs only standard operators.
 
-onnx, onnxscript (torch's exporter) and onnxruntime (the check) are the optional `onnx` extra;
-every export is checked by onnx.checker and against `Embedder` in onnxruntime before it is kept.
+onnx, onnxscript (torch's exporter) and onnxruntime (the check) are the optional `onnx` extra.
+`radar2lidar export` writes a model only after onnx.checker passes it (`to_onnx`) and
+onnxruntime's outputs agree with `Embedder`'s (`check_against_embedder`).
 """
 
 from __future__ import annotations
@@ -95,8 +96,7 @@ def _metadata(embedder: Embedder, modalities: tuple[str, ...]) -> dict[str, str]
     if embedder.config is not None:
         meta["variant"] = embedder.config.model.variant
         meta["representation"] = json.dumps(embedder.config.representation.model_dump(mode="json"))
-    if embedder.weights is not None:
-        meta["weights"] = str(embedder.weights)
+    if embedder.weights is not None:  # its digest, not its path on this machine
         meta["weights_sha256"] = hashlib.sha256(embedder.weights.read_bytes()).hexdigest()
     return meta
 
