@@ -109,7 +109,7 @@ def export_graph(
 
     `padded_conv` traces with gradients on, so that CircularConv3x3 takes its padded-copy
     branch, which exports as Concat + Conv; its no-gradient branch (in-place edge sums) exports
-    as ScatterND between Transposes, measured 75 % of onnxruntime's time (docs/benchmarks.md).
+    as ScatterND between Transposes, which onnxruntime ran 2-4x slower (docs/benchmarks.md).
     """
     registry_log = logging.getLogger("torch.onnx._internal.exporter._registration")
     level = registry_log.level
