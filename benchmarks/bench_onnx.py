@@ -15,12 +15,16 @@ largest difference from PyTorch too.
     python benchmarks/bench_onnx.py                       # shipped model, batch 1 and 64
     python benchmarks/bench_onnx.py --widths 64 --rounds 3  # also the paper's width (random)
     python benchmarks/bench_onnx.py --no-variants          # only what export writes
+    python benchmarks/bench_onnx.py --profile --rounds 1 --threads 1   # time per ONNX op type
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import json
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
 
@@ -81,6 +85,28 @@ def contenders(embedder: Embedder, variants: bool) -> dict[str, tuple[object, fl
     return out
 
 
+def op_shares(model, images: np.ndarray, threads: int, runs: int = 3) -> list[tuple[str, float]]:
+    """onnxruntime's own profile of `model` on `images`: (op type, share of kernel time)."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.enable_profiling = True
+    with tempfile.TemporaryDirectory() as tmp:
+        options.profile_file_prefix = f"{tmp}/ort"
+        session = ort.InferenceSession(model.SerializeToString(), options)
+        for _ in range(runs):
+            session.run(None, {"polar_image": images})
+        with open(session.end_profiling()) as f:
+            events = json.load(f)
+    times: collections.Counter[str] = collections.Counter()
+    for e in events:
+        if e.get("cat") == "Node" and e["name"].endswith("_kernel_time"):
+            times[e["args"]["op_name"]] += e["dur"]
+    total = sum(times.values())
+    return [(op, t / total) for op, t in times.most_common(4)]
+
+
 def bench_model(label: str, embedder: Embedder, args: argparse.Namespace) -> None:
     models = contenders(embedder, args.variants)
     sessions = {name: onnx_session(m, args.threads) for name, (m, _) in models.items()}
@@ -114,6 +140,15 @@ def bench_model(label: str, embedder: Embedder, args: argparse.Namespace) -> Non
                 f"  {name:24s} {statistics.median(values):8.1f} "
                 f"({min(values):.1f}-{max(values):.1f}) | x{ratio:.2f}"
             )
+        if args.profile:
+            for name, (model, _) in models.items():
+                shares = op_shares(model, images, args.threads)
+                ops = {node.op_type for node in model.graph.node}
+                print(
+                    f"  profile: {name} ({len(model.graph.node)} nodes, "
+                    f"{model.ByteSize() / 1e6:.1f} MB, {len(ops)} op types): "
+                    + ", ".join(f"{op} {share:.0%}" for op, share in shares)
+                )
 
 
 def main() -> None:
@@ -124,6 +159,7 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=1.0, help="timed seconds per measurement")
     p.add_argument("--threads", type=int, default=torch.get_num_threads())
     p.add_argument("--no-variants", dest="variants", action="store_false")
+    p.add_argument("--profile", action="store_true", help="onnxruntime's time per op type")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     shipped = load_embedder(pretrained_dir(), "cpu")
