@@ -129,10 +129,10 @@ def test_separate_networks_export_one_sensor_each(onnx_extra, tmp_path):
 
 
 def test_without_the_extra_export_says_how_to_install(monkeypatch, tmp_path):
-    monkeypatch.setitem(sys.modules, "onnxscript", None)  # import fails as if not installed
+    for name in ("onnx", "onnxscript", "onnxruntime"):
+        monkeypatch.setitem(sys.modules, name, None)  # import fails as if not installed
     said = export("--onnx", str(tmp_path / "m.onnx"), code=2)
-    assert "pip install 'radar2lidar[onnx]'" in said
-    assert "onnxscript is not installed" in said
+    assert "(onnx is not installed): pip install 'radar2lidar[onnx]'" in said
     assert not (tmp_path / "m.onnx").exists()
 
 
