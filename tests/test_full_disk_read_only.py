@@ -2,8 +2,8 @@
 
 The disk "fills" after a set number of file writes: the next write puts half its bytes down and
 raises ENOSPC, as a real full disk does. The write routes outputs take are covered (Path.
-write_bytes, np.savez[_compressed], np.savetxt, PIL's Image.save); ndarray.tofile, which the
-simulator's point files use, cannot be patched and always succeeds here.
+write_bytes, np.savez[_compressed], np.savetxt, PIL's Image.save); every output, the simulator's
+point files included, takes one of them.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ class FullDisk:
     """Lets `budget` file writes through; each later one writes half its bytes, then ENOSPC."""
 
     def __init__(self, monkeypatch: pytest.MonkeyPatch, budget: int):
-        self.budget, self.failed = budget, 0
+        self.budget = budget
+        self.failures: list[str] = []  # names of the files whose write failed, in order
         self.write_bytes = write_bytes = pathlib.Path.write_bytes
         monkeypatch.setattr(
             pathlib.Path, "write_bytes", lambda p, data: self._write(p, write_bytes, p, data)
@@ -55,7 +56,7 @@ class FullDisk:
         if isinstance(target, io.BytesIO) or self.budget > 0:  # memory, or room left
             self.budget -= not isinstance(target, io.BytesIO)
             return fn(*args, **kwargs)
-        self.failed += 1
+        self.failures.append(Path(str(getattr(target, "name", target))).name)
         if fn is self.write_bytes:
             data = bytes(args[1])
         else:
@@ -88,14 +89,14 @@ def _reference(args: list[str], out: Path, monkeypatch) -> tuple[Path, int]:
     return ref, 10**9 - disk.budget
 
 
-def _full_disk_then_room(args, out, monkeypatch, budget, again=()) -> None:
+def _full_disk_then_room(args, out, monkeypatch, budget, again=()) -> FullDisk:
     """A run on a disk that fills after `budget` writes (-k: all but the last k)."""
     ref, writes = _reference(args, out, monkeypatch)
     budget = writes + budget if budget < 0 else budget
     with monkeypatch.context() as m:
         disk = FullDisk(m, budget)
         r = runner.invoke(app, args)
-    assert disk.failed, f"the disk never filled with budget {budget}: nothing was tested"
+    assert disk.failures, f"the disk never filled with budget {budget}: nothing was tested"
     text = " ".join(r.output.split())
     assert r.exit_code == 2 and "No space left on device" in text, r.output
     assert "Traceback" not in r.output and "nothing half-written was kept" in text
@@ -112,6 +113,7 @@ def _full_disk_then_room(args, out, monkeypatch, budget, again=()) -> None:
     assert not [r for r in got if is_temporary(r)]
     for rel, path in want.items():
         assert normalised(got[rel]) == normalised(path), rel
+    return disk
 
 
 @pytest.fixture(scope="module")
@@ -149,14 +151,18 @@ def test_prepare_on_a_full_disk(inputs, tmp_path, monkeypatch, budget):
     _full_disk_then_room(args, out, monkeypatch, budget)
 
 
-@pytest.mark.parametrize("budget", [0, 3, -1])
-def test_simulate_on_a_full_disk(tmp_path, monkeypatch, budget):
-    """budget 0: config.yaml fails; 3: a radar scan inside the session; -1: world.json."""
+@pytest.mark.parametrize(
+    ("budget", "fails"), [(0, "config.yaml"), (3, ".png"), (5, ".bin"), (-1, "world.json")]
+)
+def test_simulate_on_a_full_disk(tmp_path, monkeypatch, budget, fails):
+    """The failing write: config.yaml, a radar scan or a lidar point file inside the session,
+    world.json."""
     out = tmp_path / "out"
     args = ["simulate", "--preset", "cpu", "--sessions", "1", "--max-frames", "4", "--set",
             "simulation.route_length=200", "--set", "simulation.lidar_columns=180",
             "--no-progress", "--out", str(out)]  # fmt: skip
-    _full_disk_then_room(args, out, monkeypatch, budget)
+    disk = _full_disk_then_room(args, out, monkeypatch, budget)
+    assert fails in disk.failures[0], f"the full disk hit {disk.failures[0]}, not a {fails}"
 
 
 @pytest.mark.parametrize("budget", [2, 4, -3, -2, -1])

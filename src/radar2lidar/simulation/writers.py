@@ -75,7 +75,7 @@ class MulRanWriter:
 
     def write_lidar(self, ts_us: int, points_vehicle: np.ndarray) -> int:
         pts = _to_sensor(points_vehicle, self.lidar_to_vehicle)
-        pts.astype("<f4").tofile(self.lidar_dir / f"{ts_us * 1000}.bin")
+        (self.lidar_dir / f"{ts_us * 1000}.bin").write_bytes(pts.astype("<f4").tobytes())
         return pts.nbytes
 
     def finish(
@@ -160,8 +160,10 @@ class OxfordWriter:
 
     def write_lidar(self, ts_us: int, points_vehicle: np.ndarray) -> int:
         pts = _to_sensor(points_vehicle, self.lidar_to_vehicle)
-        np.ascontiguousarray(pts.T).astype("<f4").tofile(
-            self.root / "velodyne_left" / f"{ts_us}.bin"
+        # write_bytes rather than tofile: one write route for every output, so the full-disk
+        # test can fail it
+        (self.root / "velodyne_left" / f"{ts_us}.bin").write_bytes(
+            np.ascontiguousarray(pts.T).astype("<f4").tobytes()
         )
         self._lidar_ts.append(int(ts_us))
         return pts.nbytes
