@@ -336,7 +336,10 @@ def crash_rounds(
         _run(_argv(cmd, out, killed > 0), 10 * duration + 60)
         if compare(out, ref, cmd, tally) and killed:
             tally.resumes += 1
-        log(f"{cmd.name} round {r + 1}/{rounds}: {tally.kills} kills so far")
+        log(f"{cmd.name} round {r + 1}/{rounds} so far: {tally.kills} kills, {tally.resumes} "
+            f"identical resumes, {len(tally.partial)} partial files read, "
+            f"{len(tally.mismatches)} mismatches, {len(tally.leftovers)} temporaries left, "
+            f"{tally.orphans} orphans")  # fmt: skip
     tally.seconds = time.perf_counter() - t_start
     return tally
 
