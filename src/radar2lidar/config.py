@@ -59,7 +59,7 @@ class SimulationConfig(Section):
         1, ge=1, description="towns `pretrain` simulates, seeds seed, seed + 1, ... (town world)"
     )
     seed: int = 0
-    layout: Literal["mulran", "oxford"] = "mulran"
+    layout: Literal["mulran", "oxford", "boreas"] = "mulran"
     route_length: float = Field(2000.0, gt=0, description="town route length, metres")
     speed: float = Field(10.0, gt=0, description="mean driving speed, m/s")
     radar_rate_hz: float = Field(4.0, gt=0)

@@ -38,7 +38,7 @@ def simulate_command(
     ] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Random seed (deterministic).")] = None,
     layout: Annotated[
-        str | None, typer.Option("--layout", help="On-disk layout: 'mulran' (default) or 'oxford'.")
+        str | None, typer.Option("--layout", help="On-disk layout: 'mulran' (default), 'oxford' or 'boreas'.")
     ] = None,
     map_yaml: Annotated[
         Path | None,
@@ -80,8 +80,8 @@ def simulate_command(
 ) -> None:
     """Simulate multi-session drives with a Navtech-like radar and a spinning lidar.
 
-    Each session is written atomically in the MulRan layout (or Oxford with --layout oxford),
-    so the dataset readers read it unchanged; out/world.json and out/config.yaml record how to
+    Each session is written atomically in the MulRan layout (or Oxford or Boreas with --layout
+    oxford|boreas), so the dataset readers read it unchanged; out/world.json and out/config.yaml record how to
     reproduce it. Re-running the same command keeps the sessions already finished with the same
     settings, so an interrupted run resumes. With --compare-real, simulated and real radar
     scans are drawn side by side, with their intensity statistics. With --compare-real, --map
@@ -97,6 +97,8 @@ def simulate_command(
         radar2lidar simulate --world town --sessions 2 --seed 0 --out sim/town
 
         radar2lidar simulate --preset cpu --world town --out sim/demo --layout oxford
+
+        radar2lidar simulate --preset cpu --world town --out sim/boreas --layout boreas
 
         radar2lidar simulate --map maps/kaist/map.yaml --poses A.txt B.txt --stride 2 --out sim/k
 

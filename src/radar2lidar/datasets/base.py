@@ -30,7 +30,7 @@ class RadarScan:
     power: np.ndarray  # float32 [azimuths, range_bins] in [0, 1]
     bearings: np.ndarray  # float64 [azimuths], radians CCW from the radar's +x
     range_resolution: float  # metres per range bin
-    timestamp: int  # microseconds, the sweep's first azimuth
+    timestamp: int  # microseconds: the frame's (first azimuth on Oxford, middle on Boreas)
 
     @property
     def max_range(self) -> float:

@@ -1,4 +1,5 @@
-"""Published sensor extrinsics and the Navtech azimuth convention, in one place.
+"""Published sensor extrinsics, the Navtech azimuth convention and Boreas' Euler angles, in one
+place.
 
 Readers apply these when loading; the simulator applies their inverse when writing, so simulated
 drives exercise exactly the same conversion code as real ones.
@@ -36,6 +37,25 @@ MULRAN_OUSTER = (
 MULRAN_RANGE_RESOLUTION = 0.0595
 MULRAN_RANGE_BINS = 3360
 NAVTECH_AZIMUTHS = 400
+
+# Boreas (pyboreas, utils/radar.py): the Navtech CIR204-H had 0.0596 m bins (200.256 m over
+# 3360 bins, DATA_REFERENCE.md) until the sensor upgrade at 1632182400 s UTC (2021-09-21), and
+# 0.04381 m bins after it. The encoder counts 5600 per turn (azimuth = encoder * pi / 2800).
+BOREAS_UPGRADE_US = 1_632_182_400_000_000
+BOREAS_RANGE_RESOLUTION_BEFORE = 0.0596
+BOREAS_RANGE_RESOLUTION_AFTER = 0.04381
+BOREAS_RANGE_BINS_BEFORE = 3360
+BOREAS_ENCODER_SIZE = 5600
+# pyboreas calib/T_radar_lidar.txt (every sequence ships its own copy in calib/): lidar points
+# -> radar frame. The lidar sits 0.21 m below the radar, turned 46.7 degrees to the right.
+BOREAS_T_RADAR_LIDAR = np.array(
+    [
+        [0.6861993198242922, 0.7274135642622281, 0.0, 0.0],
+        [0.7274135642622281, -0.6861993198242922, 0.0, 0.0],
+        [0.0, 0.0, -1.0, 0.21],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+)
 
 
 def navtech_bearings(encoder: np.ndarray, encoder_size: int = OXFORD_ENCODER_SIZE) -> np.ndarray:
@@ -76,3 +96,36 @@ def transform_matrix(extrinsics: tuple[float, ...]) -> np.ndarray:
 
 # Oxford's frame (x forward, y right, z down) -> ours (x forward, y left, z up).
 OXFORD_TO_OURS = np.diag([1.0, -1.0, -1.0, 1.0])
+# Boreas' radar frame has the same axes as Oxford's (radar_poses.csv: roll = pi, z down).
+BOREAS_RADAR_TO_OURS = OXFORD_TO_OURS
+
+
+def _principal(angle: np.ndarray, axis: int) -> np.ndarray:
+    """[N, 3, 3] principal rotation matrices C_axis(angle), UTIAS (Barfoot) form: the frame
+    rotates, so C3(y) = [[c, s, 0], [-s, c, 0], [0, 0, 1]]."""
+    c, s = np.cos(angle), np.sin(angle)
+    out = np.zeros((len(c), 3, 3))
+    i, j = [k for k in range(3) if k != axis]
+    out[:, axis, axis] = 1.0
+    out[:, i, i] = c
+    out[:, j, j] = c
+    sign = -1.0 if axis == 1 else 1.0  # C2 carries -sin above the diagonal
+    out[:, i, j] = sign * s
+    out[:, j, i] = -sign * s
+    return out
+
+
+def boreas_rotation(heading: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
+    """[N, 3, 3] C_enu_sensor from an applanix/*_poses.csv row, as pyboreas' yawPitchRollToRot:
+    C1(roll) C2(pitch) C3(heading). Its columns are the sensor's axes in ENU."""
+    h, p, r = (np.atleast_1d(np.asarray(v, np.float64)) for v in (heading, pitch, roll))
+    return _principal(r, 0) @ _principal(p, 1) @ _principal(h, 2)
+
+
+def boreas_euler(rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(heading, pitch, roll) of [N, 3, 3] rotations: the inverse of `boreas_rotation`."""
+    c = np.asarray(rotation, np.float64)
+    roll = np.arctan2(c[:, 1, 2], c[:, 2, 2])
+    pitch = np.arctan2(-c[:, 0, 2], np.hypot(c[:, 1, 2], c[:, 2, 2]))
+    heading = np.arctan2(c[:, 0, 1], c[:, 0, 0])
+    return heading, pitch, roll

@@ -9,11 +9,11 @@ from radar2lidar.datasets.base import Sequence
 from radar2lidar.datasets.occupancy_map import MapDataset
 from radar2lidar.errors import DatasetError
 
-Layout = Literal["oxford", "mulran", "map"]
+Layout = Literal["oxford", "mulran", "boreas", "map"]
 
 LOOKED_FOR = (
-    "radar/*.png (Oxford Radar RobotCar), sensor_data/radar/polar/*.png (MulRan) "
-    "or map.yaml (map with poses)"
+    "radar/*.png (Oxford Radar RobotCar), radar/*.png with applanix/ (Boreas), "
+    "sensor_data/radar/polar/*.png (MulRan) or map.yaml (map with poses)"
 )
 
 
@@ -29,7 +29,7 @@ def detect_layout(path: str | Path) -> Layout:
     if (path / "sensor_data" / "radar" / "polar").is_dir():
         return "mulran"
     if (path / "radar").is_dir():
-        return "oxford"
+        return "boreas" if (path / "applanix").is_dir() else "oxford"  # both have radar/
     entries = sorted(p.name for p in path.iterdir())
     if not entries:
         raise DatasetError(path, f"empty directory; looked for {LOOKED_FOR}")
@@ -48,6 +48,10 @@ def open_dataset(path: str | Path, **reader_options: Any) -> Sequence | MapDatas
         from radar2lidar.datasets.mulran import MulRanSequence
 
         return MulRanSequence(path, **reader_options)
+    if layout == "boreas":
+        from radar2lidar.datasets.boreas import BoreasSequence
+
+        return BoreasSequence(path, **reader_options)
     from radar2lidar.datasets.oxford import OxfordSequence
 
     return OxfordSequence(path, **reader_options)

@@ -15,6 +15,7 @@ from radar2lidar.datasets.base import Mount
 from radar2lidar.errors import DatasetError
 
 MAX_POINT_M = 1e5
+NAVTECH_METADATA_COLUMNS = 11  # int64 timestamp, uint16 encoder, valid flag (Oxford, Boreas)
 MAX_PIXELS = 20_000_000  # 13x a full Oxford scan: a larger header is refused before decoding
 
 
@@ -41,20 +42,54 @@ def read_gray_png(path: Path) -> np.ndarray:
         raise DatasetError(path, f"corrupt or truncated PNG ({e})") from e
 
 
-def read_points_bin(path: Path, channel_major: bool) -> np.ndarray:
+def read_navtech_png(
+    path: Path, azimuths: int, encoder_size: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A Navtech polar PNG with Oxford's metadata columns (Boreas keeps them) -> (int64 azimuth
+    timestamps, uint16 encoder counts, uint8 power [azimuths, bins]); a wrong shape, an empty
+    azimuth row or an encoder count past a full turn raises."""
+    img = read_gray_png(path)
+    meta_cols = NAVTECH_METADATA_COLUMNS
+    if img.shape[0] != azimuths or img.shape[1] <= meta_cols:
+        hint = " (rotated by 90 degrees?)" if img.shape[1] == azimuths else ""
+        raise DatasetError(
+            path,
+            f"wrong shape {img.shape[0]} x {img.shape[1]}{hint}: expected {azimuths} azimuth "
+            f"rows x {meta_cols} metadata + range-bin columns",
+        )
+    meta = np.ascontiguousarray(img[:, :meta_cols])
+    stamps = meta[:, :8].copy().view("<i8").ravel()
+    encoder = meta[:, 8:10].copy().view("<u2").ravel()
+    power = img[:, meta_cols:]
+    empty = np.nonzero(~power.any(axis=1))[0]
+    if len(empty):
+        raise DatasetError(
+            path, f"{len(empty)} azimuth row(s) are all zero (first: row {int(empty[0])})"
+        )
+    if (encoder >= encoder_size).any():
+        raise DatasetError(path, f"encoder counts above {encoder_size - 1}")
+    return stamps, encoder, power
+
+
+def read_points_bin(path: Path, channel_major: bool, fields: int = 4) -> np.ndarray:
     """float32 point file -> [N, 4] (x, y, z, intensity), sensor frame.
 
     `channel_major`: Oxford stores 4 x N (all x, then all y, ...); MulRan stores N x 4.
+    `fields`: float32 values per point; Boreas stores 6 (x, y, z, intensity, ring, time), of
+    which the first 4 are kept (and checked).
     """
     if not path.is_file():
         raise DatasetError(path, "file not found")
     size = path.stat().st_size
-    if size % 16:
+    if size % (4 * fields):
         raise DatasetError(
-            path, f"size {size} bytes is not a whole number of points (16 bytes = 4 float32 each)"
+            path,
+            f"size {size} bytes is not a whole number of points ({4 * fields} bytes = {fields} "
+            "float32 each)",
         )
     data = np.fromfile(path, dtype="<f4")
-    pts = data.reshape(4, -1).T if channel_major else data.reshape(-1, 4)
+    pts = data.reshape(fields, -1).T if channel_major else data.reshape(-1, fields)
+    pts = pts[:, :4]
     bad = ~np.isfinite(pts).all(axis=1)
     if bad.any():
         first = int(np.argmax(bad))

@@ -31,6 +31,7 @@ from radar2lidar.datasets.fileio import (
     planar_mount,
     read_csv_table,
     read_gray_png,
+    read_navtech_png,
     read_points_bin,
     to_float64,
     to_int64,
@@ -40,7 +41,6 @@ from radar2lidar.datasets.fileio import (
 from radar2lidar.errors import DatasetError
 from radar2lidar.geometry import accumulate, compose, interpolate_poses, inverse
 
-METADATA_COLUMNS = 11
 PoseSource = Literal["auto", "ins", "odometry"]
 LidarChoice = Literal["both", "left", "right", "none"]
 RIGHT_MATCH_US = 50_000  # merge a right Velodyne scan only if within half a 10 Hz period
@@ -128,25 +128,7 @@ class OxfordSequence(Sequence):
 
     def radar(self, i: int) -> RadarScan:
         path = self.radar_path(i)
-        img = read_gray_png(path)
-        azimuths = cv.NAVTECH_AZIMUTHS
-        if img.shape[0] != azimuths or img.shape[1] <= METADATA_COLUMNS:
-            hint = " (rotated by 90 degrees?)" if img.shape[1] == azimuths else ""
-            raise DatasetError(
-                path,
-                f"wrong shape {img.shape[0]} x {img.shape[1]}{hint}: expected {azimuths} azimuth "
-                f"rows x {METADATA_COLUMNS} metadata + range-bin columns",
-            )
-        meta = np.ascontiguousarray(img[:, :METADATA_COLUMNS])
-        encoder = meta[:, 8:10].copy().view("<u2").ravel()
-        power = img[:, METADATA_COLUMNS:]
-        empty = np.nonzero(~power.any(axis=1))[0]
-        if len(empty):
-            raise DatasetError(
-                path, f"{len(empty)} azimuth row(s) are all zero (first: row {int(empty[0])})"
-            )
-        if (encoder >= cv.OXFORD_ENCODER_SIZE).any():
-            raise DatasetError(path, f"encoder counts above {cv.OXFORD_ENCODER_SIZE - 1}")
+        _, encoder, power = read_navtech_png(path, cv.NAVTECH_AZIMUTHS, cv.OXFORD_ENCODER_SIZE)
         return RadarScan(
             power=power.astype(np.float32) / np.float32(255.0),
             bearings=cv.navtech_bearings(encoder),

@@ -31,10 +31,10 @@ from radar2lidar.simulation.radar import RANDOMISED_RANGES, RadarSimulator, rand
 from radar2lidar.simulation.sessions import Actors, SessionSpec
 from radar2lidar.simulation.trajectory import Drive
 from radar2lidar.simulation.world import World
-from radar2lidar.simulation.writers import WRITERS, MulRanWriter, OxfordWriter
+from radar2lidar.simulation.writers import WRITERS, BoreasWriter, MulRanWriter, OxfordWriter
 
 LIDAR_PHASE_S = 0.013  # lidar and radar clocks are not aligned in real rigs
-Writer = MulRanWriter | OxfordWriter
+Writer = MulRanWriter | OxfordWriter | BoreasWriter
 
 
 def _sensor_pose(vehicle: np.ndarray, mount: Mount) -> np.ndarray:

@@ -92,6 +92,7 @@ def randomised(model: RadarModel, rng: np.random.Generator) -> RadarModel:
 
 OXFORD_RADAR_MODEL = RadarModel(range_resolution=0.0438, bins=3768)
 MULRAN_RADAR_MODEL = RadarModel()
+BOREAS_RADAR_MODEL = RadarModel(range_resolution=0.0596, bins=3360)  # CIR204-H before 2021-09-21
 
 
 def facet_brightness(world: World, sigma_db: float) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Write simulated sessions in the real datasets' on-disk layouts (MulRan and Oxford).
+"""Write simulated sessions in the real datasets' on-disk layouts (MulRan, Oxford and Boreas).
 
 The simulator works in our vehicle frame (x forward, y left, z up, origin `base_height` above
 the ground); writers apply the inverse of the published extrinsics that the readers apply, so
@@ -18,8 +18,13 @@ import numpy as np
 from radar2lidar.datasets import conventions as cv
 from radar2lidar.datasets.base import Mount
 from radar2lidar.datasets.fileio import planar_mount
-from radar2lidar.geometry import compose, relative
-from radar2lidar.simulation.radar import MULRAN_RADAR_MODEL, OXFORD_RADAR_MODEL, RadarModel
+from radar2lidar.geometry import compose, interpolate_poses, relative
+from radar2lidar.simulation.radar import (
+    BOREAS_RADAR_MODEL,
+    MULRAN_RADAR_MODEL,
+    OXFORD_RADAR_MODEL,
+    RadarModel,
+)
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:
@@ -206,7 +211,103 @@ class OxfordWriter:
         (self.root / "gps" / "ins.csv").write_text("\n".join(lines) + "\n")
 
 
-WRITERS = {"mulran": MulRanWriter, "oxford": OxfordWriter}
+class BoreasWriter:
+    """`radar/<us>.png` with metadata columns (named by the middle azimuth), `lidar/<us>.bin`
+    (N x 6), `applanix/radar_poses.csv`, `applanix/lidar_poses.csv` (UTM ENU, pyboreas' Euler
+    angles) and `calib/T_radar_lidar.txt`. The simulator's scans are instantaneous, so every
+    lidar point's time is 0 s from its scan; rings are not simulated and written as 0."""
+
+    layout = "boreas"
+    radar_model: RadarModel = BOREAS_RADAR_MODEL
+    # Our Boreas vehicle frame is the radar's, so this is the radar's height over the road: an
+    # estimate for its roof rack (the published calibration has no ground reference).
+    base_height = 2.0
+    altitude0 = 150.0  # the road's altitude in the pose files (Toronto is about 150 m up)
+    easting0, northing0 = 625_000.0, 4_845_000.0  # UTM 17T, mid-cell of the readers' 10 km grid
+    reader_offset = (5_000.0, 5_000.0)
+    utm_origin = (625_000.0, 4_845_000.0)  # (easting, northing), as the Boreas reader takes it
+
+    def __init__(self, root: Path) -> None:
+        from radar2lidar.datasets.boreas import vehicle_from_lidar
+
+        self.root = Path(root)
+        self.lidar_to_vehicle = vehicle_from_lidar(cv.BOREAS_T_RADAR_LIDAR)
+        self.radar_mount = Mount()
+        for d in ("radar", "lidar", "applanix", "calib"):
+            (self.root / d).mkdir(parents=True, exist_ok=True)
+
+    @property
+    def lidar_mount(self) -> Mount:
+        return planar_mount(self.lidar_to_vehicle)
+
+    def write_radar(self, ts_us: int, scan: np.ndarray) -> int:
+        from radar2lidar.datasets.boreas import range_resolution_at
+
+        if range_resolution_at(ts_us) != self.radar_model.range_resolution:
+            raise ValueError(f"{ts_us} us is after Boreas' radar upgrade: other range bins")
+        n_az = scan.shape[0]
+        meta = np.zeros((n_az, 11), np.uint8)
+        middle = n_az // 2 - 1  # the azimuth a Boreas scan is named after
+        step = cv.NAVTECH_SWEEP_US // n_az
+        az_ts = ts_us + (np.arange(n_az, dtype=np.int64) - middle) * step
+        meta[:, :8] = az_ts.astype("<i8").view(np.uint8).reshape(n_az, 8)
+        enc = (np.arange(n_az) * cv.BOREAS_ENCODER_SIZE // n_az).astype("<u2")
+        meta[:, 8:10] = enc.view(np.uint8).reshape(n_az, 2)
+        meta[:, 10] = 255
+        _png(self.root / "radar" / f"{ts_us}.png", np.concatenate([meta, scan], axis=1))
+        return scan.nbytes + meta.nbytes
+
+    def write_lidar(self, ts_us: int, points_vehicle: np.ndarray) -> int:
+        pts = _to_sensor(points_vehicle, self.lidar_to_vehicle)
+        out = np.zeros((len(pts), 6), "<f4")  # ring and time stay 0
+        out[:, :4] = pts
+        out.tofile(self.root / "lidar" / f"{ts_us}.bin")
+        return out.nbytes
+
+    def _pose_csv(
+        self, name: str, times: np.ndarray, poses: np.ndarray, vehicle_from_sensor: np.ndarray
+    ) -> None:
+        """One applanix/<sensor>_poses.csv: the sensor's pose for each vehicle pose."""
+        from radar2lidar.datasets.boreas import POSE_COLUMNS
+
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        enu_vehicle = np.zeros((len(poses), 4, 4))
+        enu_vehicle[:, 0, 0], enu_vehicle[:, 0, 1], enu_vehicle[:, 1, 0] = c, -s, s
+        enu_vehicle[:, 1, 1], enu_vehicle[:, 2, 2], enu_vehicle[:, 3, 3] = c, 1.0, 1.0
+        enu_vehicle[:, :3, 3] = np.column_stack(
+            [poses[:, 0], poses[:, 1], np.full(len(poses), self.altitude0 + self.base_height)]
+        )
+        enu_sensor = enu_vehicle @ vehicle_from_sensor
+        heading, pitch, roll = cv.boreas_euler(enu_sensor[:, :3, :3])
+        t_s = np.asarray(times, np.float64) / 1e6
+        grad = (lambda v: np.gradient(v, t_s)) if len(t_s) > 1 else np.zeros_like
+        velocity = np.column_stack([grad(enu_sensor[:, i, 3]) for i in range(3)])
+        yaw_rate = grad(np.unwrap(poses[:, 2]))
+        w_sensor = enu_sensor[:, 2, :3] * yaw_rate[:, None]  # C^T (0, 0, yaw rate)
+        head = POSE_COLUMNS[:4] + ("vel_east", "vel_north", "vel_up") + POSE_COLUMNS[4:]
+        head += ("angvel_z", "angvel_y", "angvel_x")
+        lines = [",".join(head)]
+        for k, t in enumerate(times):
+            e, n, u = enu_sensor[k, :3, 3] + (self.easting0, self.northing0, 0.0)
+            values = [e, n, u, *velocity[k], roll[k], pitch[k], heading[k], *w_sensor[k, ::-1]]
+            lines.append(f"{int(t)}," + ",".join(f"{v:.9f}" for v in values))
+        (self.root / "applanix" / name).write_text("\n".join(lines) + "\n")
+
+    def finish(
+        self,
+        radar_ts: np.ndarray,
+        radar_poses: np.ndarray,
+        lidar_ts: np.ndarray,
+        dense_ts: np.ndarray,
+        dense_poses: np.ndarray,
+    ) -> None:
+        self._pose_csv("radar_poses.csv", radar_ts, radar_poses, cv.BOREAS_RADAR_TO_OURS)
+        lidar_poses = interpolate_poses(dense_ts, dense_poses, lidar_ts)
+        self._pose_csv("lidar_poses.csv", lidar_ts, lidar_poses, self.lidar_to_vehicle)
+        np.savetxt(self.root / "calib" / "T_radar_lidar.txt", cv.BOREAS_T_RADAR_LIDAR, fmt="%.18e")
+
+
+WRITERS = {"mulran": MulRanWriter, "oxford": OxfordWriter, "boreas": BoreasWriter}
 
 
 def _to_sensor(points_vehicle: np.ndarray, sensor_to_vehicle: np.ndarray) -> np.ndarray:
