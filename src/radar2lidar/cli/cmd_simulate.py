@@ -85,13 +85,13 @@ def simulate_command(
     oxford|boreas), so the dataset readers read it unchanged; out/world.json and out/config.yaml
     record how to reproduce it. Re-running the same command keeps the sessions already finished
     with the same settings, so an interrupted run resumes. With --compare-real, simulated and
-    real radar scans are drawn side by side, with their intensity statistics. With --compare-
-    real, --map and --poses ROUTE as well, the real scans are placed in the map by their GPS
-    track (as `benchmark real` does), the route's first 1500 poses are simulated, and the cross-
-    modal realism measure compares real and simulated radar against the same lidar: Scan Context
-    distance to the true place, margin to the best wrong place, image mean and 99th percentile,
-    and the share of bright radar cells near lidar occupancy (OUT/ cross_modal_realism.json and
-    .png).
+    real radar scans are drawn side by side, with their intensity statistics. With
+    --compare-real, --map and --poses ROUTE as well, the real scans are placed in the map by
+    their GPS track (as `benchmark real` does), the route's first 1500 poses are simulated, and
+    the cross-modal realism measure compares real and simulated radar against the same lidar:
+    Scan Context distance to the true place, margin to the best wrong place, image mean and 99th
+    percentile, and the share of bright radar cells near lidar occupancy (OUT/
+    cross_modal_realism.json and .png).
 
     [bold]Examples[/]:
 
