@@ -154,3 +154,75 @@ def write_mulran(
     pt = np.arange(stamps[0] - 200_000_000, stamps[-1] + 300_000_000, 100_000_000)
     mulran_global_pose(root, pt, utm[0] + speed * (pt - stamps[0]) / 1e9, utm[1], z=19.0)
     return stamps
+
+
+# --- Boreas ----------------------------------------------------------------------------------
+BOREAS_HEAD = (
+    "GPSTime,easting,northing,altitude,vel_east,vel_north,vel_up,roll,pitch,heading,"
+    "angvel_z,angvel_y,angvel_x"
+)
+LIDAR_RIGHT_OF_RADAR = np.arctan2(0.7274135642622281, 0.6861993198242922)  # 46.7 degrees
+
+
+def boreas_radar_png(path: Path, power: np.ndarray, stamp: int) -> None:
+    """A Boreas polar PNG: Oxford's 11 metadata columns, named by azimuth 400 / 2 - 1."""
+    n = len(power)
+    az_ts = stamp + (np.arange(n, dtype=np.int64) - (n // 2 - 1)) * 625
+    oxford_radar_png(path, power, az_ts)
+
+
+def boreas_lidar_bin(path: Path, points: np.ndarray) -> None:
+    """Boreas lidar .bin: float32 N x 6 (x, y, z, intensity, ring, time), interleaved."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pts = np.asarray(points, np.float32)
+    if pts.shape[1] == 4:
+        pts = np.column_stack([pts, np.zeros((len(pts), 2), np.float32)])
+    np.ascontiguousarray(pts).tofile(path)
+
+
+def boreas_pose_rows(times, east, north, roll, heading, up: float = 150.0) -> str:
+    """An applanix/<sensor>_poses.csv: the header, then one row per time (zero velocities)."""
+    rows = [BOREAS_HEAD]
+    for t, e, n, r, h in zip(times, east, north, roll, heading, strict=True):
+        e, n, r, h = (repr(float(v)) for v in (e, n, r, h))
+        rows.append(f"{int(t)},{e},{n},{up},0,0,0,{r},0.0,{h},0,0,0")
+    return "\n".join(rows) + "\n"
+
+
+def write_boreas(
+    root: Path,
+    n: int = 3,
+    t0: int = 1_630_597_331_060_160,
+    bins: int = 64,
+    utm: tuple[float, float] = (623_422.85, 4_848_820.47),
+    speed: float = 4.0,
+    forward: float = 0.3,
+    lidar: bool = True,
+) -> np.ndarray:
+    """A small Boreas folder driving straight at `speed` m/s, its forward axis `forward` rad
+    counter-clockwise from east. As DATA_REFERENCE.md and the real files state it: the radar
+    rows have roll pi (z down) and heading = the forward angle; the lidar (z up, 0.21 m below
+    the radar, turned 46.7 degrees right) has roll 0 and heading = minus its x axis' angle.
+    Lidar scans: two points, 10 m along the lidar's x and y axes. Returns the radar stamps."""
+    stamps = t0 + 250_000 * np.arange(n, dtype=np.int64)
+    for k, t in enumerate(stamps):
+        boreas_radar_png(root / "radar" / f"{t}.png", oxford_power(k, bins), int(t))
+
+    def track(times):
+        s = speed * (np.asarray(times) - stamps[0]) / 1e6
+        return utm[0] + s * np.cos(forward), utm[1] + s * np.sin(forward)
+
+    pt = np.arange(stamps[0] - 100_000, stamps[-1] + 150_000, 50_000)
+    (root / "applanix").mkdir(parents=True, exist_ok=True)
+    e, nn = track(pt)
+    text = boreas_pose_rows(pt, e, nn, np.full(len(pt), np.pi), np.full(len(pt), forward))
+    (root / "applanix" / "radar_poses.csv").write_text(text)
+    if lidar:
+        lt = stamps + 13_000
+        for t in lt:
+            pts = np.array([[10, 0, 0, 7], [0, 10, 0, 9]], np.float32)
+            boreas_lidar_bin(root / "lidar" / f"{t}.bin", pts)
+        heading = np.full(len(pt), -(forward - LIDAR_RIGHT_OF_RADAR))
+        text = boreas_pose_rows(pt, e, nn, np.zeros(len(pt)), heading, up=150.0 - 0.21)
+        (root / "applanix" / "lidar_poses.csv").write_text(text)
+    return stamps

@@ -219,7 +219,7 @@ def test_real_oxford_sample_has_no_lidar(oxford_partial, tmp_path):
     assert e.value.path == oxford_partial
 
 
-@pytest.mark.parametrize("layout", ["mulran", "oxford"])
+@pytest.mark.parametrize("layout", ["mulran", "oxford", "boreas"])
 def test_end_to_end_on_a_tiny_simulated_drive(tmp_path, layout):
     """simulate -> the real reader -> prepare: radar and lidar agree, a mirror or turn does not."""
     from radar2lidar.config import load_config

@@ -30,7 +30,7 @@ def tiny_cfg(layout: str, sessions: int = 2, **extra):
     return load_config("cpu", overrides=sets).simulation
 
 
-@pytest.fixture(scope="module", params=["mulran", "oxford"])
+@pytest.fixture(scope="module", params=["mulran", "oxford", "boreas"])
 def drive(request, tmp_path_factory) -> tuple[str, Path, list[Path]]:
     out = tmp_path_factory.mktemp(f"sim_{request.param}")
     return request.param, out, simulate(tiny_cfg(request.param), out, progress=False)
@@ -49,6 +49,16 @@ def test_layout_files(drive):
         assert img.shape == (3360, 400) and img.dtype == np.uint8
         assert len(png.stem) == 19  # nanoseconds
         assert (s / "global_pose.csv").read_text().split(",")[4].startswith("35")  # UTM-like
+    elif layout == "boreas":
+        png = sorted((s / "radar").glob("*.png"))[0]
+        img = np.asarray(Image.open(png))
+        assert img.shape == (400, 11 + 3360)  # 0.0596 m bins before the 2021 upgrade
+        stamps = np.ascontiguousarray(img[:, :8]).view("<i8").ravel()
+        assert stamps[199] == int(png.stem) and (np.diff(stamps) > 0).all()  # mid-sweep name
+        head = (s / "applanix" / "radar_poses.csv").read_text().splitlines()[0]
+        assert head.startswith("GPSTime,easting,northing,altitude,vel_east,vel_north,vel_up,")
+        lidar = sorted((s / "lidar").glob("*.bin"))[0]
+        assert lidar.stat().st_size % 24 == 0 and (s / "applanix" / "lidar_poses.csv").is_file()
     else:
         png = sorted((s / "radar").glob("*.png"))[0]
         img = np.asarray(Image.open(png))
