@@ -26,11 +26,14 @@ import numpy as np
 import pytest
 from datasets_util import (
     AZ,
+    boreas_lidar_bin,
+    boreas_radar_png,
     mulran_polar_png,
     ouster_bin,
     oxford_power,
     oxford_radar_png,
     velodyne_bin,
+    write_boreas,
     write_ins,
     write_mulran,
     write_oxford,
@@ -39,6 +42,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
+from radar2lidar.datasets.boreas import BoreasSequence
 from radar2lidar.datasets.mulran import MulRanSequence
 from radar2lidar.datasets.occupancy_map import load_occupancy_map, load_pose_file
 from radar2lidar.datasets.oxford import OxfordSequence
@@ -292,6 +296,33 @@ def test_mulran_polar_png(data):
             finite(res.power, res.bearings)
 
 
+@FUZZ
+@given(st.data())
+def test_boreas_radar_png(data):
+    """Boreas polar PNGs (Oxford's metadata columns, named mid-sweep): bytes, sizes, bit depths,
+    encoder counts, empty rows."""
+    with workdir() as root:
+        stamps = write_boreas(root, n=2, bins=32, lidar=False)
+        f = root / "radar" / f"{stamps[1]}.png"
+        meta_op = data.draw(st.sampled_from(["image", "encoder", "zero_row"]))
+        power = oxford_power(1, 32)
+        if meta_op == "encoder":
+            encoder = np.round(np.arange(AZ) * 5600 / AZ).astype(np.uint16)
+            idx = data.draw(st.lists(st.integers(0, AZ - 1), min_size=1, max_size=5))
+            encoder[idx] = data.draw(st.sampled_from([5599, 5600, 65535, 0]))
+            az_ts = int(stamps[1]) + (np.arange(AZ, dtype=np.int64) - 199) * 625
+            oxford_radar_png(f, power, az_ts, encoder)
+        elif meta_op == "zero_row":
+            power[data.draw(st.integers(0, AZ - 1))] = 0
+            boreas_radar_png(f, power, int(stamps[1]))
+        else:
+            image_edit(data.draw, np.asarray(Image.open(f)), f)
+        res = outcome("boreas radar png", lambda: BoreasSequence(root).radar(1), lambda p: p == f)
+        if res is not None:
+            assert res.power.shape == (AZ, 32) and res.bearings.shape == (AZ,)
+            finite(res.power, res.bearings)
+
+
 # --- point files -----------------------------------------------------------------------------
 HUGE = [np.nan, np.inf, -np.inf, 3.4e38, -3.4e38, 1e30, 1e-45, 0.0]
 
@@ -340,6 +371,23 @@ def test_velodyne_bin_and_png(edit, stray_png):
         seq = OxfordSequence(root, lidar="left")
         res = outcome("velodyne bin", lambda: seq.lidar_scan(0), lambda p: p == f)
         assert len(seq.lidar_timestamps) == listed
+        if res is not None:
+            assert res.ndim == 2 and res.shape[1] == 4
+            finite(res)
+
+
+@FUZZ
+@given(edited_points())
+def test_boreas_lidar_bin(edit):
+    """Boreas lidar .bin files (N x 6 float32: x, y, z, intensity, ring, time)."""
+    pts, raw = edit
+    with workdir() as root:
+        write_boreas(root, n=2, bins=16)
+        f = sorted((root / "lidar").glob("*.bin"))[0]
+        boreas_lidar_bin(f, pts) if raw is None else f.write_bytes(raw)
+        res = outcome(
+            "boreas lidar bin", lambda: BoreasSequence(root).lidar_scan(0), lambda p: p == f
+        )
         if res is not None:
             assert res.ndim == 2 and res.shape[1] == 4
             finite(res)
@@ -417,6 +465,37 @@ def test_global_pose_csv(data):
         if res is not None:
             _check_poses(seq, 3)
             finite(res[1])
+
+
+@FUZZ
+@given(
+    st.data(),
+    st.sampled_from(
+        ["applanix/radar_poses.csv", "applanix/lidar_poses.csv", "calib/T_radar_lidar.txt"]
+    ),
+)
+def test_boreas_pose_and_calib_files(data, name):
+    """Boreas' Applanix pose files and the lidar extrinsic."""
+    with workdir() as root:
+        write_boreas(root, n=3, bins=16)
+        f = root / name
+        if name.startswith("calib"):
+            f.parent.mkdir()
+            text = "\n".join(" ".join(repr(float(v)) for v in row) for row in np.eye(4)) + "\n"
+            f.write_bytes(data.draw(edited_text(text, sep=" ")))
+        else:
+            f.write_bytes(data.draw(edited_text(f.read_text())))
+        seq = BoreasSequence(root)
+
+        def read():
+            return seq.poses, seq.lidar_timestamps, seq.lidar_poses, seq.lidar_scan(0)
+
+        res = outcome("boreas pose and calib files", read, lambda p: p == f)
+        if res is not None:
+            _check_poses(seq, 3)
+            _, lt, lp, cloud = res
+            assert lp.shape == (len(lt), 3) and cloud.shape[1] == 4
+            finite(lp, cloud)
 
 
 @FUZZ
