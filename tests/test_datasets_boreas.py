@@ -191,3 +191,25 @@ def test_one_drive_prepares_alike_in_mulran_and_boreas_layouts(tmp_path: Path):
     same = np.mean(a.lidar_sc == b.lidar_sc)
     assert same > 0.99, same  # 99.7 % measured: float32 points may cross a voxel edge
     assert np.abs(a.lidar_sc.astype(int) - b.lidar_sc).mean() < 0.5
+
+
+def test_cli_simulate_info_prepare_a_boreas_drive(tmp_path: Path):
+    """What a user runs on a Boreas drive, from `simulate --layout boreas` to a prepared file
+    (evaluate reads prepared files, whichever layout they came from)."""
+    from typer.testing import CliRunner
+
+    from radar2lidar.cli.main import app
+
+    runner = CliRunner()
+    sim, prep = tmp_path / "sim", tmp_path / "prep"
+    sets = sum((["--set", s] for s in SIM[1:]), [])
+    args = ["--preset", "cpu", "--layout", "boreas", "--sessions", "1", "--no-progress"]
+    r = runner.invoke(app, ["simulate", *args, "--out", str(sim), *sets])
+    assert r.exit_code == 0, r.output
+    drive = sim / "session_00"
+    r = runner.invoke(app, ["info", str(drive)])
+    assert r.exit_code == 0 and "boreas" in r.output and "applanix" in r.output, r.output
+    r = runner.invoke(app, ["prepare", str(drive), "--out", str(prep), "--no-progress"])
+    assert r.exit_code == 0, r.output
+    p = load_prepared(prep / "session_00.npz")
+    assert len(p) == 6 and p.lidar_sc.any() and p.radar_sc.any()

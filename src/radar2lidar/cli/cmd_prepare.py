@@ -25,7 +25,7 @@ from radar2lidar.errors import ConfigError
 def prepare_command(
     dataset_dirs: Annotated[
         list[Path],
-        typer.Argument(help="One or more sequence folders (Oxford, MulRan or simulated)."),
+        typer.Argument(help="One or more sequence folders (Oxford, MulRan, Boreas or simulated)."),
     ],
     out: Annotated[Path, typer.Option("--out", help="Folder for the prepared .npz files.")],
     workers: Annotated[
