@@ -1,6 +1,7 @@
 """Benchmark the dataset readers on one simulated drive written in every layout: radar frames and
-lidar scans read per second, and `prepare` frames per second, Boreas against MulRan and Oxford,
-measured in one run (the machine is noisy, so compare the ratios).
+lidar points read per second, and `prepare` frames per second, Boreas against MulRan and Oxford,
+measured in one run (the machine is noisy, so compare the ratios). Each layout mounts its lidar
+where its dataset does, so scans differ in points: lidar speed is given per point.
 
 The same session (seed, route, frames) is simulated in the MulRan, Oxford and Boreas layouts,
 then each folder is read through its real reader (every radar frame and lidar scan, best of
@@ -28,16 +29,15 @@ LAYOUTS = ("mulran", "oxford", "boreas")
 
 
 def read_all(root: Path) -> tuple[float, float, int, int]:
-    """(radar seconds, lidar seconds, radar frames, lidar scans) reading everything once."""
+    """(radar seconds, lidar seconds, radar frames, lidar points) reading everything once."""
     seq = open_sequence(root)
     _ = seq.poses, seq.lidar_poses
     t0 = time.perf_counter()
     for i in range(len(seq)):
         seq.radar(i)
     t1 = time.perf_counter()
-    for k in range(len(seq.lidar_timestamps)):
-        seq.lidar_scan(k)
-    return t1 - t0, time.perf_counter() - t1, len(seq), len(seq.lidar_timestamps)
+    points = sum(len(seq.lidar_scan(k)) for k in range(len(seq.lidar_timestamps)))
+    return t1 - t0, time.perf_counter() - t1, len(seq), points
 
 
 def main() -> None:
@@ -71,9 +71,9 @@ def main() -> None:
             size = sum(f.stat().st_size for f in drives[layout].rglob("*") if f.is_file())
             results[layout] = {
                 "radar_frames": n,
-                "lidar_scans": m,
+                "lidar_points": m,
                 "radar_per_s": n / best[layout][0],
-                "lidar_per_s": m / best[layout][1],
+                "lidar_mpoints_per_s": m / best[layout][1] / 1e6,
                 "prepare_frames_per_s": n / prep_s,
                 "megabytes": size / 1e6,
             }
@@ -81,11 +81,12 @@ def main() -> None:
         shutil.rmtree(scratch, ignore_errors=True)
     base = results["mulran"]
     print(f"one simulated drive, {args.frames} radar frames, best of {args.repeats} reads")
-    print("layout   radar/s  lidar/s  prepare/s    MB   (ratios to MulRan: radar, lidar, prepare)")
+    print("layout   radar/s  Mpt/s  prepare/s    MB   (ratios to MulRan: radar, lidar, prepare)")
+    keys = ("radar_per_s", "lidar_mpoints_per_s", "prepare_frames_per_s")
     for layout, r in results.items():
-        ratios = [r[k] / base[k] for k in ("radar_per_s", "lidar_per_s", "prepare_frames_per_s")]
+        ratios = [r[k] / base[k] for k in keys]
         print(
-            f"{layout:7s} {r['radar_per_s']:8.1f} {r['lidar_per_s']:8.1f} "
+            f"{layout:7s} {r['radar_per_s']:8.1f} {r['lidar_mpoints_per_s']:6.2f} "
             f"{r['prepare_frames_per_s']:10.1f} {r['megabytes']:6.1f}   "
             + ", ".join(f"{x:.2f}" for x in ratios)
         )

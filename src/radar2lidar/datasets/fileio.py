@@ -90,13 +90,16 @@ def read_points_bin(path: Path, channel_major: bool, fields: int = 4) -> np.ndar
     data = np.fromfile(path, dtype="<f4")
     pts = data.reshape(fields, -1).T if channel_major else data.reshape(-1, fields)
     pts = pts[:, :4]
-    bad = ~np.isfinite(pts).all(axis=1)
-    if bad.any():
+    # whole-array tests first: a per-point reduction over 4 interleaved values is 5x slower
+    finite = np.isfinite(pts)
+    if not finite.all():
+        bad = ~finite.all(axis=1)
         first = int(np.argmax(bad))
         problem = f"{int(bad.sum())} point(s) with NaN or inf (first: point {first})"
         raise DatasetError(path, problem)
-    far = np.abs(pts[:, :3]).max(axis=1, initial=0.0) > MAX_POINT_M
-    if far.any():  # no sensor sees that far; moved to the vehicle frame it would overflow
+    xyz = np.abs(pts[:, :3])
+    if xyz.max(initial=0.0) > MAX_POINT_M:  # no sensor sees that far; moved, it would overflow
+        far = xyz.max(axis=1) > MAX_POINT_M
         first = int(np.argmax(far))
         problem = f"{int(far.sum())} point(s) farther than {MAX_POINT_M:g} m (first: point {first})"
         raise DatasetError(path, problem)
