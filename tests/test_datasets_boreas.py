@@ -96,7 +96,7 @@ def test_real_radar_and_lidar_rows_give_one_vehicle_pose(tmp_path: Path):
     from_radar = interpolate_poses(seq.timestamps, seq.poses, seq.lidar_timestamps)[0]
     from_lidar = seq.lidar_poses[0]
     assert np.hypot(*(from_radar[:2] - from_lidar[:2])) < 0.03
-    assert abs(from_radar[2] - from_lidar[2]) < 3e-3  # 0.17 degrees; a wrong sense is 0.4 rad
+    assert abs(from_radar[2] - from_lidar[2]) < 3e-3  # measured 4e-4; the opposite sense: 1.24
 
 
 def test_detects_boreas_before_oxford(tmp_path: Path):
