@@ -51,6 +51,12 @@ def _png(path: Path, img: np.ndarray) -> None:
     path.write_bytes(png_bytes(img))
 
 
+def _points_file(path: Path, points: np.ndarray) -> None:
+    """Raw little-endian float32, row-major. Through write_bytes rather than ndarray.tofile, so
+    every output takes a write route the full-disk test can fail."""
+    path.write_bytes(np.ascontiguousarray(points, "<f4").tobytes())
+
+
 class MulRanWriter:
     """`sensor_data/radar/polar/<ns>.png`, `sensor_data/Ouster/<ns>.bin`, `global_pose.csv`."""
 
@@ -80,7 +86,7 @@ class MulRanWriter:
 
     def write_lidar(self, ts_us: int, points_vehicle: np.ndarray) -> int:
         pts = _to_sensor(points_vehicle, self.lidar_to_vehicle)
-        (self.lidar_dir / f"{ts_us * 1000}.bin").write_bytes(pts.astype("<f4").tobytes())
+        _points_file(self.lidar_dir / f"{ts_us * 1000}.bin", pts)
         return pts.nbytes
 
     def finish(
@@ -165,11 +171,7 @@ class OxfordWriter:
 
     def write_lidar(self, ts_us: int, points_vehicle: np.ndarray) -> int:
         pts = _to_sensor(points_vehicle, self.lidar_to_vehicle)
-        # write_bytes rather than tofile: one write route for every output, so the full-disk
-        # test can fail it
-        (self.root / "velodyne_left" / f"{ts_us}.bin").write_bytes(
-            np.ascontiguousarray(pts.T).astype("<f4").tobytes()
-        )
+        _points_file(self.root / "velodyne_left" / f"{ts_us}.bin", pts.T)
         self._lidar_ts.append(int(ts_us))
         return pts.nbytes
 
@@ -263,7 +265,7 @@ class BoreasWriter:
         pts = _to_sensor(points_vehicle, self.lidar_to_vehicle)
         out = np.zeros((len(pts), 6), "<f4")  # ring and time stay 0
         out[:, :4] = pts
-        out.tofile(self.root / "lidar" / f"{ts_us}.bin")
+        _points_file(self.root / "lidar" / f"{ts_us}.bin", out)
         return out.nbytes
 
     def _pose_csv(
