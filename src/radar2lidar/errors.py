@@ -31,3 +31,13 @@ class OutputInUseError(Radar2LidarError):
             f"{self.path}: in use by PID {pid or '?'}, which is writing it now; wait for it to "
             "finish, or choose another output"
         )
+
+
+class MissingExtraError(Radar2LidarError):
+    """An optional feature whose extra is not installed; says which `pip install` adds it."""
+
+    def __init__(self, feature: str, module: str, extra: str):
+        super().__init__(
+            f"{feature} needs {module}, which is not installed: "
+            f"pip install 'radar2lidar[{extra}]' (or pip install -e '.[{extra}]' in a checkout)"
+        )

@@ -11,6 +11,8 @@ from radar2lidar.cli.common import (
     ConfigOption,
     PresetOption,
     ProgressOption,
+    RayAddressOption,
+    RayOption,
     SetOption,
     build_config,
     console,
@@ -77,13 +79,17 @@ def simulate_command(
     config: ConfigOption = None,
     overrides: SetOption = None,
     progress: ProgressOption = True,
+    ray: RayOption = False,
+    ray_address: RayAddressOption = None,
 ) -> None:
     """Simulate multi-session drives with a Navtech-like radar and a spinning lidar.
 
     Each session is written atomically in the MulRan layout (or Oxford with --layout oxford),
     so the dataset readers read it unchanged; out/world.json and out/config.yaml record how to
     reproduce it. Re-running the same command keeps the sessions already finished with the same
-    settings, so an interrupted run resumes. With --compare-real, simulated and real radar
+    settings, so an interrupted run resumes. Sessions run in parallel, one process per core, or
+    as Ray tasks with --ray (a local instance) or --ray-address (a cluster), with the same
+    output byte for byte. With --compare-real, simulated and real radar
     scans are drawn side by side, with their intensity statistics. With --compare-real, --map
     and --poses ROUTE as well, the real scans are placed in the map by their GPS track (as
     `benchmark real` does), the route's first 1500 poses are simulated, and the cross-modal
@@ -97,6 +103,8 @@ def simulate_command(
         radar2lidar simulate --world town --sessions 2 --seed 0 --out sim/town
 
         radar2lidar simulate --preset cpu --world town --out sim/demo --layout oxford
+
+        radar2lidar simulate --world town --sessions 8 --out sim/town8 --ray-address auto
 
         radar2lidar simulate --map maps/kaist/map.yaml --poses A.txt B.txt --stride 2 --out sim/k
 
@@ -131,12 +139,16 @@ def simulate_command(
         raise ConfigError("--world map needs --map path/to/map.yaml and --poses")
     if pose_files and map_yaml is None:
         raise ConfigError("--poses needs --map (the world the poses are driven in)")
+    from radar2lidar.cluster import ray_target
     from radar2lidar.pipelines.report import rich_table
     from radar2lidar.simulation.api import simulate
 
+    target = ray_target(ray, ray_address, None)
     out.mkdir(parents=True, exist_ok=True)
     cfg.save(out / "config.yaml")
-    paths = simulate(sim, out, map_yaml=map_yaml, pose_files=pose_files, progress=progress)
+    paths = simulate(
+        sim, out, map_yaml=map_yaml, pose_files=pose_files, progress=progress, ray=target
+    )
     rows = [[p.name, str(p)] for p in paths]
     console.print(rich_table(f"simulated {sim.layout} sessions", ["session", "path"], rows))
 

@@ -55,6 +55,22 @@ TrainOption = Annotated[
         "--train", help="Prepared training sequence(s) of one place; repeat it.", exists=True
     ),
 ]
+RayOption = Annotated[
+    bool,
+    typer.Option(
+        "--ray",
+        help="Run the work as Ray tasks on a local Ray instance (needs the 'cluster' extra: "
+        "pip install 'radar2lidar[cluster]').",
+    ),
+]
+RayAddressOption = Annotated[
+    str | None,
+    typer.Option(
+        "--ray-address",
+        help="Join the running Ray cluster at this address (auto, HOST:PORT or ray://HOST:PORT) "
+        "instead of starting one; implies --ray. Every node must see the same paths.",
+    ),
+]
 DatabaseOption = Annotated[
     Path, typer.Option("--database", help="Prepared map session (.npz).", exists=True)
 ]

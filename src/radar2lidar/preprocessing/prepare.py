@@ -16,6 +16,7 @@ import shutil
 import zipfile
 import zlib
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -107,6 +108,23 @@ def compute_chunk(
     }
 
 
+def chunk_arrays(
+    opener: Opener,
+    path: Path,
+    cfg: RepresentationConfig,
+    start: int,
+    end: int,
+    skip_bad_frames: bool,
+) -> dict[str, np.ndarray] | tuple[str, str]:
+    """Worker side of one chunk: its arrays, or (path, problem) of a DatasetError (which does
+    not pickle). Ray tasks return the arrays for the driver to write."""
+    try:
+        seq, plan = _opened(opener, path, cfg)
+        return compute_chunk(seq, plan, cfg, start, end, skip_bad_frames, key_cache=_KEY_CACHE)
+    except DatasetError as e:
+        return (str(e.path), e.problem)
+
+
 def _chunk_task(
     opener: Opener,
     path: Path,
@@ -116,13 +134,11 @@ def _chunk_task(
     skip_bad_frames: bool,
     chunk_path: Path,
 ) -> tuple[str, str] | None:
-    """Worker entry point; returns (path, problem) of a DatasetError (it does not pickle)."""
-    try:
-        seq, plan = _opened(opener, path, cfg)
-        data = compute_chunk(seq, plan, cfg, start, end, skip_bad_frames, key_cache=_KEY_CACHE)
-        savez_atomic(chunk_path, **data)
-    except DatasetError as e:
-        return (str(e.path), e.problem)
+    """Process-pool entry point: computes one chunk and writes it (see `chunk_arrays`)."""
+    data = chunk_arrays(opener, path, cfg, start, end, skip_bad_frames)
+    if isinstance(data, tuple):
+        return data
+    savez_atomic(chunk_path, **data)
     return None
 
 
@@ -183,76 +199,112 @@ def _fresh_chunk_dir(chunk_root: Path, key: str, say: Log) -> Path:
     return chunk_dir
 
 
-def _compute_missing_chunks(
-    opener: Opener,
+@dataclass(frozen=True)
+class SequenceJob:
+    """One sequence still to prepare: its source, submap plan, chunks, and the chunks left
+    (those not already finished in `chunk_dir` by an interrupted run)."""
+
+    dataset_dir: Path
+    out: Path
+    seq: Sequence
+    plan: SubmapPlan
+    fingerprint: str
+    spans: list[tuple[int, int]]
+    chunk_dir: Path
+    todo: list[tuple[int, int]]
+
+    def chunk_path(self, start: int, end: int) -> Path:
+        return self.chunk_dir / _chunk_name(start, end)
+
+    def progress_bar(self, progress: bool) -> tqdm:
+        """The sequence's bar in frames, starting at the frames of its finished chunks."""
+        n = len(self.seq)
+        return tqdm(
+            total=n,
+            initial=n - sum(e - s for s, e in self.todo),
+            unit="frame",
+            desc=f"prepare {self.seq.name}",
+            disable=not progress,
+        )
+
+
+def plan_sequence(
     dataset_dir: Path,
-    seq: Sequence,
-    plan: SubmapPlan,
+    out_dir: Path,
     cfg: RepresentationConfig,
-    spans: list[tuple[int, int]],
-    chunk_dir: Path,
+    opener: Opener,
     *,
     skip_bad_frames: bool,
-    workers: int,
-    progress: bool,
     say: Log,
-) -> None:
-    """Compute every chunk of `spans` not already finished in `chunk_dir` (resuming a run)."""
-    n = len(seq)
+    chunk_frames: int = CHUNK_FRAMES,
+) -> SequenceJob | Path:
+    """The work left to prepare one sequence, or its prepared file when that is up to date."""
+    seq = opener(dataset_dir)
+    validate_sequence(seq)
+    name, n = seq.name, len(seq)
+    out = out_dir / f"{name}.npz"
+    digest, fingerprint = cfg.digest(), sequence_fingerprint(seq)
+    if _is_up_to_date(out, digest, fingerprint, n, skip_bad_frames, say):
+        _finish(out_dir, name, cfg)  # a run stopped after the .npz left these undone
+        return out
+    plan = plan_submaps(seq, cfg)  # cheap; fails early on missing or inconsistent lidar
+    chunk_root = out_dir / f".{name}.chunks"
+    chunk_dir = _fresh_chunk_dir(chunk_root, f"{digest}-{fingerprint}-c{chunk_frames}", say)
+    spans = [(s, min(s + chunk_frames, n)) for s in range(0, n, chunk_frames)]
     done = {sp for sp in spans if _load_chunk(chunk_dir / _chunk_name(*sp), sp[1] - sp[0], cfg)}
-    todo = [sp for sp in spans if sp not in done]
     if done:
-        say(f"resuming {seq.name}: reusing {len(done)} of {len(spans)} finished chunks")
-    bar = tqdm(
-        total=n,
-        initial=sum(e - s for s, e in done),
-        unit="frame",
-        desc=f"prepare {seq.name}",
-        disable=not progress,
-    )
-    try:
-        _run_chunks(
-            opener, dataset_dir, seq, plan, cfg, todo, chunk_dir, skip_bad_frames, workers, bar
-        )
-    finally:
-        bar.close()
+        say(f"resuming {name}: reusing {len(done)} of {len(spans)} finished chunks")
+    todo = [sp for sp in spans if sp not in done]
+    return SequenceJob(dataset_dir, out, seq, plan, fingerprint, spans, chunk_dir, todo)
 
 
 def _assemble(
-    dataset_dir: Path,
-    seq: Sequence,
-    cfg: RepresentationConfig,
-    spans: list[tuple[int, int]],
-    chunk_dir: Path,
-    fingerprint: str,
-    skip_bad_frames: bool,
+    job: SequenceJob, cfg: RepresentationConfig, skip_bad_frames: bool
 ) -> tuple[PreparedSequence, list[str]]:
     """The prepared sequence from its finished chunks, bad frames dropped, and their problems.
 
     Bad frames are an error unless skipped, and always when no frame is left.
     """
-    parts = [_load_chunk(chunk_dir / _chunk_name(s, e), e - s, cfg) for s, e in spans]
+    parts = [_load_chunk(job.chunk_path(s, e), e - s, cfg) for s, e in job.spans]
     if any(p is None for p in parts):
-        raise DatasetError(chunk_dir, "a finished chunk could not be read back; run again")
+        raise DatasetError(job.chunk_dir, "a finished chunk could not be read back; run again")
     valid = np.concatenate([p["valid"] for p in parts])  # type: ignore[index]
     problems = [str(m) for p in parts for m in p["problems"] if str(m)]  # type: ignore[index]
     if not valid.all() and not skip_bad_frames:
-        raise DatasetError(dataset_dir, f"{(~valid).sum()} bad frames, first: {problems[0]}")
+        raise DatasetError(job.dataset_dir, f"{(~valid).sum()} bad frames, first: {problems[0]}")
     if not valid.any():
-        raise DatasetError(dataset_dir, f"every frame is bad, first: {problems[0]}")
+        raise DatasetError(job.dataset_dir, f"every frame is bad, first: {problems[0]}")
     keep = np.flatnonzero(valid)
     prepared = PreparedSequence(
-        name=seq.name,
-        source=str(dataset_dir.resolve()),
-        timestamps=np.asarray(seq.timestamps, np.int64)[keep],
-        poses=np.asarray(seq.poses, np.float64)[keep],
+        name=job.seq.name,
+        source=str(job.dataset_dir.resolve()),
+        timestamps=np.asarray(job.seq.timestamps, np.int64)[keep],
+        poses=np.asarray(job.seq.poses, np.float64)[keep],
         radar_sc=np.concatenate([p["radar_sc"] for p in parts])[keep],  # type: ignore[index]
         lidar_sc=np.concatenate([p["lidar_sc"] for p in parts])[keep],  # type: ignore[index]
         config=cfg,
         frame_index=keep.astype(np.int64),
-        source_digest=fingerprint,
+        source_digest=job.fingerprint,
     )
     return prepared, problems
+
+
+def complete_sequence(
+    job: SequenceJob, cfg: RepresentationConfig, skip_bad_frames: bool, say: Log
+) -> Path:
+    """Once every chunk is finished: the prepared file from them, its yaml, no chunks left."""
+    prepared, problems = _assemble(job, cfg, skip_bad_frames)
+    save_prepared(job.out, prepared)
+    _finish(job.out.parent, job.seq.name, cfg)
+    if problems:
+        say(f"skipped {len(problems)} bad frames of {job.seq.name}; first: {problems[0]}")
+    say(f"wrote {job.out}: {len(prepared.frame_index)} frames")
+    return job.out
+
+
+def default_log(log: Log | None, progress: bool) -> Log:
+    """Where one-line status messages go: `log`, else above the progress bars, else nowhere."""
+    return log or (tqdm.write if progress else (lambda _m: None))
 
 
 def prepare_sequence(
@@ -274,42 +326,24 @@ def prepare_sequence(
     """
     dataset_dir, out_dir = Path(dataset_dir), Path(out_dir)
     opener = opener or open_dataset_default
-    say: Log = log or (tqdm.write if progress else (lambda _m: None))
-    seq = opener(dataset_dir)
-    validate_sequence(seq)
-    name, n = seq.name, len(seq)
-    out = out_dir / f"{name}.npz"
-    digest, fingerprint = cfg.digest(), sequence_fingerprint(seq)
-    if _is_up_to_date(out, digest, fingerprint, n, skip_bad_frames, say):
-        _finish(out_dir, name, cfg)  # a run stopped after the .npz left these undone
-        return out
-
-    plan = plan_submaps(seq, cfg)  # cheap; fails early on missing or inconsistent lidar
-    chunk_root = out_dir / f".{name}.chunks"
-    chunk_dir = _fresh_chunk_dir(chunk_root, f"{digest}-{fingerprint}-c{chunk_frames}", say)
-    spans = [(s, min(s + chunk_frames, n)) for s in range(0, n, chunk_frames)]
-    _compute_missing_chunks(
-        opener,
+    say = default_log(log, progress)
+    job = plan_sequence(
         dataset_dir,
-        seq,
-        plan,
+        out_dir,
         cfg,
-        spans,
-        chunk_dir,
+        opener,
         skip_bad_frames=skip_bad_frames,
-        workers=workers,
-        progress=progress,
         say=say,
+        chunk_frames=chunk_frames,
     )
-    prepared, problems = _assemble(
-        dataset_dir, seq, cfg, spans, chunk_dir, fingerprint, skip_bad_frames
-    )
-    save_prepared(out, prepared)
-    _finish(out_dir, name, cfg)
-    if problems:
-        say(f"skipped {len(problems)} bad frames of {name}; first: {problems[0]}")
-    say(f"wrote {out}: {len(prepared.frame_index)} frames")
-    return out
+    if isinstance(job, Path):
+        return job
+    bar = job.progress_bar(progress)
+    try:
+        _run_chunks(opener, job, cfg, skip_bad_frames, workers, bar)
+    finally:
+        bar.close()
+    return complete_sequence(job, cfg, skip_bad_frames, say)
 
 
 def _finish(out_dir: Path, name: str, cfg: RepresentationConfig) -> None:
@@ -330,7 +364,7 @@ def _config_yaml(cfg: RepresentationConfig) -> str:
     return yaml.safe_dump({"representation": cfg.model_dump(mode="json")}, sort_keys=False)
 
 
-def _interleaved(todo: list[tuple[int, int]], groups: int) -> list[tuple[int, int]]:
+def interleaved(todo: list[tuple[int, int]], groups: int) -> list[tuple[int, int]]:
     """Submission order that tends to hand each worker a run of consecutive chunks (the pool
     is FIFO), so its keyframe cache carries over: [0, m, 1, m + 1, ...] for two workers."""
     bounds = np.linspace(0, len(todo), groups + 1).round().astype(int)
@@ -340,33 +374,31 @@ def _interleaved(todo: list[tuple[int, int]], groups: int) -> list[tuple[int, in
 
 def _run_chunks(
     opener: Opener,
-    path: Path,
-    seq: Sequence,
-    plan: SubmapPlan,
+    job: SequenceJob,
     cfg: RepresentationConfig,
-    todo: list[tuple[int, int]],
-    chunk_dir: Path,
     skip_bad_frames: bool,
     workers: int,
     bar: tqdm,
 ) -> None:
+    todo = job.todo
     if not todo:
         return
     if workers <= 1 or len(todo) == 1:
         cache: dict[int, np.ndarray] = {}
         for s, e in todo:
             data = compute_chunk(
-                seq, plan, cfg, s, e, skip_bad_frames, on_frame=bar.update, key_cache=cache
+                job.seq, job.plan, cfg, s, e, skip_bad_frames, on_frame=bar.update, key_cache=cache
             )
-            savez_atomic(chunk_dir / _chunk_name(s, e), **data)
+            savez_atomic(job.chunk_path(s, e), **data)
         return
     workers = min(workers, len(todo))
+    path = job.dataset_dir
     with spawn_pool(workers) as pool:
         futures = {
             pool.submit(
-                _chunk_task, opener, path, cfg, s, e, skip_bad_frames, chunk_dir / _chunk_name(s, e)
+                _chunk_task, opener, path, cfg, s, e, skip_bad_frames, job.chunk_path(s, e)
             ): (s, e)
-            for s, e in _interleaved(todo, workers)
+            for s, e in interleaved(todo, workers)
         }
         try:
             for fut in cf.as_completed(futures):

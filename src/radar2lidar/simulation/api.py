@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections import deque
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from radar2lidar.cluster import RayTarget, TaskBar, ray_session, run_tasks
 from radar2lidar.config import SimulationConfig
 from radar2lidar.datasets.base import Mount
 from radar2lidar.errors import DatasetError
@@ -164,9 +166,11 @@ def simulate_session(
     *,
     progress: bool = True,
     position: int = 0,
+    bar_class: Callable[..., tqdm] | None = None,
 ) -> dict:
     """Simulate one drive into `root` (which must be a fresh folder). Returns a summary.
-    `position` is the progress bar's line, when several sessions run at once."""
+    `position` is the progress bar's line, when several sessions run at once; `bar_class`
+    replaces tqdm with a tqdm-like class (a Ray task's `cluster.TaskBar`)."""
     writer = WRITERS[cfg.layout](root)
     radar_model = replace(
         writer.radar_model, sub_rays=cfg.radar_sub_rays, echo_range=cfg.radar_echo_range
@@ -178,9 +182,8 @@ def simulate_session(
     lidar_rng = np.random.default_rng([spec.seed, 7300])
     sched = _sensor_schedule(cfg, drive)
     scene = _scene_at(world, actors, int(drive.times_us[0]))
-    bar = tqdm(
+    bar = (bar_class or functools.partial(tqdm, disable=not progress))(
         total=len(sched.radar_ts) + len(sched.lidar_ts),
-        disable=not progress,
         unit="frame",
         desc=_progress_name(root),
         position=position,
@@ -232,9 +235,17 @@ def _finished_session(folder: Path, record: dict) -> dict | None:
 
 
 def _simulate_into(
-    final: Path, cfg: SimulationConfig, job: SessionJob, record: dict, progress: bool, position: int
+    final: Path,
+    cfg: SimulationConfig,
+    job: SessionJob,
+    record: dict,
+    progress: bool,
+    position: int,
+    tally: object | None = None,
 ) -> dict:
-    """Simulate one job into `final` atomically, with its record; returns its summary."""
+    """Simulate one job into `final` atomically, with its record; returns its summary. A Ray
+    task is given a `tally` for its progress, which the driver draws."""
+    bar_class = None if tally is None else functools.partial(TaskBar, tally)
     with atomic_directory(final) as tmp:
         summary = simulate_session(
             tmp,
@@ -245,6 +256,7 @@ def _simulate_into(
             job.drive,
             progress=progress,
             position=position,
+            bar_class=bar_class,
         )
         write_json_atomic(tmp / "session.json", {**record, **summary})
     return summary
@@ -259,6 +271,7 @@ def simulate(
     pose_files: Sequence[Path] = (),
     progress: bool = True,
     workers: int | None = None,
+    ray: RayTarget | None = None,
 ) -> list[Path]:
     """Simulate `cfg.sessions` drives of one town (or one drive per pose file in a map).
 
@@ -266,7 +279,8 @@ def simulate(
     `out/world.json` (everything needed to reproduce the run) and returns the session folders.
     A session folder already made with the same settings and inputs is kept, so an interrupted
     run resumes with the missing sessions. Sessions run in parallel processes, `workers` at
-    once (None: one per core); the output does not depend on it.
+    once (None: one per core), or as Ray tasks given `ray` (cluster address, local CPUs; see
+    `cluster.ray_target`), each writing its own folder; the output depends on neither.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -303,7 +317,10 @@ def simulate(
             tqdm.write(f"{finals[k].name}: already simulated with these settings, kept")
     workers = max(1, min(len(todo), workers or os.cpu_count() or 1))
     args = [(finals[k], cfg, jobs[k], records[k], progress, pos) for pos, k in enumerate(todo)]
-    if workers == 1:
+    if ray is not None and todo:
+        with ray_session(*ray) as session:
+            done = run_tasks(session, _simulate_into, args, bars=progress)
+    elif workers == 1:
         done = [_simulate_into(*a) for a in args]
     else:
         # one process per session: a session runs on about one core (its numba kernels and
