@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from radar2lidar.errors import Radar2LidarError
 
@@ -156,7 +157,7 @@ def friendly_errors(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except Radar2LidarError as e:
-            err_console.print(f"[bold red]error:[/] {e}")
+            err_console.print(f"[bold red]error:[/] {escape(str(e))}")  # paths may hold [ ]
             raise typer.Exit(2) from e
         except OSError as e:
             if e.errno not in DISK_ERRNOS:
