@@ -1,0 +1,113 @@
+"""Benchmark `prepare --ray` against `prepare --workers` (a spawned process pool): frames/s of
+one MulRan-layout drive with 1, 2 and 4 workers each, and Ray's overhead (starting and
+stopping the local instance, and the run itself against the pool's at the same worker count).
+
+Every run prepares the same drive into a fresh folder through the real MulRan reader, and the
+prepared files are checked to be byte-identical across all runs. Runs alternate pool and Ray at
+each worker count, so a change in the machine's load hits both alike.
+
+    python benchmarks/bench_ray.py                        # 384 frames, chunks of 48 (~5 min)
+    python benchmarks/bench_ray.py --frames 192 --workers 1,2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from bench_prepare import make_drive  # noqa: E402
+
+from radar2lidar.cluster import ray_session  # noqa: E402
+from radar2lidar.config import RepresentationConfig  # noqa: E402
+from radar2lidar.datasets.factory import open_sequence  # noqa: E402
+from radar2lidar.preprocessing.prepare import prepare_sequence  # noqa: E402
+from radar2lidar.preprocessing.prepare_ray import prepare_on_ray  # noqa: E402
+
+
+def quiet(_message: str) -> None:
+    pass
+
+
+def run_pool(root: Path, out: Path, cfg: RepresentationConfig, workers: int, chunk: int) -> float:
+    t = time.perf_counter()
+    prepare_sequence(root, out, cfg, workers=workers, progress=False, log=quiet, chunk_frames=chunk)
+    return time.perf_counter() - t
+
+
+def run_ray(
+    root: Path, out: Path, cfg: RepresentationConfig, workers: int, chunk: int
+) -> dict[str, float]:
+    """Seconds to start the local instance, prepare, and shut it down."""
+    t0 = time.perf_counter()
+    with ray_session(cpus=workers):
+        t1 = time.perf_counter()
+        prepare_on_ray([root], out, cfg, progress=False, log=quiet, chunk_frames=chunk)
+        t2 = time.perf_counter()
+    t3 = time.perf_counter()
+    return {"start_s": t1 - t0, "run_s": t2 - t1, "stop_s": t3 - t2}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--frames", type=int, default=384, help="radar frames of the drive")
+    ap.add_argument("--chunk-frames", type=int, default=48, help="frames per chunk (task)")
+    ap.add_argument("--workers", default="1,2,4", help="worker counts to compare")
+    ap.add_argument("--source", choices=["sim", "synthetic"], default="synthetic")
+    ap.add_argument("--json", type=Path, help="also write the results here")
+    args = ap.parse_args()
+    logging.getLogger("ray").setLevel(logging.WARNING)
+    cfg = RepresentationConfig()
+    work = Path(tempfile.mkdtemp(prefix="bench_ray_"))
+    try:
+        root = make_drive(work, args.frames, args.source)
+        n = len(open_sequence(root))
+        res: dict = {
+            "source": args.source,
+            "frames": n,
+            "chunks": -(-n // args.chunk_frames),
+            "cores": os.cpu_count(),
+            "runs": [],
+        }
+        reference = None
+        for w in [int(s) for s in args.workers.split(",")]:
+            pool_s = run_pool(root, work / f"pool_{w}", cfg, w, args.chunk_frames)
+            ray_t = run_ray(root, work / f"ray_{w}", cfg, w, args.chunk_frames)
+            for out in (work / f"pool_{w}", work / f"ray_{w}"):
+                data = (out / f"{root.name}.npz").read_bytes()
+                reference = reference or data
+                assert data == reference, f"{out}: prepared file differs from the first run's"
+            total = ray_t["start_s"] + ray_t["run_s"] + ray_t["stop_s"]
+            row = {
+                "workers": w,
+                "pool_s": round(pool_s, 2),
+                "pool_frames_per_s": round(n / pool_s, 1),
+                "ray_run_s": round(ray_t["run_s"], 2),
+                "ray_frames_per_s": round(n / ray_t["run_s"], 1),
+                "ray_start_s": round(ray_t["start_s"], 2),
+                "ray_stop_s": round(ray_t["stop_s"], 2),
+                "ray_frames_per_s_with_start_stop": round(n / total, 1),
+                "ray_run_over_pool": round(ray_t["run_s"] / pool_s, 2),
+                "load_average_1min": round(os.getloadavg()[0], 1),
+            }
+            res["runs"].append(row)
+            print(json.dumps(row), flush=True)
+        res["byte_identical"] = True
+        print(json.dumps(res, indent=1))
+        if args.json:
+            args.json.write_text(json.dumps(res, indent=1) + "\n")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
