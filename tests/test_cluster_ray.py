@@ -4,10 +4,12 @@ chunk files, clear errors, and a one-line install hint when Ray is missing."""
 from __future__ import annotations
 
 import filecmp
+import logging
 import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -153,3 +155,26 @@ def test_the_commands_import_without_ray():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
+
+
+def test_a_local_instance_is_new_even_where_a_cluster_runs(monkeypatch):
+    """ray.init(address=None) would join a cluster found on the machine (and then refuse
+    num_cpus): without an address the session asks for a new local instance."""
+    calls: list = []
+    fake = SimpleNamespace(
+        is_initialized=lambda: False,
+        init=lambda **kw: calls.append(kw),
+        shutdown=lambda: calls.append("shutdown"),
+    )
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    with ray_session(cpus=3):
+        pass
+    with ray_session("10.0.0.5:6379"):
+        pass
+    quiet = {"include_dashboard": False, "logging_level": logging.WARNING}
+    assert calls == [
+        {**quiet, "address": "local", "num_cpus": 3},
+        "shutdown",
+        {**quiet, "address": "10.0.0.5:6379"},
+        "shutdown",
+    ]

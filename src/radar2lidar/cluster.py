@@ -72,8 +72,8 @@ def ray_session(address: str | None = None, cpus: int | None = None) -> Iterator
         yield ray
         return
     options: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.WARNING}
-    if address is None:
-        options["num_cpus"] = cpus
+    if address is None:  # "local": a new instance even where a cluster runs (None would join)
+        options.update(address="local", num_cpus=cpus)
     else:
         options["address"] = check_address(address)
     ray.init(**options)

@@ -61,7 +61,7 @@ RayOption = Annotated[
     typer.Option(
         "--ray",
         help="Run the work as Ray tasks on a local Ray instance (needs the 'cluster' extra: "
-        "pip install 'radar2lidar[cluster]').",
+        "pip install 'radar2lidar\\[cluster]').",
     ),
 ]
 RayAddressOption = Annotated[

@@ -5,7 +5,8 @@ atomically to `.<name>.chunks/<key>/` beside the output, where the key combines 
 representation config hash, a fingerprint of the source's timestamps and poses, and the chunk
 size; an interrupted run resumes from the finished chunks, and chunks made under any other key
 are deleted rather than reused. Workers (processes) each open the dataset themselves, so nothing
-large crosses process boundaries. The final file records the config hash and source fingerprint:
+large crosses process boundaries (`prepare_ray` runs the same chunks as Ray tasks, the
+driver writing them). The final file records the config hash and source fingerprint:
 re-running with both unchanged does nothing.
 """
 
