@@ -4,8 +4,10 @@ chunk files, clear errors, and a one-line install hint when Ray is missing."""
 from __future__ import annotations
 
 import filecmp
+import json
 import logging
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -104,7 +106,7 @@ def test_ray_prepare_bad_frames_fail_clearly(local_ray, tmp_path):
     assert not (tmp_path / "out" / "d.npz").exists()
 
 
-def test_ray_simulate_is_byte_identical_to_serial(local_ray, tmp_path):
+def test_ray_simulate_is_byte_identical_to_serial(local_ray, tmp_path, capsys):
     sets = [
         "simulation.sessions=2",
         "simulation.route_length=100",
@@ -116,6 +118,12 @@ def test_ray_simulate_is_byte_identical_to_serial(local_ray, tmp_path):
     paths = simulate(cfg, tmp_path / "ray", progress=True, ray=(None, None))
     assert [p.name for p in paths] == ["session_00", "session_01"]
     same_files(tmp_path / "serial", tmp_path / "ray")
+    # Each session's bar, counted in its task, is drawn by the driver and ends complete.
+    frames = [json.loads((p / "session.json").read_text()) for p in paths]
+    err = capsys.readouterr().err
+    for p, f in zip(paths, frames, strict=True):
+        total = f["radar_frames"] + f["lidar_frames"]
+        assert re.search(rf"{p.name}: 100%.* {total}/{total} ", err), err
 
 
 @pytest.mark.parametrize("command", [["prepare", "seq", "--out", "p"], ["simulate", "--out", "s"]])

@@ -1,5 +1,6 @@
 """Ray glue shared by `prepare --ray` and `simulate --ray`: start or join a cluster, run a
-list of calls as Ray tasks, and hand each result back to the driver as it finishes.
+list of calls as Ray tasks, hand each result back to the driver as it finishes, and draw the
+tasks' progress bars on the driver.
 
 Ray is the optional `cluster` extra; this module imports it only when asked to, so the
 default install and `--help` never need it.
@@ -64,8 +65,8 @@ def ray_session(address: str | None = None, cpus: int | None = None) -> Iterator
     core) when `address` is None, else the running cluster at `address` (its own CPUs).
 
     A caller that already ran `ray.init` keeps its session (it is neither replaced nor shut
-    down). Ray's own INFO logs are silenced; workers' stderr (warnings, progress) still
-    reaches this terminal, as a process pool's does.
+    down). Ray's own INFO logs are silenced; workers' output (warnings) still reaches this
+    terminal, prefixed by Ray, as a process pool's does.
     """
     ray = import_ray()
     if ray.is_initialized():
