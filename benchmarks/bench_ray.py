@@ -1,12 +1,14 @@
 """Benchmark `prepare --ray` against `prepare --workers` (a spawned process pool): frames/s of
-one MulRan-layout drive with 1, 2 and 4 workers each, and Ray's overhead (starting and
-stopping the local instance, and the run itself against the pool's at the same worker count).
+one MulRan-layout drive with 1, 2 and 4 workers each, and the overheads: starting and stopping
+Ray's local instance, and, measured apart, spawning the pool's processes (inside its runs).
 
 Every run prepares the same drive into a fresh folder through the real MulRan reader, and the
 prepared files are checked to be byte-identical across all runs. Runs alternate pool and Ray at
-each worker count, so a change in the machine's load hits both alike.
+each worker count (pool first unless --ray-first), so a change in the machine's load hits both
+alike. Ray gives each one-CPU task OMP_NUM_THREADS=1 unless it is set; set it to compare alike.
 
     python benchmarks/bench_ray.py                        # 384 frames, chunks of 48 (~5 min)
+    OMP_NUM_THREADS=1 python benchmarks/bench_ray.py --ray-first
     python benchmarks/bench_ray.py --frames 192 --workers 1,2
 """
 
@@ -30,6 +32,7 @@ from bench_prepare import make_drive  # noqa: E402
 from radar2lidar.cluster import ray_session  # noqa: E402
 from radar2lidar.config import RepresentationConfig  # noqa: E402
 from radar2lidar.datasets.factory import open_sequence  # noqa: E402
+from radar2lidar.io_utils import spawn_pool  # noqa: E402
 from radar2lidar.preprocessing.prepare import prepare_sequence  # noqa: E402
 from radar2lidar.preprocessing.prepare_ray import prepare_on_ray  # noqa: E402
 
@@ -41,6 +44,22 @@ def quiet(_message: str) -> None:
 def run_pool(root: Path, out: Path, cfg: RepresentationConfig, workers: int, chunk: int) -> float:
     t = time.perf_counter()
     prepare_sequence(root, out, cfg, workers=workers, progress=False, log=quiet, chunk_frames=chunk)
+    return time.perf_counter() - t
+
+
+def _import_prepare(_: int) -> int:
+    import radar2lidar.preprocessing.prepare  # noqa: F401  (what a pool worker imports first)
+
+    return os.getpid()
+
+
+def pool_start(workers: int) -> float:
+    """Seconds to spawn `workers` pool processes and import prepare in each: the part of a
+    pool run that is start-up, as Ray's start is (Ray starts its workers in ray.init)."""
+    t = time.perf_counter()
+    with spawn_pool(workers) as pool:
+        pids = set(pool.map(_import_prepare, range(4 * workers)))
+    assert len(pids) <= workers
     return time.perf_counter() - t
 
 
@@ -63,6 +82,7 @@ def main() -> None:
     ap.add_argument("--chunk-frames", type=int, default=48, help="frames per chunk (task)")
     ap.add_argument("--workers", default="1,2,4", help="worker counts to compare")
     ap.add_argument("--source", choices=["sim", "synthetic"], default="synthetic")
+    ap.add_argument("--ray-first", action="store_true", help="run Ray before the pool each time")
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args()
     logging.getLogger("ray").setLevel(logging.WARNING)
@@ -76,12 +96,18 @@ def main() -> None:
             "frames": n,
             "chunks": -(-n // args.chunk_frames),
             "cores": os.cpu_count(),
+            "ray_first": args.ray_first,
+            "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
             "runs": [],
         }
         reference = None
         for w in [int(s) for s in args.workers.split(",")]:
+            if args.ray_first:
+                ray_t = run_ray(root, work / f"ray_{w}", cfg, w, args.chunk_frames)
             pool_s = run_pool(root, work / f"pool_{w}", cfg, w, args.chunk_frames)
-            ray_t = run_ray(root, work / f"ray_{w}", cfg, w, args.chunk_frames)
+            if not args.ray_first:
+                ray_t = run_ray(root, work / f"ray_{w}", cfg, w, args.chunk_frames)
+            start_s = pool_start(w) if w > 1 else 0.0  # one worker runs in-process
             for out in (work / f"pool_{w}", work / f"ray_{w}"):
                 data = (out / f"{root.name}.npz").read_bytes()
                 reference = reference or data
@@ -91,6 +117,7 @@ def main() -> None:
                 "workers": w,
                 "pool_s": round(pool_s, 2),
                 "pool_frames_per_s": round(n / pool_s, 1),
+                "pool_start_s": round(start_s, 2),
                 "ray_run_s": round(ray_t["run_s"], 2),
                 "ray_frames_per_s": round(n / ray_t["run_s"], 1),
                 "ray_start_s": round(ray_t["start_s"], 2),
