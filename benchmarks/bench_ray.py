@@ -10,6 +10,7 @@ alike. Ray gives each one-CPU task OMP_NUM_THREADS=1 unless it is set; set it to
     python benchmarks/bench_ray.py                        # 384 frames, chunks of 48 (~5 min)
     OMP_NUM_THREADS=1 python benchmarks/bench_ray.py --ray-first
     python benchmarks/bench_ray.py --frames 192 --workers 1,2
+    python benchmarks/bench_ray.py --cpu-check              # one chunk loop's CPU time, both ways
 """
 
 from __future__ import annotations
@@ -33,8 +34,9 @@ from radar2lidar.cluster import ray_session  # noqa: E402
 from radar2lidar.config import RepresentationConfig  # noqa: E402
 from radar2lidar.datasets.factory import open_sequence  # noqa: E402
 from radar2lidar.io_utils import spawn_pool  # noqa: E402
-from radar2lidar.preprocessing.prepare import prepare_sequence  # noqa: E402
+from radar2lidar.preprocessing.prepare import chunk_arrays, prepare_sequence  # noqa: E402
 from radar2lidar.preprocessing.prepare_ray import prepare_on_ray  # noqa: E402
+from radar2lidar.preprocessing.source import open_dataset_default  # noqa: E402
 
 
 def quiet(_message: str) -> None:
@@ -76,6 +78,25 @@ def run_ray(
     return {"start_s": t1 - t0, "run_s": t2 - t1, "stop_s": t3 - t2}
 
 
+def _chunk_cpu(root: Path, cfg: RepresentationConfig, spans: list[tuple[int, int]]) -> dict:
+    """CPU and wall seconds of computing `spans` one after another in this process."""
+    c, w = time.process_time(), time.perf_counter()
+    for s, e in spans:
+        chunk_arrays(open_dataset_default, root, cfg, s, e, False)
+    return {"cpu_s": round(time.process_time() - c, 2), "wall_s": round(time.perf_counter() - w, 2)}
+
+
+def cpu_check(root: Path, cfg: RepresentationConfig, chunk: int) -> dict:
+    """The same chunks in this process and in one Ray task: whether a task's work costs the
+    same CPU time (wall times on a busy machine say little)."""
+    n = len(open_sequence(root))
+    spans = [(s, min(s + chunk, n)) for s in range(0, n, chunk)]
+    res = {"in_process": _chunk_cpu(root, cfg, spans)}
+    with ray_session(cpus=1) as ray:
+        res["ray_task"] = ray.get(ray.remote(_chunk_cpu).remote(root, cfg, spans))
+    return res
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--frames", type=int, default=384, help="radar frames of the drive")
@@ -83,6 +104,7 @@ def main() -> None:
     ap.add_argument("--workers", default="1,2,4", help="worker counts to compare")
     ap.add_argument("--source", choices=["sim", "synthetic"], default="synthetic")
     ap.add_argument("--ray-first", action="store_true", help="run Ray before the pool each time")
+    ap.add_argument("--cpu-check", action="store_true", help="only compare chunk CPU time")
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args()
     logging.getLogger("ray").setLevel(logging.WARNING)
@@ -90,6 +112,9 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="bench_ray_"))
     try:
         root = make_drive(work, args.frames, args.source)
+        if args.cpu_check:
+            print(json.dumps(cpu_check(root, cfg, args.chunk_frames)))
+            return
         n = len(open_sequence(root))
         res: dict = {
             "source": args.source,
