@@ -30,7 +30,9 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def setup(seed: int, num_threads: int | None, device: str | None = None) -> torch.device:
+def setup(
+    seed: int, num_threads: int | None, device: str | torch.device | None = None
+) -> torch.device:
     set_threads(num_threads)
     seed_everything(seed)
     dev = pick_device(device)

@@ -53,6 +53,11 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     return max(found)[1] if found else None
 
 
+def checkpoint_epoch(ckpt: Path | None) -> int:
+    """The epoch an epoch directory from `latest_checkpoint` holds; 0 for None."""
+    return 0 if ckpt is None else int(_EPOCH_DIR.match(Path(ckpt).name).group(1))
+
+
 _PICKLE_SUFFIXES = (".pt", ".pth", ".ckpt", ".pkl", ".pickle")
 _SAFETENSORS_DTYPES = {torch.float32: "F32", torch.float64: "F64", torch.float16: "F16",
                        torch.bfloat16: "BF16", torch.int64: "I64", torch.int32: "I32"}  # fmt: skip

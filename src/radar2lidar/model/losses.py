@@ -51,6 +51,7 @@ def batch_hard_joint_loss(
     positive: torch.Tensor,
     negative: torch.Tensor,
     margin: float = 1.0,
+    anchors: slice | None = None,
 ) -> torch.Tensor:
     """The joint triplet loss with batch-hard mining over every frame of the batch.
 
@@ -62,21 +63,28 @@ def batch_hard_joint_loss(
     pair instead of a random one. A frame's other modality is its own positive: the cross-modal
     gap at one place is mined too. Anchors lacking a positive or a negative in a modality drop
     out of that term; the loss is the mean over the rest.
+
+    `anchors` keeps only that slice of the frames as anchors, still mined against all N, and
+    divides their hinges' sum by the count over all N: the losses of disjoint slices add up to
+    the whole batch's loss, which is how a rank of a distributed run takes its share.
     """
+    rows = slice(None) if anchors is None else anchors
     sig = torch.stack([radar, lidar])  # [2, N, D]
-    d = _pairwise_distance(sig[:, None], sig[None, :])  # [anchor mod, candidate mod, N, N]
     n = len(radar)
-    itself = torch.eye(n, dtype=torch.bool, device=d.device)
-    same_mod = torch.eye(2, dtype=torch.bool, device=d.device)[:, :, None, None]
+    itself = torch.eye(n, dtype=torch.bool, device=sig.device)
+    same_mod = torch.eye(2, dtype=torch.bool, device=sig.device)[:, :, None, None]
     pos = positive[None, None] & ~(same_mod & itself)  # a signature is not its own positive
     neg = negative[None, None].expand_as(pos)
-    hardest_pos = torch.where(pos, d, torch.zeros_like(d)).amax(-1)  # [a mod, p mod, N]
-    hardest_neg = torch.where(neg, d, torch.full_like(d, torch.inf)).amin(-1)  # [a mod, n mod, N]
-    hinge = margin + hardest_pos[:, :, None] - hardest_neg[:, None, :]  # [a, p, n mod, N]
-    valid = pos.any(-1)[:, :, None] & neg.any(-1)[:, None, :]
+    valid = pos.any(-1)[:, :, None] & neg.any(-1)[:, None, :]  # [a mod, p mod, n mod, N]
+    d = _pairwise_distance(sig[:, None, rows], sig[None, :])  # [anchor mod, candidate mod, A, N]
+    hardest_pos = torch.where(pos[..., rows, :], d, torch.zeros_like(d)).amax(-1)
+    hardest_neg = torch.where(neg[..., rows, :], d, torch.full_like(d, torch.inf)).amin(-1)
+    hinge = margin + hardest_pos[:, :, None] - hardest_neg[:, None, :]  # [a, p, n mod, A]
     if not valid.any():
         return d.sum() * 0.0  # no pair to learn from: a zero that keeps the graph
-    return torch.relu(hinge[valid]).mean()
+    if anchors is None:
+        return torch.relu(hinge[valid]).mean()
+    return torch.relu(hinge[valid[..., rows]]).sum() / valid.sum()
 
 
 def transformation_loss(radar: torch.Tensor, lidar: torch.Tensor) -> torch.Tensor:

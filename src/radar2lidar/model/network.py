@@ -49,3 +49,15 @@ class PlaceNetwork(nn.Module):
             return self.signature(radar, "radar"), self.signature(lidar, "lidar")
         sig = self.signature(torch.cat([radar, lidar]), "radar")
         return sig[: len(radar)], sig[len(radar) :]
+
+    def forward(
+        self, radar: torch.Tensor | None = None, lidar: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """Signatures of the modalities given (both: `signatures_joint`). Training calls the
+        network through here because DistributedDataParallel hooks only `forward`."""
+        if radar is not None and lidar is not None:
+            return self.signatures_joint(radar, lidar)
+        return (
+            None if radar is None else self.signature(radar, "radar"),
+            None if lidar is None else self.signature(lidar, "lidar"),
+        )

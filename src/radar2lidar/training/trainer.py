@@ -2,7 +2,8 @@
 
 Deterministic on CPU: each epoch's tuples come from a generator seeded by (seed, epoch), and a
 checkpoint after every epoch holds weights, Adam moments, scheduler and RNG state, so `resume`
-continues a run exactly where its last finished epoch left it.
+continues a run exactly where its last finished epoch left it. Under torchrun the same loop
+trains data-parallel (`training.distributed`); without it nothing changes.
 """
 
 from __future__ import annotations
@@ -23,9 +24,10 @@ from tqdm import tqdm
 from radar2lidar.config import Radar2LidarConfig, RadarAugmentConfig
 from radar2lidar.device import autocast, setup
 from radar2lidar.errors import ConfigError, DatasetError
-from radar2lidar.io_utils import locks_output, write_csv_atomic, write_json_atomic
+from radar2lidar.io_utils import output_lock, write_csv_atomic, write_json_atomic
 from radar2lidar.model.checkpoint import (
     CONFIG_NAME,
+    checkpoint_epoch,
     latest_checkpoint,
     load_training_state,
     read_run_config,
@@ -39,8 +41,11 @@ from radar2lidar.model.losses import (
 )
 from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
+from radar2lidar.training import distributed
 from radar2lidar.training.augmentation import augment_radar, batch_generator
+from radar2lidar.training.distributed import Ranks
 from radar2lidar.training.sampling import TupleSampler
+from radar2lidar.training.sync_batchnorm import synchronise_batchnorm
 
 RUN_INFO = "run.json"
 WORLD_APART = 1e7  # metres between the frames of different worlds: never positives
@@ -65,13 +70,23 @@ class TrainingData:
         idx: np.ndarray,
         modality: str,
         augment: tuple[RadarAugmentConfig, torch.Generator] | None = None,
+        rows: np.ndarray | None = None,
     ) -> torch.Tensor:
-        """Float images of frames `idx`; `augment` (settings, generator) draws radar artefacts."""
+        """Float images of frames `idx`, or of its `rows` only (a distributed rank's share).
+
+        `augment` (settings, generator) draws radar artefacts, for all of `idx` before `rows`
+        are taken, so that an image's artefacts do not depend on how the batch is split.
+        """
+        if rows is not None and augment is None:
+            idx, rows = idx[rows], None
         i = torch.as_tensor(idx, device=self.radar.device)
         if modality == "lidar":
             return self.lidar[i].float()
         radar = self.radar[i].float().div_(255.0)
-        return radar if augment is None else augment_radar(radar, *augment)
+        if augment is None:
+            return radar
+        radar = augment_radar(radar, *augment)
+        return radar if rows is None else radar[torch.as_tensor(rows, device=radar.device)]
 
     def place_masks(
         self, idx: np.ndarray, positive_radius: float, negative_radius: float
@@ -134,28 +149,42 @@ def load_training_data(
 
 
 def tuple_loss(
-    net: PlaceNetwork,
+    net: torch.nn.Module,
     data: TrainingData,
     t: dict[str, np.ndarray],
     cfg: Radar2LidarConfig,
     generator: torch.Generator | None = None,
+    ranks: Ranks | None = None,
 ) -> torch.Tensor:
     """The loss of one batch of tuples for the configured method, variant and mining.
 
-    With a `generator` and radar augmentation enabled, radar images get their artefacts drawn.
+    `net` is a PlaceNetwork, or one wrapped in DistributedDataParallel. With a `generator` and
+    radar augmentation enabled, radar images get their artefacts drawn. With `ranks`, `t` is
+    the whole batch and this process computes its share of the loss: the mean of the ranks'
+    shares is the whole batch's loss, so DDP's averaged gradient is the whole batch's.
     """
     tc = cfg.training
     augment = None
     if generator is not None and tc.radar_augment.enabled:
         augment = (tc.radar_augment, generator)
+    roles = ("anchor", "positive", "negative") + (() if tc.method == "joint" else ("other",))
+    batch = len(t["anchor"])
+    idx = np.concatenate([t[r] for r in roles])
+    own = None if ranks is None else distributed.shard_rows(batch, len(roles), ranks)
     if tc.method == "joint":
-        idx = np.concatenate([t["anchor"], t["positive"], t["negative"]])
-        radar, lidar = data.batch(idx, "radar", augment), data.batch(idx, "lidar")
+        radar, lidar = data.batch(idx, "radar", augment, own), data.batch(idx, "lidar", rows=own)
         with autocast(radar.device, tc.precision):
-            sig_r, sig_l = net.signatures_joint(radar, lidar)
+            sig_r, sig_l = net(radar, lidar)
         if tc.mining == "batch-hard":
+            anchors = None
+            if ranks is not None:  # this rank's anchors, mined against the whole batch
+                anchors = slice(ranks.rank * len(sig_r), (ranks.rank + 1) * len(sig_r))
+                sig_r, sig_l = distributed.gather(sig_r), distributed.gather(sig_l)
+                idx = idx[distributed.gathered_rows(batch, len(roles), ranks)]
             pos, neg = data.place_masks(idx, tc.positive_radius, tc.negative_radius)
-            loss = batch_hard_joint_loss(sig_r, sig_l, pos, neg, margin=tc.margin)
+            loss = batch_hard_joint_loss(sig_r, sig_l, pos, neg, tc.margin, anchors)
+            if ranks is not None:
+                loss = loss * ranks.world  # DDP averages: the shares' sum is the batch's loss
         else:
             thirds = zip(sig_r.chunk(3), sig_l.chunk(3), strict=True)
             anchor, positive, negative = ({"radar": r, "lidar": li} for r, li in thirds)
@@ -164,15 +193,19 @@ def tuple_loss(
             loss = loss + cfg.model.transform_loss_weight * transformation_loss(sig_r, sig_l)
         return loss
     modality = "radar" if tc.method == "disco-radar" else "lidar"
-    idx = np.concatenate([t["anchor"], t["positive"], t["negative"], t["other"]])
-    images = data.batch(idx, modality, augment if modality == "radar" else None)
+    images = data.batch(idx, modality, augment if modality == "radar" else None, own)
     with autocast(images.device, tc.precision):
-        a, p, n, o = net.signature(images, modality).chunk(4)
+        sig_r, sig_l = net(**{modality: images})
+        a, p, n, o = (sig_r if modality == "radar" else sig_l).chunk(4)
     return quadruplet_loss(a, p, n, o, tc.disco_margins)
 
 
 def recalibrate_batchnorm(
-    net: PlaceNetwork, data: TrainingData, tuples: dict[str, np.ndarray], cfg: Radar2LidarConfig
+    net: torch.nn.Module,
+    data: TrainingData,
+    tuples: dict[str, np.ndarray],
+    cfg: Radar2LidarConfig,
+    ranks: Ranks | None = None,
 ) -> None:
     """Re-estimate BatchNorm running statistics as a plain average over training batches.
 
@@ -194,7 +227,7 @@ def recalibrate_batchnorm(
     with torch.no_grad():
         for b in range(count):
             sl = slice(b * batch, (b + 1) * batch)
-            tuple_loss(net, data, {k: v[sl] for k, v in tuples.items()}, cfg)
+            tuple_loss(net, data, {k: v[sl] for k, v in tuples.items()}, cfg, ranks=ranks)
     for m, momentum in zip(bns, momenta, strict=True):
         m.momentum = momentum
 
@@ -219,7 +252,6 @@ def _check_resumable(out: Path, cfg: Radar2LidarConfig, sources: list[dict[str, 
             raise ConfigError(f"{info_path}: cannot resume on different training data")
 
 
-@locks_output
 def train(
     cfg: Radar2LidarConfig,
     train_paths: Sequence[Path],
@@ -232,17 +264,42 @@ def train(
     """Train into run directory `out` (checkpoints, config.yaml, metrics.csv, loss_curve.png).
 
     `worlds`: the place each training sequence was recorded in (see `load_training_data`).
+    Started by torchrun, every process trains its share of each batch (`training.distributed`)
+    and only rank 0 writes `out`, holding its lock.
     """
-    out = Path(out)
+    args = (cfg, [Path(p) for p in train_paths], Path(out), resume, progress, worlds)
+    with distributed.process_group() as ranks:
+        if ranks is not None and not ranks.main:
+            return _train(*args, ranks)
+        with output_lock(out):
+            return _train(*args, ranks)
+
+
+def _train(
+    cfg: Radar2LidarConfig,
+    train_paths: list[Path],
+    out: Path,
+    resume: bool,
+    progress: bool,
+    worlds: Sequence[int] | None,
+    ranks: Ranks | None,
+) -> Path:
     tc = cfg.training
-    device = setup(tc.seed, tc.num_threads)
-    data = load_training_data([Path(p) for p in train_paths], device, worlds)
+    main = ranks is None or ranks.main
+    if ranks is not None:
+        distributed.check_batch(tc.batch_size, ranks)
+    device = setup(tc.seed, tc.num_threads, None if ranks is None else ranks.device)
+    data = load_training_data(train_paths, device, worlds)
     sampler = TupleSampler(data.poses, tc)
     net = PlaceNetwork(cfg.model, tc.method).to(device)
+    if ranks is not None:
+        synchronise_batchnorm(net, device)
     optimizer = torch.optim.Adam(net.parameters(), lr=tc.lr)
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=tc.lr_decay)
     start, history = 0, []
     ckpt = latest_checkpoint(out)
+    if ranks is not None:
+        distributed.agreed_epoch(checkpoint_epoch(ckpt), ranks, out)
     if ckpt is not None:
         if not resume:
             raise ConfigError(
@@ -252,24 +309,34 @@ def train(
         _check_resumable(out, cfg, data.sources)
         state = load_training_state(ckpt, net, optimizer, scheduler)
         start, history = state["epoch"], state["history"]
-    out.mkdir(parents=True, exist_ok=True)
-    cfg.save(out / CONFIG_NAME)
-    write_json_atomic(out / RUN_INFO, {"sources": data.sources, "device": str(device)})
+    model = net if ranks is None else distributed.wrap(net, ranks)
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+        cfg.save(out / CONFIG_NAME)
+        info: dict[str, Any] = {"sources": data.sources, "device": str(device)}
+        if ranks is not None:
+            info["processes"] = ranks.world
+        write_json_atomic(out / RUN_INFO, info)
     batch = tc.batch_size
     steps = max(1, tc.triplets_per_epoch // batch)
     for epoch in range(start, tc.epochs):
         tuples = sampler.sample(steps * batch, np.random.default_rng([tc.seed, epoch]))
-        net.train()
-        bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{tc.epochs}", disable=not progress)
+        model.train()
+        bar = tqdm(
+            range(steps), desc=f"epoch {epoch + 1}/{tc.epochs}", disable=not (progress and main)
+        )
         t0 = time.perf_counter()
         for step in bar:
             sl = slice(step * batch, (step + 1) * batch)
             generator = batch_generator(device, tc.seed, epoch, step)
-            loss = tuple_loss(net, data, {k: v[sl] for k, v in tuples.items()}, cfg, generator)
+            batch_tuples = {k: v[sl] for k, v in tuples.items()}
+            loss = tuple_loss(model, data, batch_tuples, cfg, generator, ranks)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
             value = float(loss.detach())
+            if ranks is not None:
+                value = distributed.mean_over_ranks(value, ranks)
             bar.set_postfix(loss=f"{value:.4f}")
             history.append(
                 {
@@ -281,10 +348,11 @@ def train(
                 }
             )
         scheduler.step()
-        recalibrate_batchnorm(net, data, tuples, cfg)
-        save_checkpoint(out, epoch + 1, net, optimizer, scheduler, cfg, history)
-        write_csv_atomic(out / "metrics.csv", history)
-    if history:
+        recalibrate_batchnorm(model, data, tuples, cfg, ranks)
+        if main:
+            save_checkpoint(out, epoch + 1, net, optimizer, scheduler, cfg, history)
+            write_csv_atomic(out / "metrics.csv", history)
+    if history and main:
         from radar2lidar.plotting.training import plot_loss
 
         write_csv_atomic(out / "metrics.csv", history)  # again: a resumed run may lack it

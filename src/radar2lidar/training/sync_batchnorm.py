@@ -1,0 +1,69 @@
+"""BatchNorm whose training statistics span every rank, on CPU (gloo) as well as on CUDA.
+
+torch.nn.SyncBatchNorm synchronises only GPU inputs (torch 2.13 raises ValueError for CPU
+tensors). `GlobalBatchNorm2d` does the same on CPU with two differentiable all-reduces per
+layer, the sum and then the centred sum of squares, so a batch split over ranks is normalised
+exactly as one process normalises the whole batch, and autograd carries the gradient of the
+shared statistics back to every rank. Eval mode, and a single process, use plain BatchNorm.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.distributed as dist
+import torch.distributed.nn.functional as dist_fn
+from torch import nn
+
+
+def _spans_ranks() -> bool:
+    return dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1
+
+
+class GlobalBatchNorm2d(nn.BatchNorm2d):
+    """BatchNorm2d over the union of all ranks' batches in training mode."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not (self.training and _spans_ranks()):
+            return super().forward(x)
+        shape = (1, -1, 1, 1)
+        xf = x.float()
+        dims = (0, 2, 3)
+        count = torch.tensor([x.numel() // x.shape[1]], dtype=torch.float64, device=x.device)
+        total = dist_fn.all_reduce(torch.cat([xf.sum(dims, dtype=torch.float64), count]))
+        n = total[-1]
+        mean = (total[:-1] / n).float()
+        centred = xf - mean.view(shape)
+        var = dist_fn.all_reduce(centred.square().sum(dims)) / n.float()
+        y = centred * torch.rsqrt(var + self.eps).view(shape)
+        if self.affine:
+            y = y * self.weight.view(shape) + self.bias.view(shape)
+        if self.track_running_stats:
+            self._update_running(mean.detach(), var.detach(), float(n))
+        return y.to(x.dtype)
+
+    @torch.no_grad()
+    def _update_running(self, mean: torch.Tensor, var: torch.Tensor, n: float) -> None:
+        """As F.batch_norm: momentum average (cumulative when momentum is None), unbiased var."""
+        self.num_batches_tracked.add_(1)
+        f = 1.0 / float(self.num_batches_tracked) if self.momentum is None else self.momentum
+        self.running_mean.mul_(1 - f).add_(mean, alpha=f)
+        self.running_var.mul_(1 - f).add_(var * (n / max(n - 1, 1.0)), alpha=f)
+
+
+def synchronise_batchnorm(module: nn.Module, device: torch.device) -> nn.Module:
+    """Every BatchNorm2d of `module` with statistics over all ranks: torch.nn.SyncBatchNorm on
+    CUDA, GlobalBatchNorm2d elsewhere. Parameters and buffers are kept, so are state-dict keys."""
+    if device.type == "cuda":
+        return nn.SyncBatchNorm.convert_sync_batchnorm(module)
+    for name, child in module.named_children():
+        if type(child) is nn.BatchNorm2d:
+            new = GlobalBatchNorm2d(
+                child.num_features, child.eps, child.momentum, child.affine,
+                child.track_running_stats, device=device,
+            )  # fmt: skip
+            new.load_state_dict(child.state_dict())
+            new.train(child.training)
+            setattr(module, name, new)
+        else:
+            synchronise_batchnorm(child, device)
+    return module
