@@ -13,13 +13,16 @@ import torch
 
 
 def fft_signature(embedding: torch.Tensor, size: int = 32) -> torch.Tensor:
-    """[B, 1, R, S] or [B, R, S] embedding -> [B, size * size] signature (float32)."""
+    """[B, 1, R, S] or [B, R, S] embedding -> [B, size * size] signature (float32, or float64
+    for a float64 embedding)."""
     if embedding.dim() == 4:
         embedding = embedding.squeeze(1)
     r, s = embedding.shape[-2:]
     if size > r or size > s:
         raise ValueError(f"signature size {size} exceeds the {r}x{s} embedding")
-    spectrum = torch.fft.fft2(embedding.float(), norm="ortho").abs()
+    spectrum = torch.fft.fft2(
+        embedding.to(torch.promote_types(embedding.dtype, torch.float32)), norm="ortho"
+    ).abs()
     spectrum = torch.fft.fftshift(spectrum, dim=(-2, -1))
     r0, s0 = r // 2 - size // 2, s // 2 - size // 2
     crop = spectrum[..., r0 : r0 + size, s0 : s0 + size]

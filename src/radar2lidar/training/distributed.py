@@ -97,7 +97,12 @@ def gathered_rows(batch: int, parts: int, ranks: Ranks) -> np.ndarray:
 
 
 def gather(x: torch.Tensor) -> torch.Tensor:
-    """All ranks' `x` concatenated in rank order; gradients flow back to every rank."""
+    """All ranks' `x` concatenated in rank order; gradients flow back to every rank.
+
+    Gather everything a loss needs in one call: autograd may run the backward passes of two
+    independent gathers in a different order on different ranks, and gloo then pairs one
+    rank's radar gradients with another's lidar ones (measured: wrong gradients, no error).
+    """
     return torch.cat(dist_fn.all_gather(x))
 
 
@@ -122,7 +127,12 @@ def agreed_epoch(epoch: int, ranks: Ranks, out: object) -> None:
 def wrap(net: nn.Module, ranks: Ranks) -> nn.Module:
     """`net` in DistributedDataParallel, which averages gradients over ranks in backward.
 
-    Buffers are not broadcast: synchronised BatchNorm keeps them equal on every rank.
+    DDP gets a process group of its own: it all-reduces gradient buckets as they become ready,
+    and on the default group those could pair up with synchronised BatchNorm's backward
+    reduces in another order on another rank. Buffers are not broadcast: synchronised
+    BatchNorm keeps them equal on every rank.
     """
     ids = [ranks.device.index] if ranks.device.type == "cuda" else None
-    return nn.parallel.DistributedDataParallel(net, device_ids=ids, broadcast_buffers=False)
+    return nn.parallel.DistributedDataParallel(
+        net, device_ids=ids, broadcast_buffers=False, process_group=dist.new_group()
+    )

@@ -179,7 +179,7 @@ def tuple_loss(
             anchors = None
             if ranks is not None:  # this rank's anchors, mined against the whole batch
                 anchors = slice(ranks.rank * len(sig_r), (ranks.rank + 1) * len(sig_r))
-                sig_r, sig_l = distributed.gather(sig_r), distributed.gather(sig_l)
+                sig_r, sig_l = distributed.gather(torch.stack([sig_r, sig_l], 1)).unbind(1)
                 idx = idx[distributed.gathered_rows(batch, len(roles), ranks)]
             pos, neg = data.place_masks(idx, tc.positive_radius, tc.negative_radius)
             loss = batch_hard_joint_loss(sig_r, sig_l, pos, neg, tc.margin, anchors)
