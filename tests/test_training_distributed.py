@@ -9,6 +9,7 @@ each one writes.
 
 from __future__ import annotations
 
+import json
 import os
 import runpy
 import socket
@@ -23,7 +24,7 @@ from safetensors.torch import load_file
 from training_util import tiny_config, write_prepared_sessions
 
 from radar2lidar.errors import ConfigError
-from radar2lidar.model.checkpoint import CHECKPOINTS, MODEL_FILE
+from radar2lidar.model.checkpoint import CHECKPOINTS, MODEL_FILE, STATE_FILE
 from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.training.distributed import Ranks, check_batch, gathered_rows, shard_rows
 from radar2lidar.training.trainer import TrainingData, train
@@ -92,6 +93,10 @@ def _weights(run: Path, epoch: int) -> dict[str, torch.Tensor]:
     return load_file(str(run / CHECKPOINTS / f"epoch_{epoch:04d}" / MODEL_FILE))
 
 
+def _history(run: Path) -> list[dict]:
+    return json.loads((run / CHECKPOINTS / "epoch_0002" / STATE_FILE).read_text())["history"]
+
+
 @pytest.fixture(scope="module")
 def data(tmp_path_factory) -> list[Path]:
     return write_prepared_sessions(tmp_path_factory.mktemp("data"), frames_per_session=40)
@@ -111,6 +116,8 @@ def test_two_gloo_processes_train_the_single_process_weights(data, tmp_path, mon
         assert ref.keys() == got.keys()
         for k in ref:
             torch.testing.assert_close(got[k], ref[k], atol=ATOL, rtol=RTOL, msg=k)
+    losses = [[h["loss"] for h in _history(run)] for run in (one, two)]
+    assert len(losses[1]) == 4 and losses[1] == pytest.approx(losses[0], rel=1e-6)
     steps = _weights(one, 1), _weights(one, 2)  # the last 2 steps moved weights far more
     assert max(float((steps[1][k] - steps[0][k]).abs().max()) for k in steps[0]) > 100 * ATOL
     assert sorted(p.name for p in two.iterdir()) == sorted(p.name for p in one.iterdir())

@@ -45,21 +45,30 @@ def train_command(
 
     Checkpoints (RUN/checkpoints/epoch_NNNN) hold safetensors weights, optimizer and RNG state.
 
+    Under torchrun it trains data-parallel: training.batch_size is the whole batch, split over
+    the processes (README, "Training on several GPUs or machines").
+
     [bold]Example[/]:
 
         radar2lidar train --preset cpu --train prep/s1.npz --train prep/s2.npz --out runs/joint
+
+        torchrun --nproc-per-node 4 -m radar2lidar train --train prep/s1.npz --out runs/joint
     """
+    from radar2lidar.training.distributed import main_process
     from radar2lidar.training.trainer import train as run_training
 
     if method is not None:
         check_choice(method, TRAINING_METHODS, "--method")
     cfg = build_config(preset, config, [*(overrides or []), *fields("training", method=method)])
-    console.print(
-        f"training [bold]{cfg.training.method}[/] ({cfg.model.variant}, width "
-        f"{cfg.model.base_channels}) on {len(train)} sequence(s) -> {out}"
-    )
+    main = main_process()  # under torchrun, rank 0 alone reports
+    if main:
+        console.print(
+            f"training [bold]{cfg.training.method}[/] ({cfg.model.variant}, width "
+            f"{cfg.model.base_channels}) on {len(train)} sequence(s) -> {out}"
+        )
     run = run_training(cfg, train, out, resume=resume, progress=progress)
-    console.print(f"[green]done[/]: {run}")
+    if main:
+        console.print(f"[green]done[/]: {run}")
 
 
 def register(app: typer.Typer) -> None:

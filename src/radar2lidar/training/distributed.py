@@ -23,10 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 import torch.distributed as dist
-import torch.distributed.nn.functional as dist_fn
 from torch import nn
 
 from radar2lidar.errors import ConfigError
+from radar2lidar.training.collectives import all_gather
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,11 @@ class Ranks:
 
 def _world_size() -> int:
     return int(os.environ.get("WORLD_SIZE", "1"))
+
+
+def main_process() -> bool:
+    """Whether this process prints: rank 0 of a torchrun launch, or a plain run."""
+    return int(os.environ.get("RANK", "0")) == 0
 
 
 @contextlib.contextmanager
@@ -103,7 +108,7 @@ def gather(x: torch.Tensor) -> torch.Tensor:
     independent gathers in a different order on different ranks, and gloo then pairs one
     rank's radar gradients with another's lidar ones (measured: wrong gradients, no error).
     """
-    return torch.cat(dist_fn.all_gather(x))
+    return all_gather(x)
 
 
 def mean_over_ranks(value: float, ranks: Ranks) -> float:
@@ -129,10 +134,7 @@ def wrap(net: nn.Module, ranks: Ranks) -> nn.Module:
 
     DDP gets a process group of its own: it all-reduces gradient buckets as they become ready,
     and on the default group those could pair up with synchronised BatchNorm's backward
-    reduces in another order on another rank. Buffers are not broadcast: synchronised
-    BatchNorm keeps them equal on every rank.
+    reduces in another order on another rank.
     """
     ids = [ranks.device.index] if ranks.device.type == "cuda" else None
-    return nn.parallel.DistributedDataParallel(
-        net, device_ids=ids, broadcast_buffers=False, process_group=dist.new_group()
-    )
+    return nn.parallel.DistributedDataParallel(net, device_ids=ids, process_group=dist.new_group())

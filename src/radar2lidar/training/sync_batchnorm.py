@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import torch
 import torch.distributed as dist
-import torch.distributed.nn.functional as dist_fn
 from torch import nn
+
+from radar2lidar.training.collectives import all_reduce
 
 
 def _spans_ranks() -> bool:
@@ -38,7 +39,7 @@ class CollectiveOrder:
     def all_reduce(self, t: torch.Tensor) -> torch.Tensor:
         if self.last is not None:
             t = t + 0.0 * self.last  # a zero that makes this reduce depend on the previous one
-        out = dist_fn.all_reduce(t)
+        out = all_reduce(t)
         self.last = out[0]
         return out
 
@@ -56,7 +57,7 @@ class GlobalBatchNorm2d(nn.BatchNorm2d):
         dims = (0, 2, 3)
         count = torch.tensor([x.numel() // x.shape[1]], dtype=torch.float64, device=x.device)
         total = self.order.all_reduce(torch.cat([xf.sum(dims, dtype=torch.float64), count]))
-        n = total[-1]
+        n = total[-1].detach()  # the count: no gradient
         mean = (total[:-1] / n).to(xf.dtype)
         centred = xf - mean.view(shape)
         var = self.order.all_reduce(centred.square().sum(dims)) / n.to(xf.dtype)
