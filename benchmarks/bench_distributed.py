@@ -3,9 +3,10 @@
 Both runs train the same recipe (the cpu preset: width 8, batch 16, batch-hard mining) on the
 same synthetic prepared sessions from the same seed, through the real command lines
 (`python -m radar2lidar train` and `torchrun --standalone --nproc-per-node N -m radar2lidar
-train`), one after the other. Reported: the median seconds per step (from metrics.csv, first
-step left out), images per second, the whole command's wall time, and how far the distributed
-run's weights and losses end from the single process's.
+train`), one after the other, plus one process on one thread (what each of the N processes
+gets). Reported: the median seconds per step (from metrics.csv, first step left out), images per
+second, the whole command's wall time, and how far the distributed run's weights and losses end
+from the single process's.
 
     python benchmarks/bench_distributed.py                       # 2 processes, 20 steps
     python benchmarks/bench_distributed.py --precision bfloat16 --steps 40
@@ -64,7 +65,7 @@ def main() -> None:
         "--set", "training.epochs=1",
         "--set", f"training.precision={args.precision}",
     ]  # fmt: skip
-    one, many = work / "one", work / "many"
+    one, many, lone = work / "one", work / "many", work / "one_thread"
     threads = max(1, cores // args.nproc)
     single = [sys.executable, "-m", "radar2lidar", *common, "--out", str(one),
               "--set", f"training.num_threads={cores}"]  # fmt: skip
@@ -73,8 +74,11 @@ def main() -> None:
                 "--out", str(many), "--set", f"training.num_threads={threads}"]  # fmt: skip
     wall_1, rows_1 = run(single, one)
     wall_n, rows_n = run(torchrun, many)
+    one_thread = [*single[: single.index("--out")], "--out", str(lone), "--set",
+                  "training.num_threads=1"]  # fmt: skip
+    wall_t, rows_t = run(one_thread, lone)
     images = 6 * args.batch  # anchors, positives and negatives, radar and lidar
-    s1, sn = step_seconds(rows_1), step_seconds(rows_n)
+    s1, sn, st = step_seconds(rows_1), step_seconds(rows_n), step_seconds(rows_t)
     print(f"{cores} cores, width {args.width}, batch {args.batch}, {args.precision}, "
           f"{args.steps} steps")  # fmt: skip
     print(f"1 process x {cores} threads: {s1:.3f} s/step, {images / s1:.0f} images/s, "
@@ -82,6 +86,8 @@ def main() -> None:
     print(f"{args.nproc} processes x {threads} threads (gloo): {sn:.3f} "
           f"s/step, {images / sn:.0f} images/s, command {wall_n:.1f} s; speed ratio "
           f"{s1 / sn:.2f}")  # fmt: skip
+    print(f"1 process x 1 thread: {st:.3f} s/step, {images / st:.0f} images/s, command "
+          f"{wall_t:.1f} s; {args.nproc} processes are {st / sn:.2f} times as fast")  # fmt: skip
     w1 = load_file(str(latest_checkpoint(one) / MODEL_FILE))
     wn = load_file(str(latest_checkpoint(many) / MODEL_FILE))
     floats = [k for k in w1 if w1[k].is_floating_point() and "running" not in k]

@@ -33,7 +33,7 @@ from radar2lidar.training.trainer import TrainingData, train
 RECIPE = ("joint", "training.mining=batch-hard", "training.radar_augment.enabled=true")
 # The network runs in float64 here. In float32, max-pooling binary lidar images meets near-ties
 # that any other summation order (gloo's, synchronised BatchNorm's) breaks the other way, which
-# routes gradients elsewhere: measured 2 % of the largest gradient after one step. In float64
+# routes gradients elsewhere: measured 2.5 % of the largest gradient after one step. In float64
 # (signature and loss included) both runs agree to about 1e-9, so the tolerance can
 # stay far below one Adam step (lr 1e-3).
 ATOL, RTOL = 1e-5, 1e-4
