@@ -2,4 +2,5 @@
 
 from radar2lidar.cli.main import app
 
-app(prog_name="radar2lidar")
+if __name__ == "__main__":  # importing the module (as the import tests do) runs nothing
+    app(prog_name="radar2lidar")
