@@ -1,4 +1,5 @@
-"""radar2lidar benchmark: the paper's protocol, any map, and real radar in a real lidar map."""
+"""radar2lidar benchmark: the paper's protocol, any map, real radar in a real lidar map, and
+retrieval at a million places."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from radar2lidar.cli.common import (
     SetOption,
     StrideOption,
     build_config,
+    check_choice,
     command_group,
     console,
     fields,
@@ -24,6 +26,8 @@ from radar2lidar.cli.common import (
     reflow,
     training_runs,
 )
+
+from radar2lidar.simulation.signature_bank import SyntheticBank
 
 OutOption = Annotated[Path, typer.Option("--out", help="Output directory.")]
 MaxKmOption = Annotated[
@@ -218,6 +222,78 @@ def real_command(
     console.print(f"wrote {out / 'real_radar.json'} and {', '.join(res['figures'])}")
 
 
+def _int_option(flag: str, help: str):
+    return Annotated[int | None, typer.Option(flag, help=help + " (default: from the size)", min=1)]
+
+
+@friendly_errors
+def retrieval_command(
+    places: Annotated[int, typer.Option("--places", help="Database places to draw.", min=1)],
+    out: OutOption = Path("retrieval_bench"),
+    queries: Annotated[int, typer.Option(help="Queries, searched exactly too.", min=1)] = 1000,
+    single_queries: Annotated[
+        int, typer.Option(help="Of those, searched one at a time for latency.", min=1)
+    ] = 200,
+    threads: Annotated[int, typer.Option(help="FAISS (OpenMP) threads.", min=1)] = 2,
+    kind: Annotated[
+        str | None, typer.Option(help="flat, ivfpq or hnsw (default: from the size).")
+    ] = None,
+    nlist: _int_option("--nlist", "IVF cells") = None,
+    nprobe: _int_option("--nprobe", "IVF cells probed per query") = None,
+    pca: _int_option("--pca", "principal axes kept before quantising") = None,
+    pq_m: _int_option("--pq-m", "PQ bytes per place") = None,
+    shortlist: _int_option("--shortlist", "candidates re-ranked exactly") = None,
+    query_noise: Annotated[
+        float, typer.Option(help="The query sensor's noise, relative to the place signal.")
+    ] = SyntheticBank.query_noise,
+    seed: Annotated[int, typer.Option(help="Seed of the synthetic bank.")] = 0,
+) -> None:
+    """Retrieval at map scale: draw a synthetic bank of --places signatures (1,024 values,
+    neighbours along trajectories, queries seen by a noisier sensor), open its index as
+    `inference.signature_index` chooses it for the size (built once, saved beside the bank),
+    and report build time, memory, ms per query (batched and one at a time) and recall@1 (the
+    first match within 3 m) against exact search. Writes OUT/retrieval_benchmark.json; a
+    rerun reuses the bank and the index.
+
+    [bold]Example[/]:
+
+        radar2lidar benchmark retrieval --places 1000000 --out retrieval_bench
+    """
+    from radar2lidar.pipelines.report import rich_table
+    from radar2lidar.pipelines.retrieval_benchmark import RESULT_FILE, run_retrieval_benchmark
+
+    if kind is not None:
+        check_choice(kind, ("flat", "ivfpq", "hnsw"), "--kind")
+    spec = SyntheticBank(places, query_noise=query_noise, seed=seed)
+    res = run_retrieval_benchmark(
+        out,
+        spec,
+        queries=queries,
+        single_queries=single_queries,
+        threads=threads,
+        log=console.print,
+        kind=kind,
+        nlist=nlist,
+        nprobe=nprobe,
+        pca=pca,
+        pq_m=pq_m,
+        shortlist=shortlist,
+    )
+    rows = [
+        ["index", res["factory"], "built" if res["index_built"] else "read from disk"],
+        ["index open", f"{res['index_open_s']:.1f} s", f"{res['index_file_mb']:.0f} MB on disk"],
+        ["ms / query, batched", f"{res['ms_per_query_batched']:.3f}", f"{threads} threads"],
+        ["ms / query, one at a time", f"{res['ms_per_query_single']:.3f}", ""],
+        ["exact, batched", f"{res['exact_ms_per_query_batched']:.3f}", "ms / query"],
+        ["recall@1 exact", f"{100 * res['recall_at_1_exact']:.1f} %", ""],
+        ["recall@1 index", f"{100 * res['recall_at_1_index']:.1f} %", ""],
+        ["recall@1 loss", f"{res['recall_at_1_loss_points']:.1f} points", ""],
+        ["peak RSS", f"{res['peak_rss_mb']:.0f} MB", f"bank {res['bank_file_mb']:.0f} MB"],
+    ]
+    console.print(rich_table(f"{places:,} places, {res['queries']} queries", ["", "", ""], rows))
+    console.print(f"wrote {out / RESULT_FILE}")
+
+
 def register(app: typer.Typer) -> None:
     benchmark = command_group(
         "The paper's protocol on real maps and real drives, with simulated sensors."
@@ -225,4 +301,5 @@ def register(app: typer.Typer) -> None:
     benchmark.command("paper", help=reflow(paper_command.__doc__))(paper_command)
     benchmark.command("map", help=reflow(map_command.__doc__))(map_command)
     benchmark.command("real", help=reflow(real_command.__doc__))(real_command)
+    benchmark.command("retrieval", help=reflow(retrieval_command.__doc__))(retrieval_command)
     app.add_typer(benchmark, name="benchmark")

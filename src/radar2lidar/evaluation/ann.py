@@ -1,0 +1,158 @@
+"""Retrieval at map scale: the FAISS index chosen by database size, searched without copying the
+database.
+
+Up to `FLAT_MAX_PLACES` places the search is exact over the raw vectors (`faiss.knn`: no index,
+no copy). Above it, the vectors are projected on their `pca` principal axes (signatures are
+low-frequency FFT magnitudes: most of their variance lies in few directions) and IVF-PQ (or,
+asked for, HNSW) holds only `pq_m`-byte codes of each place; its shortlist is re-ranked with
+exact distances gathered from the raw vectors. Recall@1 is then that
+of exact search whenever the true neighbour makes the shortlist, and a memory-mapped bank
+(4 GB at a million 1,024-value signatures) stays on disk, paged in as needed: FAISS's own
+IndexRefineFlat would copy it into the index.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from typing import Literal
+
+import numpy as np
+
+AnnKind = Literal["flat", "ivfpq", "hnsw"]
+FLAT_MAX_PLACES = 50_000  # exact search at 2 cores stays a few ms a query up to here
+ADD_CHUNK = 65_536  # rows read from the bank at a time while adding
+
+
+@dataclasses.dataclass(frozen=True)
+class IndexPlan:
+    """Everything that shapes an index (and so its cache digest)."""
+
+    kind: AnnKind
+    nlist: int = 0  # IVF cells
+    nprobe: int = 0  # IVF cells visited per query
+    pca: int = 0  # principal axes kept before quantising (0: none)
+    pq_m: int = 0  # PQ sub-vectors (bytes per place)
+    shortlist: int = 0  # candidates re-ranked exactly per query
+    train_size: int = 0  # places the quantisers are trained on
+    hnsw_m: int = 32  # HNSW graph degree
+    ef_search: int = 0  # HNSW search breadth
+    seed: int = 0
+
+    def factory(self, dim: int) -> str:
+        """The `faiss.index_factory` string of this plan."""
+        pca = f"PCAR{self.pca}," if 0 < self.pca < dim else ""
+        if self.kind == "ivfpq":  # np: no polysemous training (minutes, for nothing here)
+            return f"{pca}IVF{self.nlist},PQ{self.pq_m}x8np"
+        if self.kind == "hnsw":
+            return f"{pca}HNSW{self.hnsw_m}_PQ{self.pq_m}"
+        raise ValueError(f"a {self.kind!r} plan has no index")
+
+
+def plan_index(n: int, dim: int, **overrides) -> IndexPlan:
+    """The plan for `n` places of `dim` values; any field can be overridden by name (None: keep).
+
+    IVF cells grow as sqrt(n) (a power of two), so both training the coarse quantiser and
+    adding are ~n^1.5 dim flops, minutes at a million places on 2 cores; 1/32 of them are
+    probed. PQ codes have one byte per 16 values. The exact re-rank of 128 candidates costs
+    128 rows of reads, far below the PQ scan it corrects.
+    """
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    unknown = set(overrides) - {f.name for f in dataclasses.fields(IndexPlan)}
+    if unknown:
+        raise ValueError(f"unknown index settings {sorted(unknown)}")
+    kind = overrides.pop("kind", "flat" if n <= FLAT_MAX_PLACES else "ivfpq")
+    if kind == "flat":
+        return IndexPlan("flat", **overrides)
+    if kind not in ("ivfpq", "hnsw"):
+        raise ValueError(f"unknown index kind {kind!r}; use flat, ivfpq or hnsw")
+    nlist = overrides.pop("nlist", 2 ** max(0, round(math.log2(math.sqrt(max(n, 1))))))
+    pca = overrides.pop("pca", min(dim, 128))
+    pq_m = overrides.pop("pq_m", max(1, (pca or dim) // 4))
+    if (pca or dim) % pq_m:
+        raise ValueError(f"pq_m = {pq_m} does not divide the {pca or dim} quantised dimensions")
+    defaults = {
+        "nprobe": max(1, min(nlist, max(8, nlist // 32))),
+        "shortlist": 128,
+        "train_size": min(n, max(64 * nlist, 256 * 64)),  # FAISS wants >= 39 per centroid
+        "ef_search": 128,
+    }
+    return IndexPlan(kind, nlist=nlist, pca=pca, pq_m=pq_m, **{**defaults, **overrides})
+
+
+def build_index(vectors: np.ndarray, plan: IndexPlan, log: Callable[[str], None] | None = None):
+    """A trained FAISS index of `vectors` ([N, D] float32, typically a memmap) for `plan`,
+    or None for "flat". Trained on a random sample and filled in chunks: never a full copy."""
+    import faiss
+
+    if plan.kind == "flat":
+        return None
+    n, dim = vectors.shape
+    index = faiss.index_factory(dim, plan.factory(dim))
+    rng = np.random.default_rng(plan.seed)
+    sample = np.sort(rng.choice(n, size=min(n, plan.train_size), replace=False))
+    if plan.kind == "ivfpq":
+        ivf = faiss.extract_index_ivf(index)
+        ivf.cp.seed = plan.seed
+        ivf.cp.min_points_per_centroid = 1  # small maps: train without the warning
+        ivf.cp.max_points_per_centroid = max(256, -(-len(sample) // plan.nlist))
+    if log:
+        log(f"training {plan.factory(dim)} on {len(sample):,} of {n:,} places")
+    index.train(np.ascontiguousarray(vectors[sample], dtype=np.float32))
+    for start in range(0, n, ADD_CHUNK):
+        index.add(np.ascontiguousarray(vectors[start : start + ADD_CHUNK], dtype=np.float32))
+    return index
+
+
+def set_search_params(index, plan: IndexPlan) -> None:
+    """The query-time settings of `plan` on `index` (they are not part of the saved file)."""
+    import faiss
+
+    space = faiss.ParameterSpace()  # reaches through the PCA wrapper
+    if plan.kind == "ivfpq":
+        space.set_index_parameter(index, "nprobe", min(plan.nprobe, plan.nlist))
+    elif plan.kind == "hnsw":
+        space.set_index_parameter(index, "efSearch", max(plan.ef_search, plan.shortlist))
+
+
+def exact_rerank(
+    vectors: np.ndarray, queries: np.ndarray, candidates: np.ndarray, k: int, chunk: int = 64
+) -> tuple[np.ndarray, np.ndarray]:
+    """The k nearest of each query's `candidates` ([Q, S] rows of `vectors`, -1 = none) by exact
+    Euclidean distance, read row by row from `vectors`: (distances [Q, k], indices [Q, k])."""
+    q_n, s = candidates.shape
+    k = min(k, s)
+    dist = np.full((q_n, k), np.inf, np.float32)
+    idx = np.full((q_n, k), -1, np.int64)
+    for lo in range(0, q_n, chunk):
+        cand = candidates[lo : lo + chunk]
+        valid = cand >= 0
+        rows = vectors[np.where(valid, cand, 0).ravel()].reshape(*cand.shape, -1)
+        diff = rows - queries[lo : lo + chunk, None, :]
+        d2 = np.where(valid, np.einsum("qsd,qsd->qs", diff, diff), np.inf)
+        order = np.argsort(d2, axis=1, kind="stable")[:, :k]
+        dist[lo : lo + chunk] = np.sqrt(np.take_along_axis(d2, order, axis=1))
+        idx[lo : lo + chunk] = np.where(
+            np.isfinite(dist[lo : lo + chunk]), np.take_along_axis(cand, order, axis=1), -1
+        )
+    return dist, idx
+
+
+def ann_search(
+    vectors: np.ndarray, index, plan: IndexPlan, queries: np.ndarray, k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The k nearest places of each query: (Euclidean distances [Q, k] float32, indices [Q, k]
+    int64, -1 where fewer were found). Exact for "flat"; otherwise `index`'s shortlist, exactly
+    re-ranked from `vectors`."""
+    import faiss
+
+    q = np.ascontiguousarray(queries, dtype=np.float32)
+    if q.ndim != 2 or q.shape[1] != vectors.shape[1]:
+        raise ValueError(f"queries have shape {q.shape}, the places have {vectors.shape[1]} dims")
+    k = max(1, min(int(k), len(vectors)))
+    if plan.kind == "flat":
+        d2, idx = faiss.knn(q, vectors, k)
+        return np.sqrt(np.maximum(d2, 0.0)).astype(np.float32), idx.astype(np.int64)
+    _, cand = index.search(q, max(k, min(plan.shortlist, len(vectors))))
+    return exact_rerank(vectors, q, cand, k)

@@ -1,0 +1,155 @@
+"""Retrieval at map scale: the index chosen by size, its cache beside the bank, its recall
+against exact search, and the bank searched in place (memory-mapped, never copied)."""
+
+from __future__ import annotations
+
+import json
+import tracemalloc
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from radar2lidar.errors import DatasetError
+from radar2lidar.evaluation.ann import FLAT_MAX_PLACES, IndexPlan, ann_search, plan_index
+from radar2lidar.inference.embedder import save_signatures
+from radar2lidar.inference.signature_index import open_bank_index, signature_vectors
+from radar2lidar.simulation.signature_bank import SyntheticBank, write_synthetic_bank
+
+SMALL_IVF = {"kind": "ivfpq", "nlist": 16, "nprobe": 4, "train_size": 2000}
+
+
+def _save_bank(path, lidar: np.ndarray, compressed: bool = False) -> None:
+    n, d = lidar.shape
+    sigs = {
+        "radar": lidar,
+        "lidar": lidar,
+        "poses": np.zeros((n, 3)),
+        "timestamps": np.arange(n, dtype=np.int64),
+    }
+    if compressed:
+        np.savez_compressed(path, method="joint", signature_size=np.int64(8), **sigs)
+    else:
+        save_signatures(path, sigs, "joint", "test", int(np.sqrt(d)))
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    """A small synthetic bank (.npy) with its queries: 8,000 places of 64 values."""
+    spec = SyntheticBank(8000, signature_size=8, drive_places=500, query_noise=1.0)
+    path = tmp_path_factory.mktemp("bank") / "bank.npy"
+    queries, places = write_synthetic_bank(path, spec, 300)
+    return spec, path, queries, places
+
+
+def test_the_index_kind_and_its_settings_follow_the_size():
+    assert plan_index(FLAT_MAX_PLACES, 1024).kind == "flat"
+    big, bigger = plan_index(FLAT_MAX_PLACES + 1, 1024), plan_index(1_000_000, 1024)
+    assert big.kind == bigger.kind == "ivfpq"
+    assert big.nlist < bigger.nlist and big.nprobe <= bigger.nprobe
+    assert (1024 // 2) < bigger.nlist <= 2048 and bigger.pca == 128 and bigger.pq_m == 32
+    over = plan_index(1_000_000, 1024, kind="hnsw", nprobe=3, pca=None)
+    assert over.kind == "hnsw" and over.nprobe == 3 and over.pca == 128
+    assert plan_index(10, 1024, kind="ivfpq", nlist=4).factory(1024).startswith("PCAR128,IVF4,")
+    with pytest.raises(ValueError, match="unknown index settings"):
+        plan_index(10, 64, nprob=3)
+    with pytest.raises(ValueError, match="does not divide"):
+        plan_index(10, 64, kind="ivfpq", pq_m=7)
+
+
+def test_the_index_is_saved_beside_the_bank_read_back_and_rebuilt_when_it_changes(tmp_path):
+    rng = np.random.default_rng(0)
+    bank = tmp_path / "sigs.npz"
+    _save_bank(bank, rng.random((3000, 64), dtype=np.float32))
+    q = rng.random((20, 64), dtype=np.float32)
+    first = open_bank_index(bank, **SMALL_IVF)
+    assert first.built and first.path.parent == tmp_path and first.path.is_file()
+    again = open_bank_index(bank, **SMALL_IVF)
+    assert not again.built and again.path == first.path
+    np.testing.assert_array_equal(first.search(q, 5)[1], again.search(q, 5)[1])
+
+    other_plan = open_bank_index(bank, **{**SMALL_IVF, "nlist": 8})  # settings are in the digest
+    assert other_plan.built and other_plan.path != first.path and not first.path.exists()
+
+    _save_bank(bank, rng.random((3000, 64), dtype=np.float32))  # same size, new content
+    changed = open_bank_index(bank, **SMALL_IVF)
+    assert changed.built and changed.path != first.path
+    assert list(tmp_path.glob("sigs.lidar.*.faiss")) == [changed.path]
+
+    changed.path.write_bytes(b"not an index")  # a damaged cache is rebuilt, not trusted
+    assert open_bank_index(bank, **SMALL_IVF).built
+
+
+def test_the_approximate_index_keeps_the_recall_of_exact_search(synthetic):
+    spec, path, queries, places = synthetic
+    vectors = signature_vectors(path)
+    _, exact = ann_search(vectors, None, IndexPlan("flat"), queries, 1)
+
+    def recall(top1):
+        (qd, qs), (md, ms) = spec.drive_and_step(places), spec.drive_and_step(top1)
+        return np.mean((qd == md) & (np.abs(qs - ms) * spec.spacing_m <= 3))
+
+    assert recall(exact[:, 0]) > 0.8  # the bank is neither trivial nor hopeless
+    for kind in ("ivfpq", "hnsw"):
+        found = open_bank_index(path, kind=kind, nlist=32, nprobe=8, shortlist=64)
+        top1 = found.search(queries, 1)[1][:, 0]
+        assert recall(top1) >= recall(exact[:, 0]) - 0.02, kind
+        assert np.mean(top1 == exact[:, 0]) > 0.9, kind
+    crude = open_bank_index(path, kind="ivfpq", nlist=32, nprobe=1, shortlist=1)
+    assert np.mean(crude.search(queries, 1)[1][:, 0] == exact[:, 0]) < 0.9  # the check can fail
+
+
+def test_the_bank_is_memory_mapped_and_never_copied(tmp_path):
+    rng = np.random.default_rng(1)
+    lidar = rng.random((20_000, 256), dtype=np.float32)
+    bank = tmp_path / "sigs.npz"
+    _save_bank(bank, lidar)
+    vectors = signature_vectors(bank)
+    assert isinstance(vectors, np.memmap) and not vectors.flags.writeable
+    np.testing.assert_array_equal(vectors[::997], lidar[::997])
+    tracemalloc.start()
+    try:
+        for kind in ("flat", "ivfpq"):
+            index = open_bank_index(bank, kind=kind, nlist=16, train_size=1000, shortlist=16)
+            assert isinstance(index.vectors, np.memmap)
+            index.search(lidar[:200], 5)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < lidar.nbytes / 4, f"{peak / 2**20:.1f} MB allocated for a 20 MB bank"
+
+
+def test_banks_that_cannot_be_mapped_are_named(tmp_path):
+    compressed = tmp_path / "compressed.npz"
+    _save_bank(compressed, np.ones((10, 64), np.float32), compressed=True)
+    with pytest.raises(DatasetError, match="compressed"):
+        signature_vectors(compressed)
+    broken = tmp_path / "broken.npz"
+    broken.write_bytes(b"PK not really")
+    with pytest.raises(DatasetError, match="broken.npz"):
+        signature_vectors(broken)
+    wrong = tmp_path / "wrong.npy"
+    np.save(wrong, np.ones((10, 64), np.float64))
+    with pytest.raises(DatasetError, match="float64"):
+        signature_vectors(wrong)
+
+
+def test_benchmark_retrieval_command(tmp_path):
+    from radar2lidar.cli.main import app
+
+    out = tmp_path / "bench"
+    args = ["benchmark", "retrieval", "--places", "3000", "--queries", "60"]
+    args += ["--single-queries", "5", "--kind", "ivfpq", "--nlist", "16", "--out", str(out)]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    res = json.loads((out / "retrieval_benchmark.json").read_text())
+    assert res["places"] == 3000 and res["dim"] == 1024 and res["index_built"]
+    assert res["factory"].startswith("PCAR128,IVF16,")
+    assert 0 <= res["recall_at_1_index"] <= 1 and res["ms_per_query_single"] > 0
+    assert res["recall_at_1_loss_points"] == pytest.approx(
+        100 * (res["recall_at_1_exact"] - res["recall_at_1_index"])
+    )
+    r = CliRunner().invoke(app, args)  # the rerun reads the bank and the index back
+    assert r.exit_code == 0 and "read from disk" in r.output, r.output
+    bad = CliRunner().invoke(app, [*args[:6], "--kind", "lsh"])
+    assert bad.exit_code == 2
