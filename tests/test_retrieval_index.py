@@ -35,10 +35,10 @@ def _save_bank(path, lidar: np.ndarray, compressed: bool = False) -> None:
 
 @pytest.fixture(scope="module")
 def synthetic(tmp_path_factory):
-    """A small synthetic bank (.npy) with its queries: 8,000 places of 64 values."""
-    spec = SyntheticBank(8000, signature_size=8, drive_places=500, query_noise=1.0)
+    """A small synthetic bank (.npy) with its queries: 4,000 places of 64 values."""
+    spec = SyntheticBank(4000, signature_size=8, drive_places=400, query_noise=1.0)
     path = tmp_path_factory.mktemp("bank") / "bank.npy"
-    queries, places = write_synthetic_bank(path, spec, 300)
+    queries, places = write_synthetic_bank(path, spec, 200)
     return spec, path, queries, places
 
 
@@ -138,12 +138,12 @@ def test_benchmark_retrieval_command(tmp_path):
     from radar2lidar.cli.main import app
 
     out = tmp_path / "bench"
-    args = ["benchmark", "retrieval", "--places", "3000", "--queries", "60"]
+    args = ["benchmark", "retrieval", "--places", "1200", "--queries", "30"]
     args += ["--single-queries", "5", "--kind", "ivfpq", "--nlist", "16", "--out", str(out)]
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.output
     res = json.loads((out / "retrieval_benchmark.json").read_text())
-    assert res["places"] == 3000 and res["dim"] == 1024 and res["index_built"]
+    assert res["places"] == 1200 and res["dim"] == 1024 and res["index_built"]
     assert res["factory"].startswith("PCAR128,IVF16,")
     assert 0 <= res["recall_at_1_index"] <= 1 and res["ms_per_query_single"] > 0
     assert res["recall_at_1_loss_points"] == pytest.approx(

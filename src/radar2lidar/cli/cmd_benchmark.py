@@ -26,7 +26,6 @@ from radar2lidar.cli.common import (
     reflow,
     training_runs,
 )
-
 from radar2lidar.simulation.signature_bank import SyntheticBank
 
 OutOption = Annotated[Path, typer.Option("--out", help="Output directory.")]

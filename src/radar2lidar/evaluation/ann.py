@@ -3,9 +3,10 @@ database.
 
 Up to `FLAT_MAX_PLACES` places the search is exact over the raw vectors (`faiss.knn`: no index,
 no copy). Above it, the vectors are projected on their `pca` principal axes (signatures are
-low-frequency FFT magnitudes: most of their variance lies in few directions) and IVF-PQ (or,
-asked for, HNSW) holds only `pq_m`-byte codes of each place; its shortlist is re-ranked with
-exact distances gathered from the raw vectors. Recall@1 is then that
+low-frequency FFT magnitudes: most of their variance lies in few directions) and IVF-PQ holds
+only `pq_m`-byte codes of each place (asked for, HNSW holds a graph over the projections: 8x
+smaller than the bank, slow to build); the shortlist is re-ranked with exact distances
+gathered from the raw vectors. Recall@1 is then that
 of exact search whenever the true neighbour makes the shortlist, and a memory-mapped bank
 (4 GB at a million 1,024-value signatures) stays on disk, paged in as needed: FAISS's own
 IndexRefineFlat would copy it into the index.
@@ -45,18 +46,19 @@ class IndexPlan:
         pca = f"PCAR{self.pca}," if 0 < self.pca < dim else ""
         if self.kind == "ivfpq":  # np: no polysemous training (minutes, for nothing here)
             return f"{pca}IVF{self.nlist},PQ{self.pq_m}x8np"
-        if self.kind == "hnsw":
-            return f"{pca}HNSW{self.hnsw_m}_PQ{self.pq_m}"
+        if self.kind == "hnsw":  # the graph over the projections (PQ graphs build for hours)
+            return f"{pca}HNSW{self.hnsw_m}"
         raise ValueError(f"a {self.kind!r} plan has no index")
 
 
 def plan_index(n: int, dim: int, **overrides) -> IndexPlan:
     """The plan for `n` places of `dim` values; any field can be overridden by name (None: keep).
 
-    IVF cells grow as sqrt(n) (a power of two), so both training the coarse quantiser and
-    adding are ~n^1.5 dim flops, minutes at a million places on 2 cores; 1/32 of them are
-    probed. PQ codes have one byte per 16 values. The exact re-rank of 128 candidates costs
-    128 rows of reads, far below the PQ scan it corrects.
+    IVF cells grow as 2 sqrt(n) (a power of two): training and adding cost ~n^1.5 flops in the
+    `pca` dimensions, minutes at a million places on 2 cores. One cell in 8 is probed: queries
+    from the other sensor lie far from their places, and on synthetic banks
+    (`simulation.signature_bank`) fewer probes lost recall@1 (docs/benchmarks.md). PQ codes
+    have one byte per 4 of the 128 principal axes; 128 candidates are re-ranked exactly.
     """
     overrides = {k: v for k, v in overrides.items() if v is not None}
     unknown = set(overrides) - {f.name for f in dataclasses.fields(IndexPlan)}
@@ -67,13 +69,13 @@ def plan_index(n: int, dim: int, **overrides) -> IndexPlan:
         return IndexPlan("flat", **overrides)
     if kind not in ("ivfpq", "hnsw"):
         raise ValueError(f"unknown index kind {kind!r}; use flat, ivfpq or hnsw")
-    nlist = overrides.pop("nlist", 2 ** max(0, round(math.log2(math.sqrt(max(n, 1))))))
+    nlist = overrides.pop("nlist", 2 ** max(0, round(math.log2(2 * math.sqrt(max(n, 1))))))
     pca = overrides.pop("pca", min(dim, 128))
     pq_m = overrides.pop("pq_m", max(1, (pca or dim) // 4))
     if (pca or dim) % pq_m:
         raise ValueError(f"pq_m = {pq_m} does not divide the {pca or dim} quantised dimensions")
     defaults = {
-        "nprobe": max(1, min(nlist, max(8, nlist // 32))),
+        "nprobe": max(1, min(nlist, max(8, nlist // 8))),
         "shortlist": 128,
         "train_size": min(n, max(64 * nlist, 256 * 64)),  # FAISS wants >= 39 per centroid
         "ef_search": 128,
@@ -93,10 +95,11 @@ def build_index(vectors: np.ndarray, plan: IndexPlan, log: Callable[[str], None]
     rng = np.random.default_rng(plan.seed)
     sample = np.sort(rng.choice(n, size=min(n, plan.train_size), replace=False))
     if plan.kind == "ivfpq":
-        ivf = faiss.extract_index_ivf(index)
+        ivf = faiss.downcast_index(faiss.extract_index_ivf(index))
         ivf.cp.seed = plan.seed
         ivf.cp.min_points_per_centroid = 1  # small maps: train without the warning
         ivf.cp.max_points_per_centroid = max(256, -(-len(sample) // plan.nlist))
+        ivf.pq.cp.min_points_per_centroid = 1
     if log:
         log(f"training {plan.factory(dim)} on {len(sample):,} of {n:,} places")
     index.train(np.ascontiguousarray(vectors[sample], dtype=np.float32))

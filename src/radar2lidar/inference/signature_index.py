@@ -19,11 +19,15 @@ from pathlib import Path
 import numpy as np
 
 from radar2lidar.errors import DatasetError
-from radar2lidar.evaluation.ann import IndexPlan, ann_search, build_index, plan_index
-from radar2lidar.evaluation.ann import set_search_params
+from radar2lidar.evaluation.ann import (
+    IndexPlan,
+    ann_search,
+    build_index,
+    plan_index,
+    set_search_params,
+)
 from radar2lidar.fingerprint import array_digest
 from radar2lidar.io_utils import atomic_path
-
 
 _HEADER_READERS = {
     (1, 0): np.lib.format.read_array_header_1_0,

@@ -15,6 +15,7 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+
 from radar2lidar.io_utils import atomic_path
 
 
