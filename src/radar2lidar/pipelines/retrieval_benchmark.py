@@ -31,7 +31,9 @@ def _memory_mb() -> dict[str, float]:
     return out
 
 
-def _bank(out: Path, spec: SyntheticBank, queries: int, log) -> tuple[Path, np.ndarray, np.ndarray]:
+def synthetic_bank(
+    out: Path, spec: SyntheticBank, queries: int, log
+) -> tuple[Path, np.ndarray, np.ndarray]:
     """The synthetic bank and its queries under OUT, drawn once per setting."""
     stem = f"bank_{spec.places}x{spec.dim}_seed{spec.seed}_q{spec.query_noise:g}"
     bank, qfile = out / f"{stem}.npy", out / f"{stem}.queries.npz"
@@ -45,7 +47,7 @@ def _bank(out: Path, spec: SyntheticBank, queries: int, log) -> tuple[Path, np.n
     return bank, sigs, places
 
 
-def _recall_at_1(spec: SyntheticBank, query_places: np.ndarray, top1: np.ndarray, tol_m: float):
+def recall_at_1(spec: SyntheticBank, query_places: np.ndarray, top1: np.ndarray, tol_m: float):
     """Share of queries whose first match is on the query's drive within `tol_m` of it."""
     qd, qs = spec.drive_and_step(query_places)
     md, ms = spec.drive_and_step(np.maximum(top1, 0))
@@ -79,7 +81,7 @@ def run_retrieval_benchmark(
     import faiss
 
     faiss.omp_set_num_threads(threads)
-    bank, qsigs, qplaces = _bank(Path(out), spec, queries, log)
+    bank, qsigs, qplaces = synthetic_bank(Path(out), spec, queries, log)
     start = time.perf_counter()
     index = open_bank_index(bank, log=log, **index_overrides)
     open_s = time.perf_counter() - start
@@ -89,8 +91,8 @@ def run_retrieval_benchmark(
     exact_ms = 1000 * (time.perf_counter() - exact_s) / len(qsigs)
     _, approx = index.search(qsigs, 1)
     single = qsigs[:single_queries]
-    recall_exact = _recall_at_1(spec, qplaces, exact[:, 0], tolerance_m)
-    recall_index = _recall_at_1(spec, qplaces, approx[:, 0], tolerance_m)
+    recall_exact = recall_at_1(spec, qplaces, exact[:, 0], tolerance_m)
+    recall_index = recall_at_1(spec, qplaces, approx[:, 0], tolerance_m)
     result = {
         "places": spec.places,
         "dim": spec.dim,
