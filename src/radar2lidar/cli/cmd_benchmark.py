@@ -283,6 +283,8 @@ def retrieval_command(
         ["index open", f"{res['index_open_s']:.1f} s", f"{res['index_file_mb']:.0f} MB on disk"],
         ["ms / query, batched", f"{res['ms_per_query_batched']:.3f}", f"{threads} threads"],
         ["ms / query, one at a time", f"{res['ms_per_query_single']:.3f}", ""],
+        ["CPU ms / query, batched", f"{res['cpu_ms_per_query_batched']:.3f}", "all threads"],
+        ["CPU ms / query, one at a time", f"{res['cpu_ms_per_query_single']:.3f}", ""],
         ["exact, batched", f"{res['exact_ms_per_query_batched']:.3f}", "ms / query"],
         ["recall@1 exact", f"{100 * res['recall_at_1_exact']:.1f} %", ""],
         ["recall@1 index", f"{100 * res['recall_at_1_index']:.1f} %", ""],

@@ -55,13 +55,15 @@ def recall_at_1(spec: SyntheticBank, query_places: np.ndarray, top1: np.ndarray,
 
 
 def _ms_per_query(search: Callable[[np.ndarray], object], queries: np.ndarray, batched: bool):
-    start = time.perf_counter()
+    """(wall, CPU of all threads) ms per query; on a shared machine the CPU time is the cost."""
+    start, cpu = time.perf_counter(), time.process_time()
     if batched:
         search(queries)
     else:
         for row in queries:
             search(row[None])
-    return 1000 * (time.perf_counter() - start) / len(queries)
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    return 1000 * wall / len(queries), 1000 * cpu / len(queries)
 
 
 @locks_output
@@ -91,6 +93,8 @@ def run_retrieval_benchmark(
     exact_ms = 1000 * (time.perf_counter() - exact_s) / len(qsigs)
     _, approx = index.search(qsigs, 1)
     single = qsigs[:single_queries]
+    batched_ms, batched_cpu_ms = _ms_per_query(lambda q: index.search(q, 1), qsigs, True)
+    single_ms, single_cpu_ms = _ms_per_query(lambda q: index.search(q, 1), single, False)
     recall_exact = recall_at_1(spec, qplaces, exact[:, 0], tolerance_m)
     recall_index = recall_at_1(spec, qplaces, approx[:, 0], tolerance_m)
     result = {
@@ -105,8 +109,10 @@ def run_retrieval_benchmark(
         "index_open_s": open_s,
         "index_file_mb": index.path.stat().st_size / 2**20 if index.path else 0.0,
         "bank_file_mb": bank.stat().st_size / 2**20,
-        "ms_per_query_batched": _ms_per_query(lambda q: index.search(q, 1), qsigs, True),
-        "ms_per_query_single": _ms_per_query(lambda q: index.search(q, 1), single, False),
+        "ms_per_query_batched": batched_ms,
+        "ms_per_query_single": single_ms,
+        "cpu_ms_per_query_batched": batched_cpu_ms,
+        "cpu_ms_per_query_single": single_cpu_ms,
         "single_queries": len(single),
         "exact_ms_per_query_batched": exact_ms,
         "recall_at_1_exact": recall_exact,
