@@ -26,7 +26,6 @@ from radar2lidar.cli.common import (
     reflow,
     training_runs,
 )
-from radar2lidar.simulation.signature_bank import SyntheticBank
 
 OutOption = Annotated[Path, typer.Option("--out", help="Output directory.")]
 MaxKmOption = Annotated[
@@ -243,8 +242,13 @@ def retrieval_command(
     pq_m: _int_option("--pq-m", "PQ bytes per place") = None,
     shortlist: _int_option("--shortlist", "candidates re-ranked exactly") = None,
     query_noise: Annotated[
-        float, typer.Option(help="The query sensor's noise, relative to the place signal.")
-    ] = SyntheticBank.query_noise,
+        float | None,
+        typer.Option(
+            help="The query sensor's noise, relative to the place signal "
+            "(default: simulation.signature_bank's).",
+            min=0,
+        ),
+    ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the synthetic bank.")] = 0,
 ) -> None:
     """Retrieval at map scale: draw a synthetic bank of --places signatures (1,024 values,
@@ -258,12 +262,17 @@ def retrieval_command(
 
         radar2lidar benchmark retrieval --places 1000000 --out retrieval_bench
     """
+    from typing import get_args
+
+    from radar2lidar.evaluation.ann import AnnKind
     from radar2lidar.pipelines.report import rich_table
     from radar2lidar.pipelines.retrieval_benchmark import RESULT_FILE, run_retrieval_benchmark
+    from radar2lidar.simulation.signature_bank import SyntheticBank
 
     if kind is not None:
-        check_choice(kind, ("flat", "ivfpq", "hnsw"), "--kind")
-    spec = SyntheticBank(places, query_noise=query_noise, seed=seed)
+        check_choice(kind, get_args(AnnKind), "--kind")
+    noise = {} if query_noise is None else {"query_noise": query_noise}
+    spec = SyntheticBank(places, seed=seed, **noise)
     res = run_retrieval_benchmark(
         out,
         spec,

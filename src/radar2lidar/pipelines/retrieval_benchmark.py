@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from radar2lidar.inference.signature_index import open_bank_index, signature_vectors
+from radar2lidar.inference.signature_index import open_bank_index
 from radar2lidar.io_utils import locks_output, savez_atomic, write_json_atomic
 from radar2lidar.simulation.signature_bank import SyntheticBank, write_synthetic_bank
 
@@ -89,7 +89,7 @@ def run_retrieval_benchmark(
     open_s = time.perf_counter() - start
     log(f"{'built' if index.built else 'read'} {index.plan.kind} index in {open_s:.1f} s")
     exact_s = time.perf_counter()
-    _, exact = faiss.knn(qsigs, signature_vectors(bank), 1)
+    _, exact = faiss.knn(qsigs, index.vectors, 1)  # the same mapping: RSS counts it once
     exact_ms = 1000 * (time.perf_counter() - exact_s) / len(qsigs)
     _, approx = index.search(qsigs, 1)
     single = qsigs[:single_queries]
