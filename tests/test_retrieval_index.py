@@ -47,7 +47,7 @@ def test_the_index_kind_and_its_settings_follow_the_size():
     big, bigger = plan_index(FLAT_MAX_PLACES + 1, 1024), plan_index(1_000_000, 1024)
     assert big.kind == bigger.kind == "ivfpq"
     assert big.nlist < bigger.nlist and big.nprobe <= bigger.nprobe
-    assert (1024 // 2) < bigger.nlist <= 2048 and bigger.pca == 128 and bigger.pq_m == 32
+    assert (1024 // 2) < bigger.nlist <= 2048 and bigger.pca == 128 and bigger.pq_m == 64
     over = plan_index(1_000_000, 1024, kind="hnsw", nprobe=3, pca=None)
     assert over.kind == "hnsw" and over.nprobe == 3 and over.pca == 128
     assert plan_index(10, 1024, kind="ivfpq", nlist=4).factory(1024).startswith("PCAR128,IVF4,")

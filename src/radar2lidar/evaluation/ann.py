@@ -34,7 +34,7 @@ class IndexPlan:
     nlist: int = 0  # IVF cells
     nprobe: int = 0  # IVF cells visited per query
     pca: int = 0  # principal axes kept before quantising (0: none)
-    pq_m: int = 0  # PQ sub-vectors (bytes per place)
+    pq_m: int = 0  # PQ sub-vectors of 4 bits (pq_m / 2 bytes per place)
     shortlist: int = 0  # candidates re-ranked exactly per query
     train_size: int = 0  # places the quantisers are trained on
     hnsw_m: int = 32  # HNSW graph degree
@@ -44,8 +44,8 @@ class IndexPlan:
     def factory(self, dim: int) -> str:
         """The `faiss.index_factory` string of this plan."""
         pca = f"PCAR{self.pca}," if 0 < self.pca < dim else ""
-        if self.kind == "ivfpq":  # np: no polysemous training (minutes, for nothing here)
-            return f"{pca}IVF{self.nlist},PQ{self.pq_m}x8np"
+        if self.kind == "ivfpq":  # 4-bit fast-scan codes of the residuals: SIMD scanning
+            return f"{pca}IVF{self.nlist},PQ{self.pq_m}x4fsr"
         if self.kind == "hnsw":  # the graph over the projections (PQ graphs build for hours)
             return f"{pca}HNSW{self.hnsw_m}"
         raise ValueError(f"a {self.kind!r} plan has no index")
@@ -57,8 +57,9 @@ def plan_index(n: int, dim: int, **overrides) -> IndexPlan:
     IVF cells grow as 2 sqrt(n) (a power of two): training and adding cost ~n^1.5 flops in the
     `pca` dimensions, minutes at a million places on 2 cores. One cell in 8 is probed: queries
     from the other sensor lie far from their places, and on synthetic banks
-    (`simulation.signature_bank`) fewer probes lost recall@1 (docs/benchmarks.md). PQ codes
-    have one byte per 4 of the 128 principal axes; 128 candidates are re-ranked exactly.
+    (`simulation.signature_bank`) fewer probes lost recall@1 (docs/benchmarks.md). So many
+    probes make scanning the cost, hence FAISS's fast-scan codes: 4 bits per 2 of the 128
+    principal axes, scanned with SIMD. 128 candidates are re-ranked exactly.
     """
     overrides = {k: v for k, v in overrides.items() if v is not None}
     unknown = set(overrides) - {f.name for f in dataclasses.fields(IndexPlan)}
@@ -71,7 +72,7 @@ def plan_index(n: int, dim: int, **overrides) -> IndexPlan:
         raise ValueError(f"unknown index kind {kind!r}; use flat, ivfpq or hnsw")
     nlist = overrides.pop("nlist", 2 ** max(0, round(math.log2(2 * math.sqrt(max(n, 1))))))
     pca = overrides.pop("pca", min(dim, 128))
-    pq_m = overrides.pop("pq_m", max(1, (pca or dim) // 4))
+    pq_m = overrides.pop("pq_m", max(1, (pca or dim) // 2))
     if (pca or dim) % pq_m:
         raise ValueError(f"pq_m = {pq_m} does not divide the {pca or dim} quantised dimensions")
     defaults = {
@@ -99,7 +100,6 @@ def build_index(vectors: np.ndarray, plan: IndexPlan, log: Callable[[str], None]
         ivf.cp.seed = plan.seed
         ivf.cp.min_points_per_centroid = 1  # small maps: train without the warning
         ivf.cp.max_points_per_centroid = max(256, -(-len(sample) // plan.nlist))
-        ivf.pq.cp.min_points_per_centroid = 1
     if log:
         log(f"training {plan.factory(dim)} on {len(sample):,} of {n:,} places")
     index.train(np.ascontiguousarray(vectors[sample], dtype=np.float32))
@@ -132,8 +132,9 @@ def exact_rerank(
         cand = candidates[lo : lo + chunk]
         valid = cand >= 0
         rows = vectors[np.where(valid, cand, 0).ravel()].reshape(*cand.shape, -1)
-        diff = rows - queries[lo : lo + chunk, None, :]
-        d2 = np.where(valid, np.einsum("qsd,qsd->qs", diff, diff), np.inf)
+        qc = queries[lo : lo + chunk]
+        d2 = np.einsum("qsd,qsd->qs", rows, rows) - 2 * np.einsum("qsd,qd->qs", rows, qc)
+        d2 = np.where(valid, np.maximum(d2 + np.einsum("qd,qd->q", qc, qc)[:, None], 0), np.inf)
         order = np.argsort(d2, axis=1, kind="stable")[:, :k]
         dist[lo : lo + chunk] = np.sqrt(np.take_along_axis(d2, order, axis=1))
         idx[lo : lo + chunk] = np.where(

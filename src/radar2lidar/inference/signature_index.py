@@ -103,9 +103,8 @@ class BankIndex:
 def index_digest(vectors: np.ndarray, plan: IndexPlan) -> str:
     import faiss
 
-    return array_digest(
-        vectors, extra=json.dumps(dataclasses.asdict(plan), sort_keys=True) + faiss.__version__
-    )
+    settings = json.dumps(dataclasses.asdict(plan), sort_keys=True) + plan.factory(vectors.shape[1])
+    return array_digest(vectors, extra=settings + faiss.__version__)
 
 
 def _read(path: Path, n: int, dim: int, log: Callable[[str], None] | None):
