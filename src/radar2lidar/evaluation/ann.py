@@ -14,6 +14,7 @@ IndexRefineFlat would copy it into the index.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from collections.abc import Callable
@@ -158,5 +159,20 @@ def ann_search(
     if plan.kind == "flat":
         d2, idx = faiss.knn(q, vectors, k)
         return np.sqrt(np.maximum(d2, 0.0)).astype(np.float32), idx.astype(np.int64)
-    _, cand = index.search(q, max(k, min(plan.shortlist, len(vectors))))
+    # one query: FAISS would split its probes across threads, 4x slower than one thread here
+    threads = 1 if len(q) == 1 else faiss.omp_get_max_threads()
+    with _omp_threads(threads):
+        _, cand = index.search(q, max(k, min(plan.shortlist, len(vectors))))
     return exact_rerank(vectors, q, cand, k)
+
+
+@contextlib.contextmanager
+def _omp_threads(n: int):
+    import faiss
+
+    before = faiss.omp_get_max_threads()
+    faiss.omp_set_num_threads(n)
+    try:
+        yield
+    finally:
+        faiss.omp_set_num_threads(before)
