@@ -72,7 +72,7 @@ def plan_index(n: int, dim: int, **overrides) -> IndexPlan:
     if kind not in ("ivfpq", "hnsw"):
         raise ValueError(f"unknown index kind {kind!r}; use flat, ivfpq or hnsw")
     nlist = overrides.pop("nlist", 2 ** max(0, round(math.log2(2 * math.sqrt(max(n, 1))))))
-    pca = overrides.pop("pca", min(dim, 128))
+    pca = min(overrides.pop("pca", 128), dim)
     pq_m = overrides.pop("pq_m", max(1, (pca or dim) // 2))
     if (pca or dim) % pq_m:
         raise ValueError(f"pq_m = {pq_m} does not divide the {pca or dim} quantised dimensions")
