@@ -153,3 +153,26 @@ def test_benchmark_retrieval_command(tmp_path):
     assert r.exit_code == 0 and "read from disk" in r.output, r.output
     bad = CliRunner().invoke(app, [*args[:6], "--kind", "lsh"])
     assert bad.exit_code == 2
+
+
+def test_knn_chooses_its_index_by_database_size(synthetic, monkeypatch):
+    """`knn`'s default ("auto", what evaluate and localize use) is exact flat search up to
+    FLAT_MAX_PLACES places, and the re-ranked IVF-PQ of `ann` above it."""
+    import radar2lidar.evaluation.ann as ann
+    from radar2lidar.evaluation.knn import knn
+
+    _, _, queries, _ = synthetic
+    vectors = np.asarray(signature_vectors(synthetic[1]))
+    exact_d, exact_i = knn(vectors, queries, 5, index="flat")
+    auto_d, auto_i = knn(vectors, queries, 5)
+    assert np.array_equal(auto_i, exact_i) and np.array_equal(auto_d, exact_d)
+    built, build_index = [], ann.build_index
+    monkeypatch.setattr(ann, "FLAT_MAX_PLACES", len(vectors) - 1)
+    monkeypatch.setattr(ann, "build_index", lambda v, plan: built.append(plan.kind) or
+                        build_index(v, plan))  # fmt: skip
+    _, big_i = knn(vectors, queries, 5)
+    assert built == ["ivfpq"]
+    plan = plan_index(len(vectors), vectors.shape[1])
+    _, want = ann_search(vectors, build_index(vectors, plan), plan, queries, 5)
+    assert np.array_equal(big_i, want)  # the plan's re-ranked shortlist, as ann gives it
+    assert not np.array_equal(big_i, exact_i)  # not exact search: the plan was followed

@@ -139,7 +139,9 @@ class TrainingConfig(Section):
 
 class EvaluationConfig(Section):
     distance_threshold: float = Field(3.0, gt=0, description="metres for a true match")
-    index: Literal["flat", "ivf", "hnsw"] = "flat"
+    index: Literal["auto", "flat", "ivf", "hnsw"] = Field(
+        "auto", description="FAISS index; auto chooses it by database size (evaluation.ann)"
+    )
     max_n: int = Field(25, gt=0, description="recall@N for N = 1..max_n")
     loop_exclusion_frames: int = Field(50, ge=0, description="recent frames ignored in loops")
     sc_candidate_fraction: float = Field(

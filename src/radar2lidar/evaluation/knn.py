@@ -13,7 +13,7 @@ from typing import Literal
 import numpy as np
 
 Backend = Literal["faiss", "kdtree", "numpy"]
-IndexKind = Literal["flat", "ivf", "hnsw"]
+IndexKind = Literal["auto", "flat", "ivf", "hnsw"]
 
 
 def _as_f32(x: np.ndarray, name: str) -> np.ndarray:
@@ -82,13 +82,15 @@ def knn(
     k: int,
     *,
     backend: Backend = "faiss",
-    index: IndexKind = "flat",
+    index: IndexKind = "auto",
     **index_options,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The k nearest database rows of each query: (distances [Q, k] float32, indices [Q, k]).
 
     Distances are Euclidean (not squared), sorted ascending. `k` is clipped to the database size.
-    `index` (flat/ivf/hnsw) applies to the FAISS backend only; the others are always exact.
+    `index` applies to the FAISS backend only; the others are always exact. "auto" chooses by
+    database size (`ann.plan_index`): exact flat search up to `ann.FLAT_MAX_PLACES` places, then
+    IVF-PQ with an exactly re-ranked shortlist.
     """
     db = _as_f32(database, "database")
     q = _as_f32(queries, "queries")
@@ -97,6 +99,13 @@ def knn(
     if len(db) == 0:
         raise ValueError("the database is empty")
     k = max(1, min(int(k), len(db)))
+    if backend == "faiss" and index == "auto":
+        from radar2lidar.evaluation.ann import ann_search, build_index, plan_index
+
+        plan = plan_index(len(db), db.shape[1])
+        if plan.kind != "flat":
+            return ann_search(db, build_index(db, plan), plan, q, k)
+        index = "flat"
     if backend == "faiss":
         faiss_index = build_faiss_index(db, index, **index_options)
         d2, idx = faiss_index.search(q, k)
