@@ -39,6 +39,7 @@ from radar2lidar.datasets.base import RadarScan, Sequence
 from radar2lidar.datasets.fileio import (
     check_covered,
     check_increasing,
+    file_stamps,
     read_csv_table,
     read_navtech_png,
     read_points_bin,
@@ -64,11 +65,6 @@ def range_resolution_at(stamp_us: int) -> float:
 def vehicle_from_lidar(radar_from_lidar: np.ndarray) -> np.ndarray:
     """4x4 lidar -> our vehicle frame, from Boreas' T_radar_lidar."""
     return cv.BOREAS_RADAR_TO_OURS @ radar_from_lidar
-
-
-def _stamps(folder: Path, suffix: str) -> np.ndarray:
-    names = (int(p.stem) for p in folder.glob(f"*{suffix}") if p.stem.isdigit())
-    return np.array(sorted(names), dtype=np.int64)
 
 
 def _read_sensor_poses(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -145,7 +141,7 @@ class BoreasSequence(Sequence):
     # --- radar ---------------------------------------------------------------------------
     @cached_property
     def timestamps(self) -> np.ndarray:
-        stamps = _stamps(self.radar_dir, ".png")
+        stamps = file_stamps(self.radar_dir, ".png")
         if len(stamps) == 0:
             raise DatasetError(self.radar_dir, "no <timestamp>.png radar scans found")
         return stamps
@@ -209,7 +205,7 @@ class BoreasSequence(Sequence):
         `lidar_without_pose`). Unfiltered when the poses are unreadable."""
         if not self.lidar_dir.is_dir():
             return np.zeros(0, dtype=np.int64)
-        stamps = _stamps(self.lidar_dir, ".bin")
+        stamps = file_stamps(self.lidar_dir, ".bin")
         if len(stamps) == 0:
             return stamps
         try:

@@ -19,6 +19,13 @@ NAVTECH_METADATA_COLUMNS = 11  # int64 timestamp, uint16 encoder, valid flag (Ox
 MAX_PIXELS = 20_000_000  # 13x a full Oxford scan: a larger header is refused before decoding
 
 
+def file_stamps(folder: Path, suffix: str) -> np.ndarray:
+    """Sorted int64 timestamps of the `<digits><suffix>` files in `folder` (other names are
+    not scans and are skipped)."""
+    names = (int(p.stem) for p in folder.glob(f"*{suffix}") if p.stem.isdigit())
+    return np.array(sorted(names), dtype=np.int64)
+
+
 def read_gray_png(path: Path) -> np.ndarray:
     """An 8-bit greyscale PNG as uint8 [H, W]; missing, truncated or corrupt files raise, and so
     does a header declaring an image too large to be a radar scan (before any allocation)."""

@@ -28,6 +28,7 @@ from radar2lidar.datasets.base import Mount, RadarScan, Sequence
 from radar2lidar.datasets.fileio import (
     check_covered,
     check_increasing,
+    file_stamps,
     planar_mount,
     read_csv_table,
     read_gray_png,
@@ -115,10 +116,7 @@ class OxfordSequence(Sequence):
     # --- radar ---------------------------------------------------------------------------
     @cached_property
     def timestamps(self) -> np.ndarray:
-        stamps = np.array(
-            sorted(int(p.stem) for p in self.radar_dir.glob("*.png") if p.stem.isdigit()),
-            dtype=np.int64,
-        )
+        stamps = file_stamps(self.radar_dir, ".png")
         if len(stamps) == 0:
             raise DatasetError(self.radar_dir, "no <timestamp>.png radar scans found")
         return stamps
@@ -242,7 +240,7 @@ class OxfordSequence(Sequence):
         if side not in cache:
             index = self.root / f"velodyne_{side}.timestamps"
             folder = self.root / f"velodyne_{side}"
-            names = {int(p.stem) for p in folder.glob("*.bin") if p.stem.isdigit()}
+            names = set(file_stamps(folder, ".bin").tolist())
             if index.is_file() and names:
                 listed = _read_timestamps_file(index)
                 names &= set(listed.tolist())  # listed scans that actually have a .bin
