@@ -132,6 +132,26 @@ def test_temporaries_of_dead_writers_are_swept_and_live_ones_kept(tmp_path):
     assert not (tmp_path / ".b.dead.partial").exists() and (tmp_path / "b").is_dir()
 
 
+def test_a_temporary_swept_before_its_writer_holds_it_is_made_again(tmp_path, monkeypatch):
+    """Between creating its temporary and taking the flock, a writer's file is unlocked, and a
+    concurrent writer of the same output (two `prepare` runs) may sweep it away: the writer
+    then makes another instead of failing on the missing file."""
+    made = []
+    real_mkstemp = io_utils._mkstemp
+
+    def mkstemp_then_swept(final):
+        name = real_mkstemp(final)
+        made.append(name)
+        if len(made) == 1:
+            os.unlink(name)  # the other run's sweep, in the window
+        return name
+
+    monkeypatch.setattr(io_utils, "_mkstemp", mkstemp_then_swept)
+    write_text_atomic(tmp_path / "a.txt", "done")
+    assert len(made) == 2 and (tmp_path / "a.txt").read_text() == "done"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt"]
+
+
 def test_a_replaced_folder_is_never_half_deleted_under_its_name(tmp_path, monkeypatch):
     final = tmp_path / "session"
     with atomic_directory(final) as tmp:

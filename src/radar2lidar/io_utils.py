@@ -143,7 +143,10 @@ def _temporary(final: Path, suffix: str, make: Callable[[], str]) -> Iterator[Pa
         _sweep_stale(final, suffix)
         while True:
             tmp = Path(make())
-            fd = os.open(tmp, os.O_RDONLY)
+            try:  # another writer's sweep may take and remove it before we hold it
+                fd = os.open(tmp, os.O_RDONLY)
+            except FileNotFoundError:
+                continue
             fcntl.flock(fd, fcntl.LOCK_EX)  # waits only while a sweep of another run removes it
             with contextlib.suppress(FileNotFoundError):
                 if os.stat(tmp).st_ino == os.fstat(fd).st_ino:
