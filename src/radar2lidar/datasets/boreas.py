@@ -41,7 +41,7 @@ from radar2lidar.datasets.fileio import (
     check_increasing,
     file_stamps,
     read_csv_table,
-    read_navtech_png,
+    read_navtech_scan,
     read_points_bin,
     to_float64,
     to_int64,
@@ -151,15 +151,8 @@ class BoreasSequence(Sequence):
 
     def radar(self, i: int) -> RadarScan:
         stamp = int(self.timestamps[i])
-        _, encoder, power = read_navtech_png(
-            self.radar_path(i), cv.NAVTECH_AZIMUTHS, cv.BOREAS_ENCODER_SIZE
-        )
-        return RadarScan(
-            power=power.astype(np.float32) / np.float32(255.0),
-            bearings=cv.navtech_bearings(encoder, cv.BOREAS_ENCODER_SIZE),
-            range_resolution=self.range_resolution or range_resolution_at(stamp),
-            timestamp=stamp,
-        )
+        resolution = self.range_resolution or range_resolution_at(stamp)
+        return read_navtech_scan(self.radar_path(i), cv.BOREAS_ENCODER_SIZE, resolution, stamp)
 
     # --- poses ---------------------------------------------------------------------------
     def _vehicle_poses(

@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from radar2lidar.datasets.base import Mount
+from radar2lidar.datasets.base import Mount, RadarScan
+from radar2lidar.datasets.conventions import NAVTECH_AZIMUTHS, navtech_bearings
 from radar2lidar.errors import DatasetError
 
 MAX_POINT_M = 1e5
@@ -111,6 +112,20 @@ def read_points_bin(path: Path, channel_major: bool, fields: int = 4) -> np.ndar
         problem = f"{int(far.sum())} point(s) farther than {MAX_POINT_M:g} m (first: point {first})"
         raise DatasetError(path, problem)
     return np.ascontiguousarray(pts, dtype=np.float32)
+
+
+def read_navtech_scan(
+    path: Path, encoder_size: int, range_resolution: float, timestamp: int
+) -> RadarScan:
+    """One Oxford-style Navtech PNG (Oxford, Boreas) as a RadarScan: power in [0, 1], bearings
+    counter-clockwise from the radar's +x."""
+    _, encoder, power = read_navtech_png(path, NAVTECH_AZIMUTHS, encoder_size)
+    return RadarScan(
+        power=power.astype(np.float32) / np.float32(255.0),
+        bearings=navtech_bearings(encoder, encoder_size),
+        range_resolution=range_resolution,
+        timestamp=timestamp,
+    )
 
 
 def transform_cloud(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ from radar2lidar.datasets.fileio import (
     planar_mount,
     read_csv_table,
     read_gray_png,
-    read_navtech_png,
+    read_navtech_scan,
     read_points_bin,
     to_float64,
     to_int64,
@@ -125,14 +125,9 @@ class OxfordSequence(Sequence):
         return self.radar_dir / f"{int(self.timestamps[i])}.png"
 
     def radar(self, i: int) -> RadarScan:
-        path = self.radar_path(i)
-        _, encoder, power = read_navtech_png(path, cv.NAVTECH_AZIMUTHS, cv.OXFORD_ENCODER_SIZE)
-        return RadarScan(
-            power=power.astype(np.float32) / np.float32(255.0),
-            bearings=cv.navtech_bearings(encoder),
-            range_resolution=self.range_resolution,
-            timestamp=int(self.timestamps[i]),
-        )
+        stamp = int(self.timestamps[i])
+        resolution = self.range_resolution
+        return read_navtech_scan(self.radar_path(i), cv.OXFORD_ENCODER_SIZE, resolution, stamp)
 
     def azimuth_timestamps(self, i: int) -> np.ndarray:
         """int64 [400] per-azimuth timestamps of radar frame i (for motion compensation); a sweep
