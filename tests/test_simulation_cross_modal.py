@@ -17,6 +17,12 @@ REAL_MEASURE_BANDS = {  # the 11 real scans against the real Oxford map (docs/be
     "margin": (-0.03, 0.06),
     "bright_near_lidar": (0.75, 0.92),
 }
+TWIN_MEASURE_BANDS = {  # the calibrated radar simulated at the real scans' poses (the same)
+    "true_distance": (0.45, 0.53),
+    "margin": (-0.04, 0.05),
+    "mean": (0.10, 0.16),
+    "bright_near_lidar": (0.72, 0.90),
+}
 
 
 def _places(n: int = 12, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -51,8 +57,9 @@ def test_unrelated_radar_has_no_margin_and_few_returns_near_lidar():
 @pytest.mark.slow
 def test_real_scans_measure_inside_their_bands(oxford_partial: Path, real_maps: Path, tmp_path):
     """The CLI end to end on the real samples, with a short database (the route's first 200
-    frames: the scans' stretch and places beyond 25 m): the real scans' figures are fixed
-    bands, the simulated ones finite."""
+    frames: the scans' stretch and places beyond 25 m): the real scans' figures and those of
+    their calibrated simulated twins lie in fixed bands, and the calibration at least halved the
+    twins' gaps to the real scans in brightness and in bright cells near lidar."""
     oxford = real_maps / "oxford"
     args = ["simulate", "--preset", "cpu", "--compare-real", str(oxford_partial), "--map",
             str(oxford / "map.yaml"), "--poses", str(oxford / "poses_seq01.txt"), "--stride",
@@ -60,11 +67,14 @@ def test_real_scans_measure_inside_their_bands(oxford_partial: Path, real_maps: 
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.output
     res = json.loads((tmp_path / "xm" / "cross_modal_realism.json").read_text())
-    real, sim = res["real"]["mean"], res["simulated"]["mean"]
-    assert res["real"]["scans"] == 11
+    real, original, twin = (res[k]["mean"] for k in ("real", "original", "calibrated"))
+    assert res["real"]["scans"] == res["calibrated"]["scans"] == 11
     for key, (lo, hi) in REAL_MEASURE_BANDS.items():
         assert lo <= real[key] <= hi, (key, real[key])
-    assert all(np.isfinite(v) for v in sim.values())
+    for key, (lo, hi) in TWIN_MEASURE_BANDS.items():
+        assert lo <= twin[key] <= hi, (key, twin[key])
+    for key in ("mean", "bright_near_lidar"):  # the calibration at least halved these gaps
+        assert abs(twin[key] - real[key]) < 0.5 * abs(original[key] - real[key]), key
     assert (tmp_path / "xm" / res["figure"]).stat().st_size > 10_000
 
 

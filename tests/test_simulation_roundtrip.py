@@ -185,6 +185,24 @@ def test_resume_keeps_finished_sessions_with_the_same_settings(tmp_path):
     assert len(open_sequence(first[0], utm_origin=WRITERS["mulran"].utm_origin)) == 3
 
 
+def test_radar_model_is_part_of_a_sessions_settings(tmp_path):
+    """Switching radar models simulates the sessions again; an original-model session records
+    no model, so sessions simulated before the setting existed are still kept."""
+    cfg = tiny_cfg("mulran", sessions=1, radar_model="original")
+    original = simulate(cfg, tmp_path, progress=False)[0]
+    record = json.loads((original / "session.json").read_text())
+    assert "radar_model" not in record["config"]
+    stamp = (original / "session.json").stat().st_mtime_ns
+    simulate(cfg, tmp_path, progress=False)
+    assert (original / "session.json").stat().st_mtime_ns == stamp  # kept
+    first_scan = min((original / "sensor_data").rglob("*.png"))
+    old_bytes = first_scan.read_bytes()
+    simulate(tiny_cfg("mulran", sessions=1), tmp_path, progress=False)  # calibrated, the default
+    record = json.loads((original / "session.json").read_text())
+    assert record["config"]["radar_model"] == "calibrated"
+    assert first_scan.read_bytes() != old_bytes
+
+
 def test_map_world_with_pose_files(tmp_path):
     occ = np.zeros((200, 200), np.uint8)
     occ[40:60, 20:180] = 255  # a long building left of the path (x up the image, y left)

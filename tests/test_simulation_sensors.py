@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, simulate_lidar
-from radar2lidar.simulation.radar import OXFORD_RADAR_MODEL, RadarSimulator
+from radar2lidar.simulation.radar import OXFORD_RADAR_MODEL, RadarSimulator, calibrated
 from radar2lidar.simulation.raycast import cast
 from radar2lidar.simulation.world import Material, WorldBuilder, rectangle
 
@@ -65,8 +65,8 @@ def test_lidar_wall_range_height_and_ground():
     assert (pts[sector, 0] < 20.3).all()  # nothing seen through the wall
 
 
-def radar_scan(world, seed=0, **pose):
-    sim = RadarSimulator(OXFORD_RADAR_MODEL, seed)
+def radar_scan(world, seed=0, radar_model="original", **pose):
+    sim = RadarSimulator(calibrated(OXFORD_RADAR_MODEL, radar_model), seed)
     return sim.sweep(world, pose.get("xy", (0.0, 0.0)), pose.get("yaw", 0.0), 2.0)
 
 
@@ -105,6 +105,27 @@ def test_radar_needs_radar_physics_not_just_geometry():
     assert not ({1, 2, 3, 4, 5, 7, 8, 10, 11, 13, 16} & codes)
 
 
+def test_range_skirt_lifts_the_far_bins_of_azimuths_with_echoes():
+    """The calibrated model's skirt: an azimuth that sees a wall at 45 m is brighter over its
+    whole far range than an empty one; the original model's far field is noise everywhere."""
+    wb = WorldBuilder()
+    wb.polygon(rectangle(0.0, -46.0, 30.0, 2.0), 0.0, 8.0, Material.BUILDING)  # to the right
+    far = slice(int(60 / RES), int(80 / RES))
+    lift = {}
+    for model in ("original", "calibrated"):
+        scan = radar_scan(wb.build(), radar_model=model)
+        wall = np.median(scan[95:106, far])  # bearing -90 deg is azimuth 100
+        empty = np.median(scan[250:350, far])  # nothing there
+        lift[model] = float(wall - empty)
+    assert lift["original"] <= 1.0, lift
+    assert lift["calibrated"] >= 6.0, lift
+
+
+def test_unknown_radar_model_names_the_choices():
+    with pytest.raises(ValueError, match="calibrated"):
+        calibrated(OXFORD_RADAR_MODEL, "lidar-like")
+
+
 def test_weather_degrades_lidar_only():
     w = wall_world(60.0).build()
     model = LIDAR_PRESETS["hdl32"]
@@ -121,9 +142,9 @@ def test_radar_randomisation_draws_inside_its_ranges_and_keeps_defaults_inside()
 
     from radar2lidar.simulation.radar import RANDOMISED_RANGES, RadarModel, randomised
 
-    base = RadarModel()
+    base = calibrated(RadarModel(), "calibrated")
     for key, (lo, hi) in RANDOMISED_RANGES.items():
-        assert lo <= asdict(base)[key] <= hi, key  # today's radar is one of the draws' radars
+        assert lo <= asdict(base)[key] <= hi, key  # the default radar is one of the draws' radars
     draws = [randomised(base, np.random.default_rng([s, 5150])) for s in range(50)]
     for key, (lo, hi) in RANDOMISED_RANGES.items():
         values = np.array([getattr(d, key) for d in draws])

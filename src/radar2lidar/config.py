@@ -69,6 +69,11 @@ class SimulationConfig(Section):
     weather: Literal["clear", "fog", "rain"] = "clear"
     weather_from_session: int = Field(1, ge=0, description="sessions from this index get weather")
     radar_sub_rays: int = Field(5, ge=1, description="rays cast per radar azimuth")
+    radar_model: Literal["calibrated", "original"] = Field(
+        "calibrated",
+        description="'calibrated': against real Navtech scans at their poses in the real Oxford "
+        "map (range skirt, weaker streaks and ghosts; docs/benchmarks.md); 'original': before it",
+    )
     radar_randomise: bool = Field(
         False,
         description="each session draws its radar's parameters from simulation.radar."
@@ -230,11 +235,12 @@ def _deep_update(base: dict[str, Any], new: Mapping[str, Any]) -> dict[str, Any]
 
 # The shipped pretrained model's recipe (`radar2lidar pretrain`): the cpu preset's simulator and
 # batch-hard mining, towns no other command simulates (seeds 100-103; the demo's is 0), a wider
-# model, radar augmentation against the sim-to-real gap, bfloat16 for 2.7x training speed.
+# model, radar augmentation against the sim-to-real gap, bfloat16 for 2.7x training speed. The
+# shipped weights were trained on the original radar model, so the recipe keeps it.
 PRESETS["sim2real"] = _deep_update(
     json.loads(json.dumps(PRESETS["cpu"])),
     {
-        "simulation": {"towns": 4, "sessions": 3, "seed": 100},
+        "simulation": {"towns": 4, "sessions": 3, "seed": 100, "radar_model": "original"},
         "model": {"base_channels": 16},
         "training": {
             "radar_augment": {"enabled": True},

@@ -23,7 +23,7 @@ from radar2lidar.cli.common import (
 from radar2lidar.errors import ConfigError
 
 if TYPE_CHECKING:
-    from radar2lidar.config import Radar2LidarConfig
+    from radar2lidar.config import Radar2LidarConfig, SimulationConfig
 
 
 @friendly_errors
@@ -94,8 +94,9 @@ def simulate_command(
     real radar scans are drawn side by side, with their intensity statistics. With
     --compare-real, --map and --poses ROUTE as well, the real scans are placed in the map by
     their GPS track (as `benchmark real` does), the route's first 1500 poses are simulated, and
-    the cross-modal realism measure compares real and simulated radar against the same lidar:
-    Scan Context distance to the true place, margin to the best wrong place, image mean and 99th
+    the cross-modal realism measure compares the real scans, and the radar simulated at their
+    own poses under both radar models (original and calibrated), against the same lidar: Scan
+    Context distance to the true place, margin to the best wrong place, image mean and 99th
     percentile, and the share of bright radar cells near lidar occupancy (OUT/
     cross_modal_realism.json and .png).
 
@@ -135,7 +136,7 @@ def simulate_command(
         _compare_cross_modal(compare_real, map_yaml, poses[0], out, cfg, progress)
         return
     if compare_real is not None:
-        _compare(compare_real, out, sim.seed, sim.radar_sub_rays)
+        _compare(compare_real, out, sim)
         return
     pose_files = list(poses or []) + list(more_poses or [])
     if sim.world == "map" and map_yaml is None:
@@ -156,7 +157,7 @@ def simulate_command(
     console.print(rich_table(f"simulated {sim.layout} sessions", ["session", "path"], rows))
 
 
-def _compare(real_dir: Path, out: Path, seed: int, sub_rays: int) -> None:
+def _compare(real_dir: Path, out: Path, sim: SimulationConfig) -> None:
     from radar2lidar.datasets.conventions import OXFORD_RANGE_RESOLUTION_SDK
     from radar2lidar.pipelines.report import rich_table
     from radar2lidar.plotting.realism import compare_figure
@@ -168,9 +169,9 @@ def _compare(real_dir: Path, out: Path, seed: int, sub_rays: int) -> None:
     )
 
     real = real_oxford_scans(real_dir)
-    sim, res = town_scan_sample(tuple(range(seed, seed + 4)), n_each=8, sub_rays=sub_rays)
-
-    stats = compare_figure(sim, res, real, OXFORD_RANGE_RESOLUTION_SDK, out)
+    seeds = tuple(range(sim.seed, sim.seed + 4))
+    scans, res = town_scan_sample(seeds, 8, sim.radar_sub_rays, sim.radar_model)
+    stats = compare_figure(scans, res, real, OXFORD_RANGE_RESOLUTION_SDK, out)
     rows = [
         [
             key,
@@ -196,12 +197,18 @@ def _compare_cross_modal(
     scene = place_and_render(
         real_dir, map_yaml, route, out, cfg, StageTimer(3, console.print), progress=progress
     )
-    res = compare_cross_modal(scene.queries, scene.database, out)
+    res = compare_cross_modal(
+        scene.queries, scene.database, real_dir, map_yaml, cfg.simulation, out
+    )
     write_json_atomic(out / "cross_modal_realism.json", res)
-    real, sim = res["real"]["mean"], res["simulated"]["mean"]
-    rows = [[k, f"{real[k]:.3f}", f"{sim[k]:.3f}", f"{sim[k] - real[k]:+.3f}"] for k in real]
+    models = [m for m in res if m not in ("real", "figure")]
+    rows = [
+        [k, f"{v:.3f}", *(f"{res[m]['mean'][k]:.3f}" for m in models)]
+        for k, v in res["real"]["mean"].items()
+    ]
     title = f"cross-modal realism, means over {res['real']['scans']} scans"
-    console.print(rich_table(title, ["measure", "real", "simulated", "difference"], rows))
+    columns = ["measure", "real", *(f"simulated, {m}" for m in models)]
+    console.print(rich_table(title, columns, rows))
     console.print(f"wrote {out / 'cross_modal_realism.json'}, {out / res['figure']}")
 
 

@@ -14,14 +14,20 @@ train it too).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from radar2lidar.alignment import TrackAlignment, poses_along_track
-from radar2lidar.config import EvaluationConfig, Radar2LidarConfig, RepresentationConfig
+from radar2lidar.config import (
+    EvaluationConfig,
+    Radar2LidarConfig,
+    RepresentationConfig,
+    SimulationConfig,
+)
+from radar2lidar.datasets.base import RadarScan
 from radar2lidar.datasets.base import Sequence as Recording
 from radar2lidar.datasets.conventions import NAVTECH_SWEEP_US
 from radar2lidar.datasets.gps import fit_track, read_utm_track
@@ -44,9 +50,7 @@ HEADLINE_M = 10.0
 REPORTED_M = (3.0, 5.0, 10.0)
 
 
-def gps_truth(
-    seq: Recording, gps: Path, route_xy: np.ndarray
-) -> tuple[np.ndarray, TrackAlignment]:
+def gps_truth(seq: Recording, gps: Path, route_xy: np.ndarray) -> tuple[np.ndarray, TrackAlignment]:
     """Each radar scan's pose in the route's frame, from the drive's GPS track fitted onto the
     route, at mid-sweep (a scan's timestamp is its first azimuth's)."""
     track_t, track_xy = read_utm_track(gps)
@@ -187,26 +191,63 @@ def place_and_render(
     return RealScene(q_path, db_path, prepared, drives, fit, gps, len(queries))
 
 
-def compare_cross_modal(q_path: Path, db_path: Path, out: Path) -> dict[str, Any]:
-    """The cross-modal realism measure of the real scans and of the simulated radar at the
-    database frames nearest to them, against the same lidar; writes its figure into `out`."""
-    from scipy.spatial import cKDTree
+def compare_cross_modal(
+    q_path: Path, db_path: Path, queries_dir: Path, map_yaml: Path, sim: SimulationConfig, out: Path
+) -> dict[str, Any]:
+    """The cross-modal realism measure of the real scans and of their simulated twins, against
+    the same lidar database; writes its figure into `out`.
 
+    A twin is the Oxford radar simulated at its real scan's own pose in the map's world, with the
+    real scan's azimuths, once per radar model. Twins taken at database frames instead would sit
+    exactly on their lidar image, while a real scan is metres from the nearest one: that alone
+    made the simulated radar look 0.09-0.17 closer to the lidar than the real scans.
+    """
+    from radar2lidar.datasets.occupancy_map import load_occupancy_map
     from radar2lidar.plotting.realism import cross_modal_figure
-    from radar2lidar.simulation.realism import cross_modal_measure
+    from radar2lidar.simulation.jobs import world_of_map
+    from radar2lidar.simulation.radar import OXFORD_RADAR_MODEL, RADAR_CALIBRATIONS, calibrated
+    from radar2lidar.simulation.realism import cross_modal_measure, sweeps_at_poses
 
     db, q = load_sessions(db_path, q_path)
-    _, nearest = cKDTree(db.poses[:, :2]).query(q.poses[:, :2])
-    lidar, sim_radar = db.lidar_images(), db.radar_images()[nearest]
+    lidar, real_images = db.lidar_images(), q.radar_images()
+    world = world_of_map(sim, load_occupancy_map(map_yaml))
+    seq = OxfordSequence(queries_dir, lidar="none")
+    scans = [seq.radar(i) for i in range(len(seq))]
+    result: dict[str, Any] = {}
+    twins = {}
     try:
-        real = cross_modal_measure(q.radar_images(), q.poses, lidar, db.poses)
-        sim = cross_modal_measure(sim_radar, db.poses[nearest], lidar, db.poses)
+        result["real"] = cross_modal_measure(real_images, q.poses, lidar, db.poses)
+        for name in RADAR_CALIBRATIONS:
+            model = replace(
+                calibrated(OXFORD_RADAR_MODEL, name),
+                sub_rays=sim.radar_sub_rays,
+                echo_range=sim.radar_echo_range,
+            )
+            sweeps = sweeps_at_poses(world, q.poses, model, sim.seed)
+            twins[name] = np.stack(
+                [
+                    quantise(radar_scan_context(_with_power(s, w), q.config)) / 255.0
+                    for s, w in zip(scans, sweeps, strict=True)
+                ]
+            )
+            result[name] = cross_modal_measure(twins[name], q.poses, lidar, db.poses)
     except ValueError as e:
         raise DatasetError(q_path, f"cannot be compared with {db_path.name}: {e}") from e
     figure = cross_modal_figure(
-        out / "cross_modal_realism.png", q.radar_images(), sim_radar, lidar, real, sim
+        out / "cross_modal_realism.png",
+        real_images,
+        twins[sim.radar_model],
+        lidar,
+        result["real"],
+        result[sim.radar_model],
+        f"simulated radar, {sim.radar_model} model",
     )
-    return {"real": real, "simulated": sim, "figure": figure.name}
+    return {**result, "figure": figure.name}
+
+
+def _with_power(scan: RadarScan, sweep: np.ndarray) -> RadarScan:
+    """`scan` with a simulated sweep's codes in place of its own."""
+    return replace(scan, power=sweep[:, : scan.power.shape[1]].astype(np.float32) / 255.0)
 
 
 @locks_output
@@ -268,7 +309,9 @@ def run_real_benchmark(
         "query_poses": load_prepared(q_path).poses.tolist(),
         "models": {k: str(v) for k, v in all_runs.items()},
         "trained": {"methods": missing, "on": [str(p) for p in scene.drives]},
-        "cross_modal_realism": compare_cross_modal(q_path, db_path, out),
+        "cross_modal_realism": compare_cross_modal(
+            q_path, db_path, queries_dir, map_yaml, cfg.simulation, out
+        ),
         "methods": scored["metrics"],
         "top1": scored["top1"],
         "figures": scored["figures"],

@@ -77,6 +77,7 @@ def cross_modal_figure(
     lidar: np.ndarray,
     real: dict,
     sim: dict,
+    sim_title: str = "simulated radar",
 ) -> Path:
     """Real radar, simulated radar and lidar scan contexts at one place (the scan of median
     true-place distance), beside every scan's true-place distance and margin, real against
@@ -86,7 +87,7 @@ def cross_modal_figure(
     axes = fig.subplots(1, 4, width_ratios=[1, 1, 1, 0.8])
     panels = [
         (f"real radar (distance {real['per_scan']['true_distance'][k]:.2f})", real_radar[k]),
-        (f"simulated radar (distance {sim['per_scan']['true_distance'][k]:.2f})", sim_radar[k]),
+        (f"{sim_title} ({sim['per_scan']['true_distance'][k]:.2f})", sim_radar[k]),
         ("lidar at the true place", lidar[real["true_index"][k]]),
     ]
     for ax, (title, img) in zip(axes[:3], panels, strict=True):

@@ -29,7 +29,12 @@ from radar2lidar.io_utils import (
 )
 from radar2lidar.simulation.jobs import SessionJob, map_jobs, town_jobs
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, LidarModel, simulate_lidar
-from radar2lidar.simulation.radar import RANDOMISED_RANGES, RadarSimulator, randomised
+from radar2lidar.simulation.radar import (
+    RANDOMISED_RANGES,
+    RadarSimulator,
+    calibrated,
+    randomised,
+)
 from radar2lidar.simulation.sessions import Actors, SessionSpec
 from radar2lidar.simulation.trajectory import Drive
 from radar2lidar.simulation.world import World
@@ -173,7 +178,9 @@ def simulate_session(
     replaces tqdm with a tqdm-like class (a Ray task's `cluster.TaskBar`)."""
     writer = WRITERS[cfg.layout](root)
     radar_model = replace(
-        writer.radar_model, sub_rays=cfg.radar_sub_rays, echo_range=cfg.radar_echo_range
+        calibrated(writer.radar_model, cfg.radar_model),
+        sub_rays=cfg.radar_sub_rays,
+        echo_range=cfg.radar_echo_range,
     )
     if cfg.radar_randomise:
         radar_model = randomised(radar_model, np.random.default_rng([spec.seed, 5150]))
@@ -299,12 +306,13 @@ def simulate(
     else:
         jobs, description["world"] = town_jobs(cfg)
     # Session k does not depend on how many follow it, so asking for more sessions keeps these;
-    # `towns` is read by `pretrain` only, and a radar left unrandomised is today's radar, so
-    # neither makes sessions simulated before these settings existed look stale.
+    # `towns` is read by `pretrain` only, and an unrandomised original radar is the radar of
+    # before these settings existed, so none of them makes older sessions look stale.
+    as_before = {"radar_randomise": False, "radar_model": "original"}
     settings = {
         k: v
         for k, v in description["config"].items()
-        if k not in ("sessions", "towns") and not (k == "radar_randomise" and not v)
+        if k not in ("sessions", "towns") and not (k in as_before and as_before[k] == v)
     }
     finals = [out / f"session_{job.spec.index:02d}" for job in jobs]
     records = [

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from radar2lidar.config import SimulationConfig
+from radar2lidar.datasets.occupancy_map import OccupancyMap
 from radar2lidar.errors import DatasetError
 from radar2lidar.fingerprint import array_digest
 from radar2lidar.simulation.sessions import (
@@ -65,6 +66,15 @@ def town_jobs(cfg: SimulationConfig) -> tuple[list[SessionJob], dict]:
     return jobs, description
 
 
+def world_of_map(cfg: SimulationConfig, occ: OccupancyMap) -> World:
+    """The world that `simulate` extrudes from an occupancy map under `cfg`."""
+    from radar2lidar.simulation.map_world import map_world
+
+    return map_world(
+        occ, cfg.seed, cfg.map_height_median, cfg.map_height_sigma, cfg.map_vegetation_share
+    )
+
+
 def map_jobs(
     cfg: SimulationConfig, map_yaml: Path, pose_files: Sequence[Path]
 ) -> tuple[list[SessionJob], dict]:
@@ -73,14 +83,11 @@ def map_jobs(
     Returns the jobs and the world's entry for world.json.
     """
     from radar2lidar.datasets.occupancy_map import load_occupancy_map, load_pose_file
-    from radar2lidar.simulation.map_world import map_world
 
     if not pose_files:
         raise DatasetError(map_yaml, "a map world needs at least one pose file (--poses)")
     occ = load_occupancy_map(map_yaml)
-    world = map_world(
-        occ, cfg.seed, cfg.map_height_median, cfg.map_height_sigma, cfg.map_vegetation_share
-    )
+    world = world_of_map(cfg, occ)
     map_digest = array_digest(occ.occupied, occ.pixel_from_world)
     specs = session_specs(
         len(pose_files), cfg.seed, cfg.speed, cfg.weather, cfg.weather_from_session

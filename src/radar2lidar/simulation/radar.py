@@ -8,7 +8,8 @@ Signal chain per sweep (all in linear power, then quantised like the real sensor
    neighbouring azimuths;
 3. range blur and volume-scattering tails (long for vegetation), range attenuation r^-alpha;
 4. multipath ghosts behind strong reflectors, ground/diffuse clutter, near-range leakage,
-   occasional saturation streaks across a whole azimuth;
+   occasional saturation streaks across a whole azimuth, and (calibrated model) a range skirt:
+   each azimuth's echoes leak over all its range bins, falling off slowly away from them;
 5. speckle (exponential), receiver noise, then code = floor(20 log10 n + 0.3) of the integer
    amplitude n, uint8: exactly the sparse low codes of the real scans (0, 6, 9, 12, 14, 15, 17;
    never 1-5, 7, 8, 10, 11, 13, 16).
@@ -58,6 +59,9 @@ class RadarModel:
     streak_probability: float = 0.2  # chance of a random interference streak per sweep
     streak_margin_db: float = 6.0  # echoes this close to saturation start a streak
     streak_db: float = 62.0  # streak level at its weakest
+    skirt_db: float | None = None  # range skirt level per echo, relative to it (None: none)
+    skirt_m: float = 30.0  # decay length of the range skirt either side of an echo
+    skirt_full_range: float = 50.0  # nearer echoes' skirts are weaker, by (r / this)^2
     max_hits: int = 32
     echo_range: float | None = None  # echoes simulated to here; beyond, receiver noise only
 
@@ -88,6 +92,45 @@ def randomised(model: RadarModel, rng: np.random.Generator) -> RadarModel:
     """`model` with each of RANDOMISED_RANGES drawn uniformly by `rng`."""
     drawn = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in RANDOMISED_RANGES.items()}
     return replace(model, **drawn)
+
+
+# The cross-modal calibration (issue 12; docs/benchmarks.md has the measurements): what the 11
+# real Navtech scans show beside the original model simulated at their own poses in the real
+# Oxford map (`simulate --compare-real ... --map`).
+# - A range skirt: the weakest far bins of a real azimuth (20th percentile over 40-80 m) rise
+#   with that azimuth's strong echoes (correlation 0.57 with its 40th-strongest bin): ~67 lifted
+#   azimuths a sweep, most 1-3 wide, a median 17 codes above a floor of 9. The original model's
+#   far field was receiver noise, so its scan contexts were about half as bright as the real.
+#   Phase noise spread over the range spectrum does this, weakened for near echoes (see
+#   RadarSimulator); with it the far floor stays at the real 9 codes.
+# - Saturation streaks: the original model's rule lit fewer, wider ones (median 51 codes above
+#   the floor), which set the brightest cells of many scan contexts in empty space. Here they
+#   start only within 3 dB of saturation, and 17 dB weaker.
+# - Multipath ghosts 5 dB weaker: they land where the lidar has nothing (without any ghosts, the
+#   share of bright cells near lidar occupancy rose from 0.58 to 0.72; real scans: 0.84).
+# - Gain 1 dB up, which keeps the intensity bands' 99th percentile (docs/benchmarks.md) inside
+#   them with the streaks weaker.
+RADAR_CALIBRATIONS: dict[str, dict[str, float]] = {
+    "original": {},
+    "calibrated": {
+        "skirt_db": -80.0,
+        "skirt_m": 30.0,
+        "streak_db": 45.0,
+        "streak_margin_db": 3.0,
+        "ghost_db": -40.0,
+        "gain_db": 113.0,
+    },
+}
+
+
+def calibrated(model: RadarModel, calibration: str) -> RadarModel:
+    """`model` with one of RADAR_CALIBRATIONS applied."""
+    try:
+        return replace(model, **RADAR_CALIBRATIONS[calibration])
+    except KeyError:
+        raise ValueError(
+            f"unknown radar model {calibration!r}; choose from {sorted(RADAR_CALIBRATIONS)}"
+        ) from None
 
 
 OXFORD_RADAR_MODEL = RadarModel(range_resolution=0.0438, bins=3768)
@@ -150,6 +193,12 @@ class RadarSimulator:
         self._psf = (psf / np.exp(-0.5 * (x / model.psf_bins) ** 2).sum()).astype(np.float32)
         self._streak_profile = ((1 + r / 30.0) ** -1.5).astype(np.float32)
         self._noise_codes = _codes(self._noise * 2 * model.noise_amplitude**2)
+        # The range skirt of an echo is its phase noise leaking over the range spectrum. The
+        # transmit and receive chirps share that noise, so it cancels for short delays: the
+        # skirt grows as range squared (the range-correlation effect), up to skirt_full_range.
+        skirt = 0.0 if model.skirt_db is None else 10 ** (model.skirt_db / 10)
+        near = np.minimum((r / model.skirt_full_range) ** 2, 1.0)
+        self._skirt_weight = (skirt * near).astype(np.float32)
 
     def sweep(self, world: World, xy: tuple[float, float], yaw: float, height: float) -> np.ndarray:
         """One sweep as uint8 [azimuths, bins]; row j is azimuth j of a clockwise turn from +x."""
@@ -261,6 +310,8 @@ class RadarSimulator:
             self._noise,
             offs,
             np.float32(2 * m.noise_amplitude**2),
+            self._skirt_weight,
+            np.float32(np.exp(-m.range_resolution / m.skirt_m)),
         )
 
     def _extend_beyond_echoes(
@@ -349,10 +400,14 @@ def _compose(
     noise,
     offs,
     noise_power,
+    skirt_weight,
+    a_skirt,
 ):  # pragma: no cover
-    """Range blur and tails, clutter, leakage, streaks, speckle, noise and quantisation, fused.
+    """Range blur and tails, skirt, clutter, leakage, streaks, speckle, noise and quantisation,
+    fused.
 
-    The point-spread is scattered from the few non-empty bins instead of gathered everywhere.
+    The point-spread is scattered from the few non-empty bins instead of gathered everywhere. The
+    skirt (a two-sided exponential over range of the azimuth's echoes) is two recursive passes.
     """
     n_az, n_bins = surface.shape
     pa = texture.shape[0]
@@ -372,6 +427,15 @@ def _compose(
             yt = a_tail * yt + (1 - a_tail) * x
             yv = a_veg * yv + (1 - a_veg) * volume[j, b]
             row[b] = yv + tail_gain * yt
+        if skirt_weight[-1] > 0:
+            ys = 0.0
+            for b in range(n_bins):  # forward pass, this bin included
+                ys = a_skirt * ys + skirt_weight[b] * (surface[j, b] + volume[j, b])
+                row[b] += ys
+            ys = 0.0
+            for b in range(n_bins - 1, -1, -1):  # backward pass, this bin excluded
+                row[b] += ys
+                ys = a_skirt * (ys + skirt_weight[b] * (surface[j, b] + volume[j, b]))
         for b in range(n_bins):
             x = surface[j, b]
             if x > floor:  # deposits too weak to reach one amplitude unit are skipped

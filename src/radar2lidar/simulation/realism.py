@@ -12,6 +12,17 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from radar2lidar.errors import DatasetError
+from radar2lidar.simulation.radar import (
+    OXFORD_RADAR_MODEL,
+    RadarModel,
+    RadarSimulator,
+    calibrated,
+)
+from radar2lidar.simulation.world import World
+from radar2lidar.simulation.writers import OxfordWriter
+
+OXFORD_RADAR_MOUNT = OxfordWriter.radar_mount_static()
+OXFORD_RADAR_HEIGHT = OxfordWriter.base_height + OXFORD_RADAR_MOUNT.z  # above the road, metres
 
 REAL_BANDS = {  # the real Oxford scans' figures, from the issue
     "median": (0.035, 0.055),
@@ -64,7 +75,11 @@ def real_oxford_scans(directory: Path) -> np.ndarray:
 
 
 def sample_town_scans(
-    seed: int = 0, n: int = 10, route_length: float = 2000.0, sub_rays: int = 5
+    seed: int = 0,
+    n: int = 10,
+    route_length: float = 2000.0,
+    sub_rays: int = 5,
+    radar_model: str = "calibrated",
 ) -> tuple[np.ndarray, float]:
     """`n` Oxford-preset radar sweeps spread along a town route (no files written).
 
@@ -75,9 +90,6 @@ def sample_town_scans(
 
     from radar2lidar.config import SimulationConfig
     from radar2lidar.simulation.jobs import town_jobs
-    from radar2lidar.simulation.radar import OXFORD_RADAR_MODEL, RadarSimulator
-    from radar2lidar.simulation.world import World
-    from radar2lidar.simulation.writers import OxfordWriter
 
     cfg = SimulationConfig(
         sessions=1, seed=seed, route_length=route_length, speed=10.0, weather="clear"
@@ -85,27 +97,38 @@ def sample_town_scans(
     job = town_jobs(cfg)[0][0]
     t, poses = job.drive.sample(4.0)
     t0 = int(job.drive.times_us[0])
-    model = replace(OXFORD_RADAR_MODEL, sub_rays=sub_rays)
+    model = replace(calibrated(OXFORD_RADAR_MODEL, radar_model), sub_rays=sub_rays)
     sim = RadarSimulator(model, seed)
-    mount = OxfordWriter.radar_mount_static()
-    height = OxfordWriter.base_height + mount.z
+    mount = OXFORD_RADAR_MOUNT
     scans = []
     for k in np.linspace(0, len(poses) - 1, n).astype(int):
         x, y, yaw = poses[k]
         c, s = np.cos(yaw), np.sin(yaw)
         sx, sy = x + c * mount.x - s * mount.y, y + s * mount.x + c * mount.y
         scene = World.concat([job.world, job.actors.world_at((t[k] - t0) / 1e6)])
-        scans.append(sim.sweep(scene, (sx, sy), yaw + mount.yaw, height))
+        scans.append(sim.sweep(scene, (sx, sy), yaw + mount.yaw, OXFORD_RADAR_HEIGHT))
     return np.stack(scans), model.range_resolution
 
 
 def town_scan_sample(
-    seeds: tuple[int, ...] = (0, 1, 2, 3), n_each: int = 8, sub_rays: int = 5
+    seeds: tuple[int, ...] = (0, 1, 2, 3),
+    n_each: int = 8,
+    sub_rays: int = 5,
+    radar_model: str = "calibrated",
 ) -> tuple[np.ndarray, float]:
     """Sweeps pooled over several towns: single drives vary a lot (a park, an open junction),
     so the town preset is judged on a pool, as the real figures pool 11 scans."""
-    parts = [sample_town_scans(s, n_each, sub_rays=sub_rays) for s in seeds]
+    parts = [
+        sample_town_scans(s, n_each, sub_rays=sub_rays, radar_model=radar_model) for s in seeds
+    ]
     return np.concatenate([p[0] for p in parts]), parts[0][1]
+
+
+def sweeps_at_poses(world: World, poses: np.ndarray, model: RadarModel, seed: int) -> np.ndarray:
+    """uint8 [N, azimuths, bins]: the Oxford radar simulated at radar poses (x, y, yaw) [N, 3],
+    the simulated twins of real scans taken there."""
+    sim = RadarSimulator(model, seed)
+    return np.stack([sim.sweep(world, (x, y), yaw, OXFORD_RADAR_HEIGHT) for x, y, yaw in poses])
 
 
 def cross_modal_measure(

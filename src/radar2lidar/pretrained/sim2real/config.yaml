@@ -28,6 +28,7 @@ simulation:
   weather: clear
   weather_from_session: 1
   radar_sub_rays: 3
+  radar_model: original
   radar_echo_range: 100.0
   max_frames: null
   stride: 1
