@@ -8,6 +8,7 @@ written again as raw files of the same sizes (no simulation, no encoding) in the
     python benchmarks/bench_simulate.py            # full benchmark (target: < 5 min, 2 cores)
     python benchmarks/bench_simulate.py --quick    # 300 m, one minute or less
     python benchmarks/bench_simulate.py --preset cpu     # the demo's drive: 1.5 km, 4 Hz lidar
+    python benchmarks/bench_simulate.py --radar-models 60   # radar sweep cost, both models
 """
 
 from __future__ import annotations
@@ -43,6 +44,44 @@ class Timer:
         return timed
 
 
+def compare_radar_models(cfg, sweeps: int) -> None:
+    """Milliseconds per radar sweep of the original and the calibrated model, interleaved
+    sweep by sweep at the same poses of the same town drive, so load affects both alike."""
+    from dataclasses import replace
+
+    from radar2lidar.simulation.jobs import town_jobs
+    from radar2lidar.simulation.radar import RADAR_CALIBRATIONS, RadarSimulator, calibrated
+    from radar2lidar.simulation.world import World
+    from radar2lidar.simulation.writers import WRITERS
+
+    job = town_jobs(cfg)[0][0]
+    writer = WRITERS[cfg.layout]
+    t, poses = job.drive.sample(cfg.radar_rate_hz)
+    t0 = int(job.drive.times_us[0])
+    sims = {
+        name: RadarSimulator(
+            replace(
+                calibrated(writer.radar_model, name),
+                sub_rays=cfg.radar_sub_rays,
+                echo_range=cfg.radar_echo_range,
+            ),
+            cfg.seed,
+        )
+        for name in RADAR_CALIBRATIONS
+    }
+    ms: dict[str, list[float]] = {name: [] for name in sims}
+    for k in np.linspace(0, len(poses) - 1, sweeps + 1).astype(int):
+        scene = World.concat([job.world, job.actors.world_at((t[k] - t0) / 1e6)])
+        for name, sim in sims.items():
+            t1 = time.perf_counter()
+            sim.sweep(scene, (poses[k, 0], poses[k, 1]), poses[k, 2], 2.0)
+            ms[name].append((time.perf_counter() - t1) * 1e3)
+    base = np.median(ms["original"][1:])  # the first sweep of each compiles nothing but warms
+    for name, values in ms.items():
+        med = np.median(values[1:])
+        print(f"  {name:10s} {med:6.1f} ms/sweep (median of {sweeps})  {med / base:.3f} x original")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="300 m per session")
@@ -55,8 +94,15 @@ def main() -> None:
     ap.add_argument("--lidar-columns", type=int, default=None, help="default: preset (1800)")
     ap.add_argument("--layout", default="mulran", choices=["mulran", "oxford"])
     ap.add_argument("--dir", type=Path, default=None, help="scratch folder (default: temp)")
+    ap.add_argument("--radar-model", default=None, help="simulation.radar_model (default: config)")
+    ap.add_argument(
+        "--radar-models", type=int, default=0, metavar="N",
+        help="only time N radar sweeps of each radar model, interleaved",
+    )  # fmt: skip
     args = ap.parse_args()
     sets = [f"simulation.sessions={args.sessions}", f"simulation.layout={args.layout}"]
+    if args.radar_model:
+        sets.append(f"simulation.radar_model={args.radar_model}")
     if args.quick:
         sets.append("simulation.route_length=300")
     elif args.route_length:
@@ -67,6 +113,10 @@ def main() -> None:
         sets.append(f"simulation.lidar_columns={args.lidar_columns}")
     cfg = load_config(args.preset, overrides=sets).simulation
     length = cfg.route_length
+    if args.radar_models:
+        print(f"radar sweeps, {cfg.layout} layout, {cfg.radar_sub_rays} sub-rays, {length:.0f} m")
+        compare_radar_models(cfg, args.radar_models)
+        return
 
     radar_t, lidar_t, radar_w, lidar_w = Timer(), Timer(), Timer(), Timer()
     api.RadarSimulator.sweep = radar_t.wrap(api.RadarSimulator.sweep)
@@ -100,7 +150,8 @@ def main() -> None:
     print(
         f"\nsimulate: {args.sessions} sessions x {length:.0f} m, layout {args.layout}, "
         f"lidar {cfg.lidar_model} {cfg.lidar_columns or 1800} columns at {cfg.lidar_rate_hz} Hz,"
-        f" radar {cfg.radar_sub_rays} sub-rays, preset {args.preset}, {cores} cores"
+        f" radar {cfg.radar_model} {cfg.radar_sub_rays} sub-rays, preset {args.preset},"
+        f" {cores} cores"
     )
     print(
         f"  radar  {radar_t.calls:5d} frames  {radar_t.calls / radar_t.seconds:7.1f} frames/s "

@@ -422,18 +422,16 @@ def _compose(
         row = np.empty(n_bins, np.float64)
         yt = 0.0
         yv = 0.0
-        for b in range(n_bins):
+        ys = 0.0
+        for b in range(n_bins):  # tails, and the skirt's forward pass (this bin included)
             x = surface[j, b]
             yt = a_tail * yt + (1 - a_tail) * x
             yv = a_veg * yv + (1 - a_veg) * volume[j, b]
-            row[b] = yv + tail_gain * yt
+            ys = a_skirt * ys + skirt_weight[b] * (x + volume[j, b])
+            row[b] = yv + tail_gain * yt + ys
         if skirt_weight[-1] > 0:
             ys = 0.0
-            for b in range(n_bins):  # forward pass, this bin included
-                ys = a_skirt * ys + skirt_weight[b] * (surface[j, b] + volume[j, b])
-                row[b] += ys
-            ys = 0.0
-            for b in range(n_bins - 1, -1, -1):  # backward pass, this bin excluded
+            for b in range(n_bins - 1, -1, -1):  # the skirt's backward pass (this bin excluded)
                 row[b] += ys
                 ys = a_skirt * (ys + skirt_weight[b] * (surface[j, b] + volume[j, b]))
         for b in range(n_bins):
