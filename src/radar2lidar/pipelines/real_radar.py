@@ -224,12 +224,7 @@ def compare_cross_modal(
                 echo_range=sim.radar_echo_range,
             )
             sweeps = sweeps_at_poses(world, q.poses, model, sim.seed)
-            twins[name] = np.stack(
-                [
-                    quantise(radar_scan_context(_with_power(s, w), q.config)) / 255.0
-                    for s, w in zip(scans, sweeps, strict=True)
-                ]
-            )
+            twins[name] = twin_images(scans, sweeps, q.config)
             result[name] = cross_modal_measure(twins[name], q.poses, lidar, db.poses)
     except ValueError as e:
         raise DatasetError(q_path, f"cannot be compared with {db_path.name}: {e}") from e
@@ -245,9 +240,16 @@ def compare_cross_modal(
     return {**result, "figure": figure.name}
 
 
-def _with_power(scan: RadarScan, sweep: np.ndarray) -> RadarScan:
-    """`scan` with a simulated sweep's codes in place of its own."""
-    return replace(scan, power=sweep[:, : scan.power.shape[1]].astype(np.float32) / 255.0)
+def twin_images(
+    scans: Sequence[RadarScan], sweeps: np.ndarray, cfg: RepresentationConfig
+) -> np.ndarray:
+    """Scan contexts [N, R, S] in [0, 1] of simulated sweeps (uint8 [N, azimuths, bins]) read
+    with their real scans' azimuths and range bins, quantised as the real ones are stored."""
+    images = []
+    for scan, sweep in zip(scans, sweeps, strict=True):
+        power = sweep[:, : scan.power.shape[1]].astype(np.float32) / 255.0
+        images.append(quantise(radar_scan_context(replace(scan, power=power), cfg)) / 255.0)
+    return np.stack(images)
 
 
 @locks_output

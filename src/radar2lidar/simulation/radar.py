@@ -28,6 +28,7 @@ from radar2lidar.simulation.raycast import cast
 from radar2lidar.simulation.world import World, material_table
 
 CODE_OFFSET = 0.3  # reproduces which low codes real Navtech scans use and which they skip
+SKIRT_BLOCK_SHIFT = 4  # the range skirt is computed on blocks of 16 bins
 
 
 @dataclass(frozen=True)
@@ -407,10 +408,14 @@ def _compose(
     fused.
 
     The point-spread is scattered from the few non-empty bins instead of gathered everywhere. The
-    skirt (a two-sided exponential over range of the azimuth's echoes) is two recursive passes.
+    skirt (a two-sided exponential over range of the azimuth's echoes) is two recursive passes
+    over blocks of 2^SKIRT_BLOCK_SHIFT bins (0.7-1 m), constant within a block.
     """
     n_az, n_bins = surface.shape
     pa = texture.shape[0]
+    n_blocks = (n_bins >> SKIRT_BLOCK_SHIFT) + 1
+    skirt_on = skirt_weight[-1] > 0
+    a_block = a_skirt ** (1 << SKIRT_BLOCK_SHIFT)
     out = np.empty((n_az, n_bins), np.uint8)
     half = psf.shape[0] // 2
     floor = 2.0 / gain  # after the point-spread (peak ~0.16) this stays below 0.5 power units
@@ -420,20 +425,25 @@ def _compose(
         lut[n] = np.uint8(np.floor(20.0 * np.log10(n) + CODE_OFFSET))
     for j in numba.prange(n_az):
         row = np.empty(n_bins, np.float64)
+        blocks = np.zeros(n_blocks, np.float64)
         yt = 0.0
         yv = 0.0
-        ys = 0.0
-        for b in range(n_bins):  # tails, and the skirt's forward pass (this bin included)
+        for b in range(n_bins):
             x = surface[j, b]
             yt = a_tail * yt + (1 - a_tail) * x
             yv = a_veg * yv + (1 - a_veg) * volume[j, b]
-            ys = a_skirt * ys + skirt_weight[b] * (x + volume[j, b])
-            row[b] = yv + tail_gain * yt + ys
-        if skirt_weight[-1] > 0:
-            ys = 0.0
-            for b in range(n_bins - 1, -1, -1):  # the skirt's backward pass (this bin excluded)
-                row[b] += ys
-                ys = a_skirt * (ys + skirt_weight[b] * (surface[j, b] + volume[j, b]))
+            row[b] = yv + tail_gain * yt
+            blocks[b >> SKIRT_BLOCK_SHIFT] += skirt_weight[b] * (x + volume[j, b])
+        if skirt_on:  # the skirt is smooth: a two-sided exponential over blocks of bins
+            ahead = 0.0
+            for k in range(n_blocks):
+                ahead = a_block * ahead + blocks[k]
+                blocks[k] = ahead
+            behind = 0.0
+            for k in range(n_blocks - 1, -1, -1):
+                echo = blocks[k] - (a_block * blocks[k - 1] if k > 0 else 0.0)
+                blocks[k] += behind
+                behind = a_block * (behind + echo)
         for b in range(n_bins):
             x = surface[j, b]
             if x > floor:  # deposits too weak to reach one amplitude unit are skipped
@@ -460,7 +470,7 @@ def _compose(
             if bn >= n_bins:
                 bn -= n_bins
             p = (
-                row[b] * gain
+                (row[b] + blocks[b >> SKIRT_BLOCK_SHIFT]) * gain
                 + texture[jt, bt] * clutter[b] * azg
                 + leak[b]
                 + st * streak_profile[b]
