@@ -94,6 +94,10 @@ def main() -> None:
     ap.add_argument("--lidar-columns", type=int, default=None, help="default: preset (1800)")
     ap.add_argument("--layout", default="mulran", choices=["mulran", "oxford"])
     ap.add_argument("--dir", type=Path, default=None, help="scratch folder (default: temp)")
+    ap.add_argument(
+        "--workers", type=int, default=None,
+        help="sessions at once (default: one per core, as simulate); per-sensor rates need 1",
+    )  # fmt: skip
     ap.add_argument("--radar-model", default=None, help="simulation.radar_model (default: config)")
     ap.add_argument(
         "--radar-models", type=int, default=0, metavar="N",
@@ -129,7 +133,7 @@ def main() -> None:
     scratch = Path(tempfile.mkdtemp(prefix="bench_simulate_", dir=args.dir))
     try:
         t0 = time.perf_counter()
-        paths = api.simulate(cfg, scratch / "sim", progress=True)
+        paths = api.simulate(cfg, scratch / "sim", progress=True, workers=args.workers)
         total = time.perf_counter() - t0
         for p in paths:
             sizes += [f.stat().st_size for f in p.rglob("*") if f.is_file()]
@@ -153,14 +157,17 @@ def main() -> None:
         f" radar {cfg.radar_model} {cfg.radar_sub_rays} sub-rays, preset {args.preset},"
         f" {cores} cores"
     )
-    print(
-        f"  radar  {radar_t.calls:5d} frames  {radar_t.calls / radar_t.seconds:7.1f} frames/s "
-        f"(+ write {radar_w.seconds / max(1, radar_w.calls) * 1e3:.1f} ms/frame incl. PNG)"
-    )
-    print(
-        f"  lidar  {lidar_t.calls:5d} frames  {lidar_t.calls / lidar_t.seconds:7.1f} frames/s "
-        f"(+ write {lidar_w.seconds / max(1, lidar_w.calls) * 1e3:.1f} ms/frame)"
-    )
+    if radar_t.calls == 0:  # the sessions ran in worker processes, out of these timers' reach
+        print("  (per-sensor rates: run with --workers 1)")
+    else:
+        print(
+            f"  radar  {radar_t.calls:5d} frames  {radar_t.calls / radar_t.seconds:7.1f} frames/s "
+            f"(+ write {radar_w.seconds / max(1, radar_w.calls) * 1e3:.1f} ms/frame incl. PNG)"
+        )
+        print(
+            f"  lidar  {lidar_t.calls:5d} frames  {lidar_t.calls / lidar_t.seconds:7.1f} frames/s "
+            f"(+ write {lidar_w.seconds / max(1, lidar_w.calls) * 1e3:.1f} ms/frame)"
+        )
     print(
         f"  total  {total:.1f} s for {written / 1e9:.2f} GB; writing the same bytes alone "
         f"{raw:.1f} s ({written / 1e6 / raw:.0f} MB/s): simulation = {total / raw:.1f} x disk"
