@@ -67,7 +67,7 @@ def main() -> None:
     ap.add_argument("--real", type=Path, default=Path("../shared/real/oxford-radar-partial"))
     ap.add_argument("--map", type=Path, default=Path("../shared/real/maps/oxford/map.yaml"))
     args = ap.parse_args()
-    sim = load_config(None, args.out / "config.yaml").simulation
+    sim = load_config("paper", args.out / "config.yaml", environ={}).simulation  # saved in full
     db_path = args.out / "prepared" / "session_00_map_frame.npz"
     db, q = load_sessions(db_path, args.out / "real_queries.npz")
     lidar = db.lidar_images()
