@@ -200,7 +200,7 @@ def compare_cross_modal(
     A twin is the Oxford radar simulated at its real scan's own pose in the map's world, with the
     real scan's azimuths, once per radar model. Twins taken at database frames instead would sit
     exactly on their lidar image, while a real scan is metres from the nearest one: that alone
-    made the simulated radar look 0.09-0.17 closer to the lidar than the real scans.
+    made the simulated radar look 0.12-0.17 closer to the lidar than the real scans.
     """
     from radar2lidar.datasets.occupancy_map import load_occupancy_map
     from radar2lidar.plotting.realism import cross_modal_figure
