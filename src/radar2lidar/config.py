@@ -235,12 +235,11 @@ def _deep_update(base: dict[str, Any], new: Mapping[str, Any]) -> dict[str, Any]
 
 # The shipped pretrained model's recipe (`radar2lidar pretrain`): the cpu preset's simulator and
 # batch-hard mining, towns no other command simulates (seeds 100-103; the demo's is 0), a wider
-# model, radar augmentation against the sim-to-real gap, bfloat16 for 2.7x training speed. The
-# shipped weights were trained on the original radar model, so the recipe keeps it.
+# model, radar augmentation against the sim-to-real gap, bfloat16 for 2.7x training speed.
 PRESETS["sim2real"] = _deep_update(
     json.loads(json.dumps(PRESETS["cpu"])),
     {
-        "simulation": {"towns": 4, "sessions": 3, "seed": 100, "radar_model": "original"},
+        "simulation": {"towns": 4, "sessions": 3, "seed": 100},
         "model": {"base_channels": 16},
         "training": {
             "radar_augment": {"enabled": True},

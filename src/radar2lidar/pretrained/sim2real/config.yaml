@@ -28,7 +28,8 @@ simulation:
   weather: clear
   weather_from_session: 1
   radar_sub_rays: 3
-  radar_model: original
+  radar_model: calibrated
+  radar_randomise: false
   radar_echo_range: 100.0
   max_frames: null
   stride: 1
@@ -71,7 +72,7 @@ training:
   bn_recalibration_batches: 16
 evaluation:
   distance_threshold: 3.0
-  index: flat
+  index: auto
   max_n: 25
   loop_exclusion_frames: 50
   sc_candidate_fraction: 0.01
