@@ -103,8 +103,8 @@ def randomised(model: RadarModel, rng: np.random.Generator) -> RadarModel:
 #   azimuths a sweep, most 1-3 wide, a median 17 codes above a floor of 9. The original model's
 #   far field was receiver noise, so its scan contexts were about half as bright as the real.
 #   Phase noise spread over the range spectrum does this, weakened for near echoes (see
-#   RadarSimulator); with it the far floor stays at the real 9 codes.
-# - Saturation streaks: the original model's rule lit fewer, wider ones (median 51 codes above
+#   RadarSimulator). With it: 79 lifted azimuths a sweep (original 14), a floor of 12.
+# - Saturation streaks: the original model's rule lit fewer, stronger ones (median 53 codes above
 #   the floor), which set the brightest cells of many scan contexts in empty space. Here they
 #   start only within 3 dB of saturation, and 17 dB weaker.
 # - Multipath ghosts 5 dB weaker: they land where the lidar has nothing (without any ghosts, the
