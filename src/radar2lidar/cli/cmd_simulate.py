@@ -193,6 +193,7 @@ def _compare_cross_modal(
     from radar2lidar.pipelines.real_radar import compare_cross_modal, place_and_render
     from radar2lidar.pipelines.report import rich_table
     from radar2lidar.pipelines.stages import StageTimer
+    from radar2lidar.simulation.radar import RADAR_CALIBRATIONS
 
     scene = place_and_render(
         real_dir, map_yaml, route, out, cfg, StageTimer(3, console.print), progress=progress
@@ -201,7 +202,7 @@ def _compare_cross_modal(
         scene.queries, scene.database, real_dir, map_yaml, cfg.simulation, out
     )
     write_json_atomic(out / "cross_modal_realism.json", res)
-    models = [m for m in res if m not in ("real", "figure")]
+    models = list(RADAR_CALIBRATIONS)
     rows = [
         [k, f"{v:.3f}", *(f"{res[m]['mean'][k]:.3f}" for m in models)]
         for k, v in res["real"]["mean"].items()
