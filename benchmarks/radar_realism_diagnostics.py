@@ -72,7 +72,8 @@ def main() -> None:
     db, q = load_sessions(db_path, args.out / "real_queries.npz")
     lidar = db.lidar_images()
     world = world_of_map(sim, load_occupancy_map(args.map))
-    scans = [OxfordSequence(args.real, lidar="none").radar(i) for i in range(len(q))]
+    seq = OxfordSequence(args.real, lidar="none")
+    scans = [seq.radar(i) for i in range(len(seq))]
     real = real_oxford_scans(args.real)
     res = OXFORD_RADAR_MODEL.range_resolution
     # the sensor of the database frame nearest each real scan: the frame's own lidar centre
