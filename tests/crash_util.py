@@ -99,8 +99,17 @@ def make_commands(work: Path) -> dict[str, Command]:
         "evaluate": Command("evaluate", [*evaluate_args, "--out", "OUT", "--no-progress"]),
         "localize": Command(
             "localize",
-            ["localize", str(drive), "--database", str(drive_db), "--sequence", "3",
-             "--out", "OUT", "--no-progress"],
+            [
+                "localize",
+                str(drive),
+                "--database",
+                str(drive_db),
+                "--sequence",
+                "3",
+                "--out",
+                "OUT",
+                "--no-progress",
+            ],
         ),  # fmt: skip
         "demo": Command(
             "demo",

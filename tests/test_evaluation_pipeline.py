@@ -19,6 +19,7 @@ from radar2lidar.pipelines.evaluate import evaluate, load_sessions
 from radar2lidar.pipelines.report import markdown_tables
 from radar2lidar.pipelines.sweeps import sweep_distance, sweep_training
 from radar2lidar.preprocessing.store import load_prepared, save_prepared
+from radar2lidar.vocabulary import RERANK_METHODS
 
 
 @pytest.fixture(scope="module")
@@ -84,12 +85,13 @@ def test_evaluate_writes_everything(pair, two_laps, fake_runs, tmp_path):
         "disco",
         "joint",
         "joint_rerank",
+        "joint_exhaustive",
     }
     for method, per in on_disk["results"].items():
         assert set(per) == {"L2L", "R2R", "R2L", "L2R"}
         # the re-ranking scores its candidates per query only
         shortlist = min(cfg.rerank_candidates, on_disk["database"]["frames"])
-        pr_mode = f"top-{shortlist}" if method == "joint_rerank" else "full"
+        pr_mode = f"top-{shortlist}" if method in RERANK_METHODS else "full"
         for r in per.values():
             assert 0 <= r["recall@1"] <= r["recall@n"][-1] <= 1
             assert r["pr_mode"] == pr_mode and 0 <= r["max_f1"] <= 1
@@ -113,12 +115,13 @@ def test_evaluate_writes_everything(pair, two_laps, fake_runs, tmp_path):
     md = (tmp_path / "results.md").read_text()
     assert "| Method | L2L | R2R | R2L | L2R |" in md
     rows = [line.split(" | ")[0] for line in md.splitlines() if line.startswith("| ")]
-    assert rows[1:6] == [
+    assert rows[1:7] == [
         "| Scan Context (paper: 1 % ring-key candidates)",
         "| Scan Context (exhaustive)",
         "| DiSCO",
         "| Joint",
         "| Joint + re-rank",
+        "| Joint + exhaustive re-rank",
     ]
 
 
@@ -269,7 +272,7 @@ def test_distance_sweep(pair, fake_runs, tmp_path):
     rows = sweep_distance(
         db, q, tmp_path, EvaluationConfig(), progress=False, runs={"joint": fake_runs["joint"]}
     )
-    assert len(rows) == 10 * 4 * 4  # d = 1..10, Scan Context twice, Joint twice, four tasks
+    assert len(rows) == 10 * 5 * 4  # d = 1..10, Scan Context twice, Joint three ways, four tasks
     with open(tmp_path / "sweep_distance.csv") as f:
         assert len(list(csv.DictReader(f))) == len(rows)
     assert (tmp_path / "sweep_distance.png").stat().st_size > 1000

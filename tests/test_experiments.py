@@ -176,4 +176,5 @@ def test_map_benchmark_trains_on_the_database_drive_and_says_so(tmp_path):
         "disco",
         "joint",
         "joint_rerank",
+        "joint_exhaustive",
     }

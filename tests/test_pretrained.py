@@ -81,7 +81,7 @@ def test_cli_embed_and_evaluate_use_the_shipped_model(tmp_path):
                             str(tmp_path / "res"), "--no-progress", "--no-figures"])  # fmt: skip
     assert r.exit_code == 0, r.output
     methods = json.loads((tmp_path / "res" / "metrics.json").read_text())["results"]
-    assert "joint" in methods and "joint_rerank" in methods
+    assert {"joint", "joint_rerank", "joint_exhaustive"} <= set(methods)
 
 
 def test_pretrain_recipe_end_to_end_and_resumes(tmp_path):

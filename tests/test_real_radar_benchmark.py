@@ -52,7 +52,8 @@ def test_benchmark_real_places_every_query_where_the_simulator_put_it(tmp_path: 
     args = ["benchmark", "real", "--queries", str(drive_dir), "--map", str(map_yaml)]
     args += ["--route", str(route), "--train-route", str(route.with_name("route_b.txt"))]
     args += ["--out", str(out), "--stride", "1", "--train-joint"]  # default: the shipped model
-    for o in FAST:
+    args += ["--distractors", "0,30", "--distractor-source", "town:7001"]  # the scale study
+    for o in [*FAST, "simulation.route_length=150"]:
         args += ["--set", o]
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.output
@@ -77,6 +78,30 @@ def test_benchmark_real_places_every_query_where_the_simulator_put_it(tmp_path: 
     assert res["trained"]["methods"] == trained
     assert "train joint, disco-radar, disco-lidar (2 processes)" in res["timings_s"]
     assert [Path(p).name for p in res["trained"]["on"]] == ["route_first45.txt", "route_b.txt"]
+
+    # the scale study: both query sets at each count, with every method
+    scale = json.loads((out / "scale.json").read_text())
+    assert scale["sources"] == ["town_7001"] and (out / scale["figure"]).stat().st_size > 5_000
+    assert set(scale["simulated"]) == set(scale["real"]) == {"0", "30"}
+    alone, grown = scale["real"]["0"], scale["real"]["30"]
+    assert set(alone) == set(res["methods"]) and "Joint + exhaustive re-rank" in alone
+    for name, m in res["methods"].items():  # no wrong places: the table's own figures
+        assert alone[name]["recall@1_by_distance"] == m["recall@1_by_distance"], name
+    for name in ("Scan Context (exhaustive)", "Joint"):  # a place can only lose ranks
+        for stat in ("median_rank", "worst_rank"):
+            assert grown[name][stat] >= alone[name][stat], (name, stat)
+    assert all(m["ms_per_query"] > 0 and m["database_mb"] > 0 for m in grown.values())
+    assert grown["Joint"]["database_mb"] > alone["Joint"]["database_mb"]
+    assert len(scale["simulated"]["0"]["Joint"]["recall@1_by_distance"]) == 3
+    assert "wrong places" in (out / "results.md").read_text()
+    # the transfer measure: here the "real" scans are simulated too, so each lies next to its
+    # twin, nearer than to any wrong place, and the twin's top-1 ranks high for the scan
+    for transfer in (res["transfer"], scale["transfer"]["30"]):
+        for kind in ("signature", "embedding"):
+            to_twin = np.array(transfer[f"{kind}_to_twin"])
+            wrong = np.array(transfer[f"{kind}_to_nearest_wrong_place"])
+            assert len(to_twin) == 40 and np.median(to_twin) < np.median(wrong), kind
+            assert np.median(transfer[f"{kind}_real_rank_of_twin_top1"]) <= 3, kind
 
     # a re-run reuses the database and the models
     weights = sorted((out / "runs").glob("*/checkpoints/*/model.safetensors"))
@@ -112,3 +137,24 @@ def test_a_gps_track_that_misses_the_scans_is_a_clear_error(tmp_path: Path):
     gps.write_text("timestamp,northing\n1,2\n")
     with pytest.raises(DatasetError, match="missing column"):
         real_queries(tmp_path / "drive", gps, xy, RepresentationConfig())
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--distractors", "1000000", "--distractor-source", "town:7001"], "give only"),
+        (["--distractors", "10", "--distractor-source", "nowhere/poses.txt"], "not found"),
+        (["--distractors", "10", "--distractor-source", "town:seven"], "seed is an integer"),
+        (["--distractors", "ten"], "comma-separated whole numbers"),
+    ],
+)
+def test_bad_distractor_requests_are_one_line_errors(tmp_path: Path, extra, message):
+    """A source that does not exist, or more wrong places than the sources hold: exit code 2,
+    one line naming it, before any work (nothing is simulated)."""
+    map_yaml, route = hand_made_world(tmp_path)
+    out = tmp_path / "bench"
+    args = ["benchmark", "real", "--queries", str(tmp_path), "--map", str(map_yaml)]
+    r = CliRunner().invoke(app, [*args, "--route", str(route), "--out", str(out), *extra])
+    assert r.exit_code == 2, r.output
+    assert message in " ".join(r.output.split()) and "Traceback" not in r.output
+    assert not (out / "simulation").exists() and not (out / "distractors").exists()

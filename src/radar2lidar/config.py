@@ -156,7 +156,8 @@ class EvaluationConfig(Section):
         100,
         gt=0,
         description="Joint + re-rank: signature neighbours re-ranked by embeddings (chosen on "
-        "simulation: benchmarks/rerank_candidates.py)",
+        "simulation: benchmarks/rerank_candidates.py); Joint + exhaustive re-rank: as many of "
+        "the coarse stage's",
     )
     recall_distances: tuple[float, ...] = Field(
         (1.0, 3.0, 5.0, 10.0), description="metres: recall@1 is also reported at each of these"

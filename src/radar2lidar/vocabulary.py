@@ -26,7 +26,10 @@ METHODS: dict[str, str] = {
     "disco": "DiSCO",
     "joint": "Joint",
     "joint_rerank": "Joint + re-rank",  # signature top-k re-ranked by embedding shift search
+    # the embedding shift search against every frame, pruned by a bound that keeps the best
+    "joint_exhaustive": "Joint + exhaustive re-rank",
 }
+RERANK_METHODS = ("joint_rerank", "joint_exhaustive")  # ranked by embedding shift search
 SCAN_CONTEXT_METHODS = ("scan_context", "scan_context_exhaustive")  # no trained network
 
 # what `train` makes: one joint run serves both sensors, a DiSCO run serves one
@@ -39,7 +42,7 @@ VARIANTS = ("shared", "separate", "separate-transform")
 def signature_method(method: str) -> str:
     """The method whose descriptors an evaluated method retrieves with first (the re-ranked
     Joint starts from Joint's signatures)."""
-    return "joint" if method == "joint_rerank" else method
+    return "joint" if method in RERANK_METHODS else method
 
 
 def training_run(method: str, modality: str) -> str | None:

@@ -22,6 +22,7 @@ from radar2lidar.cli.common import (
     console,
     fields,
     friendly_errors,
+    parse_counts,
     print_results,
     reflow,
     training_runs,
@@ -162,6 +163,32 @@ def real_command(
     ] = False,
     disco_radar: DiscoRadarOption = None,
     disco_lidar: DiscoLidarOption = None,
+    distractors: Annotated[
+        str | None,
+        typer.Option(
+            "--distractors",
+            help="Wrong places to add to the database, comma-separated counts "
+            "(e.g. 0,1000,10000): the scale study.",
+        ),
+    ] = None,
+    distractor_sources: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--distractor-source",
+            help="Where wrong places come from: town:SEED, or a route's pose file with its "
+            "map.yaml beside it (repeatable; default: towns 7001-7005 and the KAIST routes "
+            "beside the map's folder).",
+        ),
+    ] = None,
+    distractor_cache: Annotated[
+        Path | None,
+        typer.Option(
+            help="Folder the wrong places are built into once (default: OUT/distractors)."
+        ),
+    ] = None,
+    simulated_queries: Annotated[
+        int, typer.Option(help="Simulated radar queries of the scale study (evenly spaced).", min=1)
+    ] = 200,
     stride: StrideOption = 2,
     preset: PresetOption = "cpu",
     config: ConfigOption = None,
@@ -181,14 +208,35 @@ def real_command(
     metres), recall@1 % and the median rank of the true place; writes OUT/real_radar.json and
     one figure of queries and matches per method. Re-runs reuse the database and the models.
 
+    --distractors adds wrong places (lidar of other worlds, never near a scan) to the database
+    and reports every method at each count, for the real scans and for simulated radar of the
+    --train-route, with the true place's median and worst rank, the share in the first 100,
+    ms per query and memory (OUT/scale.json, a figure of recall against the count).
+
     [bold]Example[/]:
 
         radar2lidar benchmark real --out real_bench
+
+        radar2lidar benchmark real --out real_bench --distractors 0,1000,10000
     """
     from radar2lidar.inference.pretrained import joint_run
-    from radar2lidar.pipelines.real_radar import query_table, run_real_benchmark, table_title
+    from radar2lidar.pipelines.distractors import default_sources, parse_source
+    from radar2lidar.pipelines.real_radar import (
+        QUERY_SETS,
+        query_table,
+        run_real_benchmark,
+        scale_table,
+        table_title,
+    )
     from radar2lidar.pipelines.report import rich_table
 
+    counts = parse_counts(distractors, "--distractors")
+    maps = map_yaml.resolve().parent.parent
+    sources = (
+        [parse_source(s, maps) for s in distractor_sources]
+        if distractor_sources
+        else default_sources(maps)
+    )
     cfg = build_config(preset, config, [*fields("simulation", stride=stride), *(overrides or [])])
     res = run_real_benchmark(
         queries,
@@ -204,6 +252,10 @@ def real_command(
             disco_radar,
             disco_lidar,
         ),
+        distractors=counts,
+        distractor_sources=sources if counts else (),
+        distractor_cache=distractor_cache,
+        simulated_queries=simulated_queries,
         log=console.print,
     )
     fit = res["alignment"]
@@ -217,6 +269,10 @@ def real_command(
             f"{', '.join(res['trained']['methods'])} trained on simulated drives (no real data): "
             + ", ".join(Path(p).name for p in res["trained"]["on"])
         )
+    for queries, label in QUERY_SETS.items():
+        if queries in res.get("scale", {}):
+            title = f"{label} against the database grown by wrong places, R2L"
+            console.print(rich_table(title, *scale_table(res["scale"], queries)))
     console.print(f"wrote {out / 'real_radar.json'} and {', '.join(res['figures'])}")
 
 

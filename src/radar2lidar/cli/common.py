@@ -129,6 +129,21 @@ def check_choice(value: str, choices: Iterable[str], option: str) -> None:
         raise typer.BadParameter(f"{value!r} is not one of {', '.join(choices)}", param_hint=option)
 
 
+def parse_counts(text: str | None, flag: str) -> list[int]:
+    """'0,1000,10000' -> [0, 1000, 10000]; a one-line error for anything else."""
+    if not text:
+        return []
+    try:
+        counts = [int(part) for part in text.split(",")]
+    except ValueError:
+        raise typer.BadParameter(
+            f"{text!r}: comma-separated whole numbers", param_hint=flag
+        ) from None
+    if min(counts) < 0:
+        raise typer.BadParameter(f"{text!r}: counts cannot be negative", param_hint=flag)
+    return counts
+
+
 def print_results(metrics: dict, title: str | None = None) -> None:
     """The paper-style result tables of an evaluation, under a rule with `title` if given."""
     from radar2lidar.pipelines.report import rich_tables

@@ -14,7 +14,7 @@ from radar2lidar.evaluation.retrieval import Retrieval
 from radar2lidar.geometry import wrap_angle
 
 
-def _unit(images: np.ndarray) -> np.ndarray:
+def unit_images(images: np.ndarray) -> np.ndarray:
     """Zero-mean, unit-norm images [N, R, S] in float64: the correlation becomes a cosine."""
     x = np.asarray(images, np.float64)
     x = x - x.mean(axis=(1, 2), keepdims=True)
@@ -28,14 +28,16 @@ def shift_search(
     """For each query [Q, R, S] and each of its candidates [Q, K] in `database` [M, R, S]:
     (1 - the best normalised circular cross-correlation over the S sector shifts, that shift),
     both [Q, K]. Shift s compares query column c with candidate column c + s."""
-    q, db = _unit(query), _unit(database)
+    q = unit_images(query)
     cand = np.asarray(candidates, np.int64)
     sectors = q.shape[2]
     fq = np.fft.rfft(q, axis=2)
     dist = np.empty(cand.shape, np.float64)
     shift = np.empty(cand.shape, np.int64)
     for s in range(0, len(q), chunk):
-        fd = np.fft.rfft(db[cand[s : s + chunk]], axis=3)  # [c, K, R, F]
+        c = cand[s : s + chunk]  # only the candidates are normalised: the database can be large
+        db = unit_images(database[c.ravel()]).reshape(*c.shape, *database.shape[1:])
+        fd = np.fft.rfft(db, axis=3)  # [c, K, R, F]
         corr = np.fft.irfft((np.conj(fq[s : s + chunk, None]) * fd).sum(axis=2), n=sectors)
         shift[s : s + chunk] = corr.argmax(axis=2)
         dist[s : s + chunk] = 1.0 - corr.max(axis=2)

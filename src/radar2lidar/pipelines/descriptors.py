@@ -97,17 +97,45 @@ class DescriptorBank:
             if emb is None:
                 # Scan Context: uint8 as stored; the cosine ignores scale, chunks convert
                 self._cache[key] = seq.radar_sc if modality == "radar" else seq.lidar_sc
+            elif method == "joint":  # its re-rankings need the embeddings: one pass for both
+                self._joint_pass(session, modality)
             else:
                 self.log(f"{METHODS[method]} signatures of the {session} {modality} frames")
                 self._cache[key] = emb.signatures(seq.images(modality), modality)
         return self._cache[key]
 
+    def _joint_pass(self, session: str, modality: str) -> None:
+        self.log(f"Joint signatures and embeddings of the {session} {modality} frames")
+        images = self.sessions[session].images(modality)
+        emb, sig = self.embedder("joint", modality).embeddings_and_signatures(images, modality)
+        self._cache[("joint", session, modality)] = sig
+        self._cache[("joint embeddings", session, modality)] = emb
+
     def embeddings(self, method: str, session: str, modality: str) -> np.ndarray:
-        """The learned [N, R, S] embeddings a re-ranking method compares by shift search."""
-        key = (f"{method} embeddings", session, modality)
+        """The learned [N, R, S] embeddings a re-ranking method compares by shift search (one
+        set per network: both re-ranking methods share Joint's)."""
+        key = (f"{signature_method(method)} embeddings", session, modality)
         if key not in self._cache:
-            self.log(f"{METHODS[method]} embeddings of the {session} {modality} frames")
-            seq = self.sessions[session]
-            emb = self.embedder(method, modality)
-            self._cache[key] = emb.embeddings(seq.images(modality), modality)
+            self._joint_pass(session, modality)
         return self._cache[key]
+
+    def coarse_spectra(self, method: str, session: str, modality: str) -> np.ndarray:
+        """The embeddings' low azimuth frequencies that Joint + exhaustive re-rank searches."""
+        from radar2lidar.evaluation.exhaustive_rerank import coarse_spectra
+
+        key = (f"{signature_method(method)} coarse spectra", session, modality)
+        if key not in self._cache:
+            self._cache[key] = coarse_spectra(self.embeddings(method, session, modality))
+        return self._cache[key]
+
+    def head(self, session: str, n: int) -> DescriptorBank:
+        """A bank whose `session` is that session's first `n` frames, sharing every descriptor
+        computed so far (a database grown by appended places is embedded once)."""
+        sessions = dict(self.sessions)
+        sessions[session] = sessions[session].select(np.arange(n), sessions[session].name)
+        bank = DescriptorBank(sessions, self.embedders, self.log)
+        bank._cache = {
+            k: (v[..., :n] if "coarse spectra" in k[0] else v[:n]) if k[1] == session else v
+            for k, v in self._cache.items()
+        }
+        return bank

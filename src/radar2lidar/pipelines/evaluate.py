@@ -15,6 +15,7 @@ import numpy as np
 
 from radar2lidar.baselines.scan_context import sc_distance_rows
 from radar2lidar.config import EvaluationConfig
+from radar2lidar.evaluation.exhaustive_rerank import exhaustive_rerank
 from radar2lidar.evaluation.knn import pairwise_distances
 from radar2lidar.evaluation.loop_closure import (
     LoopClosureResult,
@@ -40,7 +41,7 @@ from radar2lidar.pipelines.descriptors import (
 from radar2lidar.pipelines.report import write_report
 from radar2lidar.pipelines.stages import make_logger
 from radar2lidar.preprocessing.store import PreparedSequence
-from radar2lidar.vocabulary import METHODS, SCAN_CONTEXT_METHODS, TASKS
+from radar2lidar.vocabulary import METHODS, RERANK_METHODS, SCAN_CONTEXT_METHODS, TASKS
 
 Log = Callable[[str], None]
 
@@ -84,6 +85,14 @@ def run_tasks(
                 bank.embeddings(method, db_session, db_mod),
                 cfg.rerank_candidates,
             )
+        elif method == "joint_exhaustive":
+            r = exhaustive_rerank(
+                bank.embeddings(method, query_session, q_mod),
+                bank.embeddings(method, db_session, db_mod),
+                ranking_length(len(db), cfg),
+                candidates=cfg.rerank_candidates,
+                db_spectra=bank.coarse_spectra(method, db_session, db_mod),
+            )
         else:
             r = retrieve_descriptors(q, db, cfg, with_pr=with_pr)
         out.setdefault(method, {})[task] = r
@@ -115,7 +124,7 @@ def run_loop_closure(
     d, w = cfg.distance_threshold, cfg.loop_exclusion_frames
     out: dict[str, dict[str, LoopClosureResult]] = {}
     # Scan Context searches every frame here anyway, and a re-ranking has no full matrix
-    methods = [m for m in METHODS if m not in ("scan_context", "joint_rerank")]
+    methods = [m for m in METHODS if m != "scan_context" and m not in RERANK_METHODS]
     for method, task in _runnable(bank, cfg, methods):
         q_mod, db_mod = TASKS[task]
         log(f"loop closure {METHODS[method]} {task}")

@@ -35,11 +35,14 @@ from radar2lidar.datasets.occupancy_map import load_pose_file
 from radar2lidar.datasets.oxford import OxfordSequence
 from radar2lidar.errors import DatasetError
 from radar2lidar.evaluation.scoring import task_metrics
+from radar2lidar.evaluation.transfer import bank_transfer
 from radar2lidar.geometry import transform_points
 from radar2lidar.io_utils import locks_output, write_json_atomic, write_text_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders, load_sessions
+from radar2lidar.pipelines.distractors import DistractorSource, check_capacity, distractor_pool
 from radar2lidar.pipelines.evaluate import run_tasks
 from radar2lidar.pipelines.map_drives import drive_pair, in_map_frame, route_prefix
+from radar2lidar.pipelines.real_radar_scale import QUERY_SETS, evenly_spaced, run_scale_study
 from radar2lidar.pipelines.report import markdown_table
 from radar2lidar.pipelines.stages import StageTimer, make_logger, train_methods
 from radar2lidar.preprocessing.polar_images import quantise, radar_scan_context
@@ -201,6 +204,7 @@ def compare_cross_modal(
     real scan's azimuths, once per radar model. Twins taken at database frames instead would sit
     exactly on their lidar image, while a real scan is metres from the nearest one: that alone
     made the simulated radar look 0.12-0.17 closer to the lidar than the real scans.
+    The twins of the configured radar model are kept as OUT/twin_queries.npz.
     """
     from radar2lidar.datasets.occupancy_map import load_occupancy_map
     from radar2lidar.plotting.realism import cross_modal_figure
@@ -228,6 +232,13 @@ def compare_cross_modal(
             result[name] = cross_modal_measure(twins[name], q.poses, lidar, db.poses)
     except ValueError as e:
         raise DatasetError(q_path, f"cannot be compared with {db_path.name}: {e}") from e
+    twin = replace(
+        q,
+        name="twins",
+        radar_sc=np.round(twins[sim.radar_model] * 255).astype(np.uint8),
+        lidar_sc=np.zeros_like(q.lidar_sc),
+    )
+    save_prepared(out / "twin_queries.npz", twin)
     figure = cross_modal_figure(
         out / "cross_modal_realism.png",
         real_images,
@@ -238,6 +249,18 @@ def compare_cross_modal(
         f"simulated radar, {sim.radar_model} model",
     )
     return {**result, "figure": figure.name}
+
+
+def transfer_at(
+    db_path: Path, q_path: Path, twin_path: Path, runs: Mapping[str, Path]
+) -> dict[str, list[float]] | None:
+    """Joint's transfer measure of the real scans and their twins against the database."""
+    if "joint" not in runs:
+        return None
+    db, q = load_sessions(db_path, q_path)
+    sessions = {"database": db, "real": q, "twin": load_prepared(twin_path)}
+    bank = DescriptorBank(sessions, load_embedders({"joint": runs["joint"]}))
+    return bank_transfer(bank, q.poses, HEADLINE_M)
 
 
 def twin_images(
@@ -264,6 +287,10 @@ def run_real_benchmark(
     route_frames: int = 1500,
     train_routes: Sequence[Path] = (),
     runs: Mapping[str, Path | None] | None = None,
+    distractors: Sequence[int] = (),
+    distractor_sources: Sequence[DistractorSource] = (),
+    distractor_cache: Path | None = None,
+    simulated_queries: int = 200,
     progress: bool = True,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
@@ -275,10 +302,20 @@ def run_real_benchmark(
     run is not given is trained (resumably, so re-runs reuse it) on the simulated database drive
     and on each of `train_routes` (other drives of the route, cut to the database stretch),
     which give training the revisits it needs.
+
+    `distractors` (counts of wrong places, e.g. 0, 1000, 10000) adds the scale study: the
+    database grown by that many places of `distractor_sources` (built once into
+    `distractor_cache`, default OUT/distractors), queried by the real scans and by at most
+    `simulated_queries` frames of the first training route's simulated radar; written as
+    OUT/scale.json, a table in results.md and a figure.
     """
     given = {k: v for k, v in (runs or {}).items() if v is not None}
     missing = [m for m in TRAINING_METHODS if m not in given]
-    timer = StageTimer(4 + bool(missing), log)  # place, simulate, prepare, train, evaluate
+    if distractors:  # before any work: a request the sources cannot meet fails at once
+        check_capacity(distractor_sources, max(distractors), cfg)
+    # place, simulate, prepare, train, evaluate; then each source's two stages and the study
+    stages = 4 + bool(missing) + (2 * len(distractor_sources) + 1 if distractors else 0)
+    timer = StageTimer(stages, log)
     scene = place_and_render(
         queries_dir, map_yaml, route, out, cfg, timer,
         gps=gps, route_frames=route_frames, train_routes=train_routes, progress=progress,
@@ -314,14 +351,74 @@ def run_real_benchmark(
         "cross_modal_realism": compare_cross_modal(
             q_path, db_path, queries_dir, map_yaml, cfg.simulation, out
         ),
+        "transfer": transfer_at(db_path, q_path, out / "twin_queries.npz", all_runs),
         "methods": scored["metrics"],
         "top1": scored["top1"],
         "figures": scored["figures"],
         "timings_s": timer.timings,
     }
+    report = ["# " + table_title(result), "", *markdown_table(*query_table(result)), ""]
+    if distractors:
+        from radar2lidar.plotting.real_radar import plot_recall_against_places
+
+        pool = distractor_pool(
+            distractor_sources, distractor_cache or out / "distractors", cfg, timer, progress
+        )
+        queries = {"real": load_prepared(q_path)}
+        if len(scene.drives_prepared) > 1:
+            simulated = in_map_frame(scene.drives_prepared[1], out / "simulation")
+            queries["simulated"] = evenly_spaced(load_prepared(simulated), simulated_queries)
+        scale = timer(
+            "scale study",
+            lambda: run_scale_study(
+                load_prepared(db_path), queries, pool, distractors, all_runs, cfg.evaluation,
+                distances=REPORTED_M,
+                rank_distance={"real": HEADLINE_M, "simulated": cfg.evaluation.distance_threshold},
+                twins=load_prepared(out / "twin_queries.npz"),
+                log=make_logger(progress),
+            ),
+        )  # fmt: skip
+        scale["sources"] = [s.label for s in distractor_sources]
+        scale["figure"] = plot_recall_against_places(out / "recall_against_places.png", scale).name
+        write_json_atomic(out / "scale.json", scale)
+        result["scale"] = scale
+        result["timings_s"] = timer.timings
+        report += scale_report(scale)
     write_json_atomic(out / "real_radar.json", result)
-    write_text_atomic(
-        out / "results.md",
-        "\n".join(["# " + table_title(result), "", *markdown_table(*query_table(result)), ""]),
-    )
+    write_text_atomic(out / "results.md", "\n".join(report))
     return result
+
+
+def scale_table(scale: Mapping[str, Any], queries: str) -> tuple[list[str], list[list[str]]]:
+    """(columns, rows) of the scale study for one query set: a row per method and N."""
+    cols = ["Method", "wrong places", *(f"R@1 {d:g} m" for d in REPORTED_M), "median rank",
+            "worst rank", "in first 100", "ms / query", "database MB"]  # fmt: skip
+    rows = []
+    for n, per_method in scale[queries].items():
+        for name, m in per_method.items():
+            worst = f"{m['worst_rank']:g}" if "worst_rank" in m else "-"
+            if m.get("worst_rank_is_lower_bound"):
+                worst = ">=" + worst
+            rows.append(
+                [
+                    name,
+                    f"{int(n):,}",
+                    *(f"{100 * m['recall@1_by_distance'][f'{d:g}']:.0f}" for d in REPORTED_M),
+                    f"{m['median_rank']:g}" if "median_rank" in m else "-",
+                    worst,
+                    f"{100 * m['share_in_first_100']:.0f} %" if "share_in_first_100" in m else "-",
+                    f"{m['ms_per_query']:.1f}",
+                    f"{m['database_mb']:.1f}",
+                ]
+            )
+    return cols, rows
+
+
+def scale_report(scale: Mapping[str, Any]) -> list[str]:
+    lines = []
+    for queries in ("real", "simulated"):
+        if queries in scale:
+            lines += [f"## {QUERY_SETS[queries]} against the database grown by wrong places"]
+            lines += ["", *markdown_table(*scale_table(scale, queries)), ""]
+    lines += [f"Wrong places from {', '.join(scale['sources'])}; {scale['timed']}.", ""]
+    return lines

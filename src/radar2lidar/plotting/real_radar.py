@@ -46,3 +46,24 @@ def plot_real_matches(
             ax.set_title(label, fontsize=7, color=colour)
     fig.suptitle(f"{title}: real radar queries, R2L", fontsize=9)
     return save_figure(fig, path)
+
+
+def plot_recall_against_places(path: Path, scale: dict) -> Path:
+    """Recall@1 against the number of wrong places, one line per method: real radar (10 m)
+    beside simulated radar (the evaluation's threshold), from `benchmark real`'s scale study."""
+    panels = [(q, d) for q, d in (("real", "10"), ("simulated", "3")) if q in scale]
+    fig = new_figure(5.0 * len(panels), 3.6)
+    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    for ax, (queries, d) in zip(axes, panels, strict=True):
+        counts = sorted(scale[queries], key=int)
+        for method in scale[queries][counts[0]]:
+            recall = [100 * scale[queries][n][method]["recall@1_by_distance"][d] for n in counts]
+            ax.plot([int(n) for n in counts], recall, marker="o", label=method)
+        ax.set_xscale("symlog", linthresh=100)
+        ax.set_xlabel("wrong places in the database")
+        ax.set_ylabel(f"R2L recall@1 within {d} m (%)")
+        ax.set_ylim(-2, 102)
+        ax.set_title(f"{queries} radar queries", fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    return save_figure(fig, path)

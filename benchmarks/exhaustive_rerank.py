@@ -1,0 +1,151 @@
+"""Joint + exhaustive re-rank: its coarse stage's frequency cut, chosen on simulated radar, and
+its speed at 100,000 places beside exhaustive Scan Context's, measured in the same run.
+
+Part 1 (the choice) queries the simulated radar of a `benchmark real` run (its second drive)
+against its database grown by wrong places, and prints, for each frequency cut, recall@1 and
+how often the top-1 is the full shift search's over every frame. The rule, fixed before any
+figure was read: the smallest cut whose top-1 agrees with the full search on at least 99 % of
+the simulated queries. Real scans take no part in it.
+
+Part 2 (the speed) times each method on the real scans, batched and one query at a time, on a
+database of `--speed-places` places. Rendering 100,000 distinct wrong places is out of reach on
+2 cores, so that database is the grown one, repeated with each copy turned by its own yaw (a
+sector roll of images and embeddings): the search does the work of that many places, but its
+recall there means nothing and is not reported.
+
+    python benchmarks/exhaustive_rerank.py --bench real_bench --distractors 10000
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import time
+from pathlib import Path
+
+import numpy as np
+
+from radar2lidar.config import EvaluationConfig, load_config
+from radar2lidar.evaluation.exhaustive_rerank import (
+    COARSE_FREQUENCIES,
+    coarse_spectra,
+    exhaustive_rerank,
+)
+from radar2lidar.evaluation.metrics import recall_at_n
+from radar2lidar.evaluation.rerank import rerank
+from radar2lidar.evaluation.retrieval import retrieve_descriptors, retrieve_scan_context
+from radar2lidar.evaluation.transfer import correlation_distances
+from radar2lidar.inference.pretrained import joint_run
+from radar2lidar.pipelines.descriptors import load_embedders
+from radar2lidar.pipelines.distractors import default_sources, distractor_pool, with_distractors
+from radar2lidar.pipelines.real_radar_scale import evenly_spaced
+from radar2lidar.pipelines.stages import StageTimer
+from radar2lidar.preprocessing.store import load_prepared
+
+AGREEMENT = 0.99  # the rule: the smallest cut whose top-1 is the full search's this often
+
+
+def choose_cut(q_emb, q_poses, db_emb, db_poses, cuts, distance) -> int:
+    full = correlation_distances(q_emb, db_emb).argmin(axis=1)
+    hit = recall_at_n(full[:, None], q_poses, db_poses, distance, 1)["recall@1"]
+    print(f"full shift search over every frame: R@1 {100 * hit:.1f} % ({len(q_emb)} queries)")
+    chosen = None
+    for cut in cuts:
+        t0 = time.perf_counter()
+        r = exhaustive_rerank(q_emb, db_emb, 1, db_spectra=coarse_spectra(db_emb, cut))
+        ms = 1000 * (time.perf_counter() - t0) / len(q_emb)
+        agree = float(np.mean(r.ranking[:, 0] == full))
+        hit = recall_at_n(r.ranking[:, :1], q_poses, db_poses, distance, 1)["recall@1"]
+        print(f"cut {cut:2d}: R@1 {100 * hit:5.1f} %, top-1 = full search's {100 * agree:5.1f} %, "
+              f"{ms:6.1f} ms / query (batched)")  # fmt: skip
+        if chosen is None and agree >= AGREEMENT:
+            chosen = cut
+    print(f"chosen by the rule: {chosen} (the code's default: {COARSE_FREQUENCIES})")
+    return chosen or cuts[-1]
+
+
+def turned_copies(x: np.ndarray, copies: int, places: int) -> np.ndarray:
+    """`places` rows: `x` repeated, copy k rolled by k * 7 sectors."""
+    reps = [np.roll(x, 7 * k, axis=2) for k in range(copies)]
+    return np.concatenate(reps)[:places]
+
+
+def timed(label: str, fn, queries: int, single: list) -> float:
+    t0 = time.perf_counter()
+    fn(slice(None))
+    batched = 1000 * (time.perf_counter() - t0) / queries
+    t0 = time.perf_counter()
+    for i in single:
+        fn(slice(i, i + 1))
+    one = 1000 * (time.perf_counter() - t0) / len(single)
+    print(f"{label:34s} {batched:9.1f} ms / query batched, {one:9.1f} one at a time")
+    return one
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--bench", type=Path, required=True, help="a `benchmark real` output")
+    ap.add_argument("--maps", type=Path, default=Path("../shared/real/maps"))
+    ap.add_argument("--distractors", type=int, default=10000)
+    ap.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped model")
+    ap.add_argument("--cuts", default="4,8,12,16,24,32")
+    ap.add_argument("--simulated-queries", type=int, default=200)
+    ap.add_argument("--speed-places", type=int, default=100_000)
+    args = ap.parse_args()
+    cfg = load_config("cpu", None, ["simulation.stride=2"])
+    pool = distractor_pool(
+        default_sources(args.maps), args.bench / "distractors", cfg, StageTimer(0, print), False
+    )
+    db = with_distractors(
+        load_prepared(args.bench / "prepared/session_00_map_frame.npz"), pool, args.distractors
+    )
+    sim = evenly_spaced(
+        load_prepared(args.bench / "prepared/session_01_map_frame.npz"), args.simulated_queries
+    )
+    real = load_prepared(args.bench / "real_queries.npz")
+    emb = load_embedders({"joint": joint_run(args.checkpoint)})["joint"]
+    db_emb = emb.embeddings(db.lidar_images(), "lidar")
+    db_sig = emb.signatures(db.lidar_images(), "lidar")
+    print(f"part 1: {len(sim)} simulated radar queries, {len(db):,} places")
+    cuts = [int(c) for c in args.cuts.split(",")]
+    cut = choose_cut(emb.embeddings(sim.radar_images(), "radar"), sim.poses, db_emb, db.poses,
+                     cuts, cfg.evaluation.distance_threshold)  # fmt: skip
+
+    copies = -(-args.speed_places // len(db))
+    big_emb = turned_copies(db_emb, copies, args.speed_places)
+    big_sc = turned_copies(db.lidar_sc, copies, args.speed_places)
+    big_sig = np.concatenate([db_sig] * copies)[: args.speed_places]  # rotation invariant
+    spectra = coarse_spectra(big_emb, cut)
+    q_emb = emb.embeddings(real.radar_images(), "radar")
+    q_sig = emb.signatures(real.radar_images(), "radar")
+    ev = EvaluationConfig(tasks=("R2L",))
+    single = list(range(len(real)))
+    print(f"part 2: {len(real)} real scans, {args.speed_places:,} places, coarse cut {cut}")
+
+    def signature(s):
+        return retrieve_descriptors(q_sig[s], big_sig, ev, with_pr=False)
+
+    def reranked(s):
+        first = retrieve_descriptors(q_sig[s], big_sig, ev.model_copy(update={"max_n": 100}),
+                                     with_pr=False)  # fmt: skip
+        return rerank(first, q_emb[s], big_emb, ev.rerank_candidates)
+
+    def exhaustive(s):
+        return exhaustive_rerank(q_emb[s], big_emb, ev.max_n, db_spectra=spectra)
+
+    def scan_context(s):
+        return retrieve_scan_context(real.radar_sc[s], big_sc, ev, with_pr=False, exhaustive=True)
+
+    signature(slice(0, 1))  # the index is built once, outside the timing
+    for label, fn in (("Joint (signature)", signature), ("Joint + re-rank", reranked),
+                      ("Joint + exhaustive re-rank", exhaustive),
+                      ("Scan Context (exhaustive)", scan_context)):  # fmt: skip
+        timed(label, fn, len(real), single)
+    mb = {"embeddings": big_emb.nbytes, "coarse spectra": spectra.nbytes, "scan contexts":
+          big_sc.nbytes, "signatures": big_sig.nbytes}  # fmt: skip
+    print(", ".join(f"{k} {v / 1e6:.0f} MB" for k, v in mb.items()),
+          f"; peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

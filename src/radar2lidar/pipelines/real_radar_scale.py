@@ -1,0 +1,119 @@
+"""`benchmark real --distractors N ...`: the real scans, and simulated radar of another drive of
+the same stretch, against the map's database grown by N wrong places.
+
+The simulated column asks the same question of radar the simulator made, so the two stand side
+by side: a method that holds on simulated radar and falls on real radar is losing to the transfer
+from simulation, not to scale. Every method's database descriptors are computed once, for the
+largest N, before anything is timed (a map's are built offline); each smaller N is the first
+rows of that database. Ranks are read from the full ranking, so the worst rank is exact.
+"""
+
+from __future__ import annotations
+
+import resource
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from radar2lidar.config import EvaluationConfig
+from radar2lidar.evaluation.scale import scale_metrics
+from radar2lidar.evaluation.transfer import bank_transfer
+from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders
+from radar2lidar.pipelines.distractors import with_distractors
+from radar2lidar.pipelines.evaluate import run_tasks
+from radar2lidar.preprocessing.store import PreparedSequence
+from radar2lidar.vocabulary import METHODS, RERANK_METHODS
+
+QUERY_SETS = {"real": "real radar", "simulated": "simulated radar"}
+
+
+def evenly_spaced(seq: PreparedSequence, n: int) -> PreparedSequence:
+    """At most `n` frames of `seq`, evenly spaced along it."""
+    if len(seq) <= n:
+        return seq
+    return seq.select(np.linspace(0, len(seq) - 1, n).round().astype(np.int64), seq.name)
+
+
+def database_megabytes(bank: DescriptorBank, method: str) -> float:
+    """What `method` keeps per database in memory to search it: scan contexts, signatures, and
+    the embeddings (and their coarse spectra) that the re-ranking methods shift-search."""
+    parts = [bank.get(method, "database", "lidar")]
+    if method in RERANK_METHODS:
+        parts.append(bank.embeddings(method, "database", "lidar"))
+    if method == "joint_exhaustive":
+        parts = parts[1:] + [bank.coarse_spectra(method, "database", "lidar")]
+    return sum(p.nbytes for p in parts) / 1e6
+
+
+def _methods(bank: DescriptorBank) -> list[str]:
+    return [m for m in METHODS if bank.can_run(m, "R2L")]
+
+
+def _warm(bank: DescriptorBank, queries: Sequence[str]) -> None:
+    """Every descriptor the methods search, before any timing."""
+    for method in _methods(bank):
+        for session, modality in [("database", "lidar"), *((q, "radar") for q in queries)]:
+            bank.get(method, session, modality)
+            if method in RERANK_METHODS:
+                bank.embeddings(method, session, modality)
+            if method == "joint_exhaustive" and session == "database":
+                bank.coarse_spectra(method, session, modality)
+
+
+def run_scale_study(
+    database: PreparedSequence,
+    queries: Mapping[str, PreparedSequence],
+    pool: PreparedSequence,
+    counts: Sequence[int],
+    runs: Mapping[str, Path],
+    cfg: EvaluationConfig,
+    *,
+    distances: tuple[float, ...],
+    rank_distance: Mapping[str, float],
+    twins: PreparedSequence | None = None,
+    log: Callable[[str], None] = lambda s: None,
+) -> dict[str, Any]:
+    """{query set: {N: {method: metrics + ms per query + database MB}}} for each N of `counts`,
+    R2L. `rank_distance` is each query set's true-place radius (10 m for GPS-placed real scans,
+    the evaluation's threshold for simulated radar, whose poses are exact). With the real scans'
+    `twins`, Joint's transfer measure is taken at each N too, under "transfer"."""
+    counts = sorted(set(counts))
+    grown = with_distractors(database, pool, counts[-1])
+    embedders = load_embedders(runs, database.radar_sc.shape[1:])
+    extra = {} if twins is None else {"twin": twins}
+    full = DescriptorBank({"database": grown, **queries, **extra}, embedders, log)
+    _warm(full, list(queries))
+    timing = cfg.model_copy(update={"tasks": ("R2L",)})
+    result: dict[str, Any] = {name: {} for name in queries}
+    for n in counts:
+        bank = full.head("database", len(database) + n)
+        db_poses = bank.sessions["database"].poses
+        ranked = timing.model_copy(update={"max_n": len(db_poses)})
+        for name, q in queries.items():
+            per_method = {}
+            for method in _methods(bank):
+                log(f"{n} wrong places, {QUERY_SETS.get(name, name)}: {METHODS[method]}")
+                t0 = time.perf_counter()  # the search as a robot runs it: a short ranking
+                run_tasks(bank, timing, query_session=name, methods=(method,), with_pr=False)
+                seconds = time.perf_counter() - t0
+                r = run_tasks(bank, ranked, query_session=name, methods=(method,), with_pr=False)
+                per_method[METHODS[method]] = {
+                    **scale_metrics(
+                        r[method]["R2L"].ranking, q.poses, db_poses, distances, rank_distance[name]
+                    ),
+                    "ms_per_query": 1000.0 * seconds / len(q),
+                    "database_mb": database_megabytes(bank, method),
+                }
+            result[name][str(n)] = per_method
+        if twins is not None and "joint" in embedders:
+            transfer = bank_transfer(bank, queries["real"].poses, rank_distance["real"])
+            result.setdefault("transfer", {})[str(n)] = transfer
+    result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    result["timed"] = (
+        f"retrieval only, batched over each query set, ranking of {timing.max_n}; descriptors "
+        "computed beforehand"
+    )
+    return result
