@@ -133,7 +133,8 @@ def test_streamed_pr_matches_full_ranking(pair, fake_runs, tmp_path):
         figures=False,
         runs={"joint": fake_runs["joint"]},
     )
-    cfg = EvaluationConfig(full_matrix_max_pairs=1, pr_top_k=10)
+    # a top-k as long as the database streams every pair: the PR must be the full one
+    cfg = EvaluationConfig(full_matrix_max_pairs=1, pr_top_k=len(load_prepared(db)))
     streamed = evaluate(
         db,
         q,
@@ -143,11 +144,16 @@ def test_streamed_pr_matches_full_ranking(pair, fake_runs, tmp_path):
         figures=False,
         runs={"joint": fake_runs["joint"]},
     )
-    for method in ("scan_context", "joint"):
+    # the re-ranking scores its shortlist in both; every other method streams here
+    methods = [m for m, r in full["results"].items() if r["R2L"]["pr_mode"] == "full"]
+    assert methods == ["scan_context", "scan_context_exhaustive", "joint"]
+    for method in methods:
         a, b = full["results"][method]["R2L"], streamed["results"][method]["R2L"]
-        assert b["pr_mode"].startswith("top-")
+        assert b["pr_mode"].startswith("top-") and b["pr_coverage"] == pytest.approx(1.0)
         assert a["recall@n"] == pytest.approx(b["recall@n"])  # ranking does not depend on it
-        assert b["auc"] <= a["auc"] + 1e-9
+        assert b["auc"] == pytest.approx(a["auc"], abs=1e-9)  # neither lower nor higher
+        assert b["max_f1"] == pytest.approx(a["max_f1"], abs=1e-9)
+        assert b["pr"]["max_f1_threshold"] == pytest.approx(a["pr"]["max_f1_threshold"], abs=1e-6)
 
 
 def test_disco_runs_only_where_its_models_are_given(pair, fake_runs, tmp_path):

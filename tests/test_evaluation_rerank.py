@@ -49,6 +49,29 @@ def test_rerank_puts_the_rotated_copy_first_and_keeps_the_tail():
     np.testing.assert_allclose(r.yaw, shift_to_yaw(np.array([-5, 3]), 24))
 
 
+def test_reranked_pr_scores_a_hand_computed_case():
+    """PR and F1 score the re-ranked pairs by their similarity, best first. One query at x = 0;
+    its candidates: a copy of it 100 m away (distance 0), and at its place one frame with
+    cosine 1/sqrt(2) and one with cosine 0 at every shift. Worked by hand: the wrong copy
+    first (precision 0), then the two true frames (1/2, then 2/3, recall 1/2, then 1)."""
+    e0, e1, e2 = [1.0, 0, -1, 0], [1.0, -1, 1, -1], [1.0, 1, -1, -1]
+    db = np.array([[e1], [e2], [e0], [e0]])  # [M, 1 ring, 4 sectors]
+    db_poses = np.array([[0.0, 0, 0], [0.0, 0, 0], [100.0, 0, 0], [300.0, 0, 0]])
+    q_poses = np.array([[0.0, 0, 0]])
+    first = Retrieval(np.array([[0, 1, 2, 3]]), np.zeros((1, 4)))
+    r = rerank(first, np.array([[e0]]), db, candidates=3)  # frame 3 stays behind, unscored
+    assert r.ranking.tolist() == [[2, 1, 0, 3]]
+    np.testing.assert_allclose(r.top_similarity, [[0, 1 / np.sqrt(2) - 1, -1]], atol=1e-6)
+    m = task_metrics(r, q_poses, db_poses, EvaluationConfig(distance_threshold=5))
+    assert m["pr_mode"] == "top-3" and m["pr"]["positives"] == 2
+    np.testing.assert_allclose(m["pr"]["precision"], [0, 1 / 2, 2 / 3])
+    np.testing.assert_allclose(m["pr"]["recall"], [0, 1 / 2, 1])
+    assert m["auc"] == pytest.approx(1 / 2 * 1 / 2 + 1 / 2 * 2 / 3)
+    assert m["max_f1"] == pytest.approx(2 * (2 / 3) / (2 / 3 + 1))  # 0.8, both true frames in
+    assert m["pr"]["max_f1_threshold"] == pytest.approx(-1, abs=1e-6)
+    assert m["recall@1"] == 0.0  # the top-1 is the copy 100 m away
+
+
 def test_the_yaw_estimate_has_the_sign_of_the_polar_grid():
     """A query at the same place turned 30 degrees left: the estimate must say +30."""
     cfg = RepresentationConfig(lidar_min_points=1)

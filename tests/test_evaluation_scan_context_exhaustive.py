@@ -32,10 +32,32 @@ def test_exhaustive_ranking_equals_the_naive_loop(streamed: bool):
     # equal distances may swap places; each retrieved frame's naive distance must match
     np.testing.assert_allclose(np.take_along_axis(naive, r.ranking, 1), r.distances, atol=1e-5)
     assert r.ranking[3, 0] == 11 and r.distances[3, 0] == pytest.approx(0.0, abs=1e-6)
-    if streamed:
+    if streamed:  # the scores PR uses: minus the naive distance of the frame they name
         assert r.similarity is None and r.top_index.shape == (7, 30)
+        naive_top = np.take_along_axis(naive, r.top_index, 1)
+        np.testing.assert_allclose(r.top_similarity, -naive_top, atol=1e-5)
     else:
         np.testing.assert_allclose(-r.similarity, naive, atol=1e-5)
+
+
+@pytest.mark.parametrize("exhaustive", [False, True])
+def test_streamed_scores_are_the_full_similarity_s_best(exhaustive: bool):
+    """Large evaluations stream PR from each query's top-k pairs: those scores must be the k
+    highest of the full similarity, and the full similarity at the frames they name."""
+    db, q = _scan_contexts(40, 4), _scan_contexts(9, 5)
+    q[2] = np.roll(db[17], 3, axis=1)
+    cfg = EvaluationConfig(max_n=5, pr_top_k=12)
+    full = retrieve_scan_context(q, db, cfg, exhaustive=exhaustive)
+    small = EvaluationConfig(max_n=5, pr_top_k=12, full_matrix_max_pairs=1)
+    streamed = retrieve_scan_context(q, db, small, exhaustive=exhaustive)
+    assert full.top_similarity is None and streamed.similarity is None
+    k = streamed.top_index.shape[1]
+    assert 12 <= k < len(db)
+    best = -np.sort(-full.similarity, axis=1)[:, :k]
+    np.testing.assert_allclose(streamed.top_similarity, best, atol=1e-5)
+    at = np.take_along_axis(full.similarity, streamed.top_index, 1)
+    np.testing.assert_allclose(at, streamed.top_similarity, atol=1e-5)
+    assert streamed.top_index[2, 0] == 17 and streamed.top_similarity[2, 0] == pytest.approx(0)
 
 
 def test_exhaustive_is_never_worse_than_the_candidate_form():
