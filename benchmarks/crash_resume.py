@@ -3,7 +3,9 @@
 Each round kills the command's main process 1..--max-kills times (a resumed run may be killed
 again), runs it to the end, and compares every output with an uninterrupted run (timing fields
 aside); after each kill every file under a finished name is read back with the project's
-readers. Prints, per command, "N kills, N identical resumes, 0 partial files read".
+readers. A kill counts only when it lands mid-work, once the output folder holds something;
+one that lands in start-up is retried later. Prints, per command, "N mid-work kills (M more
+before any output, retried), N identical resumes, 0 partial files read".
 
     python benchmarks/crash_resume.py --rounds 100                  # every command
     python benchmarks/crash_resume.py --rounds 20 --commands train demo --max-kills 2
@@ -52,7 +54,7 @@ def main() -> int:
             for problem in tally.partial + tally.mismatches + tally.leftovers:
                 print("  ", problem)
             ok &= not (tally.partial or tally.mismatches or tally.leftovers or tally.orphans)
-            ok &= tally.resumes == tally.rounds
+            ok &= tally.resumes == tally.rounds and tally.kills >= tally.rounds  # all mid-work
             results[name] = dict(vars(tally))
     if args.json:
         args.json.write_text(json.dumps(results, indent=2) + "\n")

@@ -6,7 +6,8 @@ is SIGKILLed (as the OOM killer does), so workers it started must die with it. A
 every file under a finished name must read back complete with the project's readers (a file in
 a hidden path, `.name.*.tmp`, `.name.*.partial`, `.lock`, `.x.chunks/`, is a temporary by name);
 after the resume, the output must equal the uninterrupted run's, timing fields aside, with no
-temporary left behind.
+temporary left behind. A kill counts only when it lands mid-work, once the output folder holds
+something: a kill during start-up leaves nothing to resume, so the round is retried.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -186,10 +188,11 @@ def check_readable(path: Path) -> None:
 
 @dataclass
 class Tally:
-    kills: int = 0
+    kills: int = 0  # mid-work: each left an output folder holding something to resume
     resumes: int = 0  # rounds whose resumed output equals the uninterrupted one
     rounds: int = 0
     finished_before_kill: int = 0
+    early_kills: int = 0  # landed before any output existed: a plain rerun, retried
     files_checked: int = 0  # finished-named files read back after kills
     partial: list[str] = field(default_factory=list)  # finished-named files that did not read
     mismatches: list[str] = field(default_factory=list)
@@ -197,14 +200,17 @@ class Tally:
     orphans: int = 0
     seconds: float = 0.0
     reference_seconds: float = 0.0
+    output_after_seconds: float = 0.0  # when the uninterrupted run's output first held a file
 
     def summary(self, name: str) -> str:
         return (
-            f"{name}: {self.kills} kills, {self.resumes} identical resumes, "
+            f"{name}: {self.kills} mid-work kills ({self.early_kills} more before any output, "
+            f"retried), {self.resumes} identical resumes, "
             f"{len(self.partial)} partial files read ({self.files_checked} files checked after "
             f"kills), {len(self.leftovers)} temporaries left, {self.orphans} orphan workers, "
             f"{self.finished_before_kill} runs finished before their kill; "
-            f"{self.seconds:.0f} s in all, an uninterrupted run {self.reference_seconds:.1f} s"
+            f"{self.seconds:.0f} s in all, an uninterrupted run {self.reference_seconds:.1f} s "
+            f"(output from {self.output_after_seconds:.1f} s)"
         )
 
 
@@ -278,19 +284,39 @@ def compare(out: Path, ref: Path, cmd: Command, tally: Tally) -> bool:
     return not bad and not left
 
 
-def reference(cmd: Command, work: Path, timeout: float = 300) -> tuple[Path, float]:
-    """An uninterrupted run into `work/<name>/out`, moved to `work/<name>/ref`; (ref, seconds).
+def has_output(out: Path) -> bool:
+    """Whether `out` holds anything yet (a temporary or the lock counts): a kill before that
+    lands in start-up, and its resume is a plain rerun."""
+    return out.is_dir() and any(out.iterdir())
+
+
+def reference(cmd: Command, work: Path, timeout: float = 300) -> tuple[Path, float, float]:
+    """An uninterrupted run into `work/<name>/out`, moved to `work/<name>/ref`;
+    (ref, seconds, seconds until its output first held something).
 
     Every round writes the same `out` path, so outputs that record their own path still match.
     """
     base = work / cmd.name
     ref, out = base / "ref", base / "out"
     shutil.rmtree(base, ignore_errors=True)
+    argv = _argv(cmd, out, False)
     t0 = time.perf_counter()
-    _run(_argv(cmd, out, False), timeout)
-    seconds = time.perf_counter() - t0
+    with tempfile.TemporaryFile("w+") as log:  # a file, not a pipe: it cannot fill and block
+        proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log, env=ENV, text=True)
+        output_at = None
+        while proc.poll() is None:  # poll, so kills can be drawn from the part that writes
+            if output_at is None and has_output(out):
+                output_at = time.perf_counter() - t0
+            if time.perf_counter() - t0 > timeout:
+                proc.kill()
+            time.sleep(0.01)
+        seconds = time.perf_counter() - t0
+        log.seek(0)
+        err = log.read()
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(argv)} failed ({proc.returncode}):\n{err[-3000:]}")
     out.rename(ref)
-    return ref, seconds
+    return ref, seconds, seconds if output_at is None else output_at
 
 
 def crash_rounds(
@@ -302,42 +328,50 @@ def crash_rounds(
     max_kills: int = 1,
 ) -> Tally:
     """`rounds` times: kill `cmd` 1..max_kills times at seeded random moments, resume it to the
-    end, and compare with the uninterrupted run."""
+    end, and compare with the uninterrupted run.
+
+    Kills are drawn uniformly between the moment the uninterrupted run's output appeared and
+    its end. A run that beats its kill is redone with an earlier one; a kill that lands before
+    any output exists (a slower start) is not counted and is redone with a later one."""
     tally = Tally()
     t_start = time.perf_counter()
-    ref, duration = reference(cmd, work)
-    tally.reference_seconds = duration
+    ref, duration, output_at = reference(cmd, work)
+    tally.reference_seconds, tally.output_after_seconds = duration, output_at
     rng = np.random.default_rng([seed, sum(map(ord, cmd.name))])
     out = work / cmd.name / "out"
     for r in range(rounds):
         shutil.rmtree(out, ignore_errors=True)
         tally.rounds += 1
-        killed, window = 0, duration
+        killed, start, window = 0, output_at, duration
         planned = int(rng.integers(1, max_kills + 1))
-        for _ in range(planned + 3):  # a run that beats its kill is redone with an earlier one
+        for _ in range(planned + 6):
             if killed == planned:
                 break
             t0 = time.perf_counter()
-            hit, orphans = _kill_at(
-                _argv(cmd, out, killed > 0), float(rng.uniform(0.02, 0.98) * window)
-            )
+            delay = start + float(rng.uniform(0.02, 0.98)) * max(window - start, 0.0)
+            hit, orphans = _kill_at(_argv(cmd, out, killed > 0), delay)
             tally.orphans += orphans
             if not hit:
                 tally.finished_before_kill += 1
                 if killed:  # the resume finished: the round goes on to its check
                     break
                 window = min(window, time.perf_counter() - t0)
+                start = min(start, window / 2)
                 shutil.rmtree(out)
+                continue
+            if not has_output(out):
+                tally.early_kills += 1
+                start = min(delay, window)  # output came later than this: kill later
+                shutil.rmtree(out, ignore_errors=True)
                 continue
             killed += 1
             tally.kills += 1
-            if out.exists():
-                check_after_kill(out, ref, cmd, tally)
+            check_after_kill(out, ref, cmd, tally)
         _run(_argv(cmd, out, killed > 0), 10 * duration + 60)
         if compare(out, ref, cmd, tally) and killed:
             tally.resumes += 1
-        log(f"{cmd.name} round {r + 1}/{rounds} so far: {tally.kills} kills, {tally.resumes} "
-            f"identical resumes, {len(tally.partial)} partial files read, "
+        log(f"{cmd.name} round {r + 1}/{rounds} so far: {tally.kills} mid-work kills, "
+            f"{tally.resumes} identical resumes, {len(tally.partial)} partial files read, "
             f"{len(tally.mismatches)} mismatches, {len(tally.leftovers)} temporaries left, "
             f"{tally.orphans} orphans")  # fmt: skip
     tally.seconds = time.perf_counter() - t_start
@@ -364,7 +398,7 @@ def race_rounds(cmd: Command, work: Path, rounds: int, seed: int) -> Race:
     delay; each must finish, or stop with "in use by PID", and the output must equal the
     uninterrupted run's, with no temporary left."""
     race = Race()
-    ref, duration = reference(cmd, work)
+    ref, duration, _ = reference(cmd, work)
     rng = np.random.default_rng([seed, 7, sum(map(ord, cmd.name))])
     out = work / cmd.name / "out"
     for _ in range(rounds):

@@ -1,5 +1,8 @@
 """SIGKILL at seeded random moments, then resume: the outputs equal an uninterrupted run's.
 
+A kill counts only when the output folder already held something (mid-work); one in start-up
+is retried later, and every round must end with at least one that counted.
+
 A few rounds per command here; `benchmarks/crash_resume.py --rounds 100` runs many.
 """
 
@@ -42,7 +45,9 @@ def test_killed_runs_resume_to_the_same_output(commands, work, name):
     print(tally.summary(name))
     assert tally.partial == [] and tally.mismatches == [] and tally.leftovers == []
     assert tally.orphans == 0
-    assert tally.kills >= tally.rounds and tally.resumes == tally.rounds
+    # the control: every round had a kill that left output to resume (not one in start-up)
+    assert tally.kills >= tally.rounds, tally.summary(name)
+    assert tally.resumes == tally.rounds
 
 
 def test_the_checks_catch_a_partial_file_and_a_leftover(tmp_path):
