@@ -299,9 +299,15 @@ def test_margin_and_variant_sweeps_smoke(pair, tmp_path):
             "training.negative_radius=20",
         ],
     )
-    rows = sweep_training("margin", cfg, [db, q], db, q, tmp_path, values=[0.5])
+    # queried with the database itself, a same-sensor task is clearly separable: each query's
+    # own frame is at distance 0, so any working model scores 1.0, however briefly trained
+    rows = sweep_training("margin", cfg, [db, q], db, db, tmp_path, values=[0.5])
     assert {r["task"] for r in rows} == {"L2L", "R2R", "R2L", "L2R"}
     assert all(r["margin"] == 0.5 and 0 <= r["recall_at_1"] <= 1 for r in rows)
+    assert {r["task"]: r["recall_at_1"] for r in rows if r["task"] in ("L2L", "R2R")} == {
+        "L2L": 1.0,
+        "R2R": 1.0,
+    }
     assert (tmp_path / "sweep_margin.png").is_file()
     rows = sweep_training(
         "variant", cfg, [db, q], db, q, tmp_path, values=["separate"], progress=False

@@ -28,14 +28,25 @@ def test_exact_backends_agree(data):
         np.testing.assert_allclose(dist, np.take_along_axis(truth, order, 1), rtol=1e-4)
 
 
-@pytest.mark.parametrize("kind", ["ivf", "hnsw"])
-def test_approximate_indexes_close_to_exact(data, kind):
+def _overlap(exact: np.ndarray, idx: np.ndarray) -> float:
+    """Mean share of each query's exact k nearest that `idx` found."""
+    return float(np.mean([len(set(a) & set(b)) / len(a) for a, b in zip(exact, idx, strict=True)]))
+
+
+@pytest.mark.parametrize(
+    ("kind", "starved"), [("ivf", {"nprobe": 1}), ("hnsw", {"hnsw_m": 4, "ef_search": 1})]
+)
+def test_approximate_indexes_close_to_exact(data, kind, starved):
     db, q = data
     _, exact = knn(db, q, 10, backend="numpy")
     dist, idx = knn(db, q, 10, backend="faiss", index=kind, nprobe=8)
-    recall = np.mean([len(set(a) & set(b)) / 10 for a, b in zip(exact, idx, strict=True)])
+    recall = _overlap(exact, idx)
     assert recall >= 0.8, recall
     assert np.all(np.diff(dist, axis=1) >= -1e-6)
+    # the control: the same index starved of probes must miss neighbours (at random 16-D
+    # points, about 0.2 of them found); a knn that silently ran flat search would find all
+    _, poor = knn(db, q, 10, backend="faiss", index=kind, **starved)
+    assert _overlap(exact, poor) < 0.5
 
 
 def test_k_is_clipped_and_shapes_checked(data):

@@ -16,7 +16,7 @@ from radar2lidar.evaluation.rerank import shift_to_yaw
 from radar2lidar.geometry import compose, transform_points, wrap_angle
 from radar2lidar.localization.detections import ca_cfar, detect, k_strongest
 from radar2lidar.localization.matching import correlate, unit_spectra
-from radar2lidar.localization.registration import map_window, points_field, register
+from radar2lidar.localization.registration import cost, map_window, points_field, register
 from radar2lidar.localization.sequence import sequence_filter, step_lengths
 from radar2lidar.pipelines.localize import registered_steps
 from radar2lidar.preprocessing.lidar_map import accumulate_occupancy, save_occupancy_map
@@ -94,6 +94,22 @@ def test_refinement_removes_a_3m_5deg_offset(drive, occupancy, detector):
 
 
 def test_refinement_never_makes_a_pose_worse(drive, occupancy):
+    """From the true pose, 3 m off, or beyond the search, with real detections, only five of
+    them, or noise: the refined pose never costs more than the start, by the cost itself. (A
+    grid searched on every third of five points can lead away from the truth.)"""
+    rng = np.random.default_rng(0)
+    for i in (4, 12):
+        truth = drive.poses[i]
+        pts = detect(drive.radar(i), drive.radar_mount, "k-strongest", 12)
+        sets = {"detections": pts, "five": pts[:5], "noise": rng.uniform(-40, 40, (300, 2))}
+        for name, points in sets.items():
+            for off in ([0.0, 0, 0], [2.1, -2.1, np.deg2rad(5)], [9.0, 7, np.deg2rad(40)]):
+                start = compose(truth, np.array(off))
+                field = map_window(occupancy, start[:2], 90.0)
+                reg = register(field, points, start)
+                before, after = cost(field, points, np.stack([start, reg.pose]))
+                assert after <= before, (i, name, off, before, after)
+                assert (reg.initial_cost, reg.cost) == pytest.approx((before, after))
     truth = drive.poses[8]
     field = map_window(occupancy, truth[:2], 90.0)
     reg = register(field, np.zeros((0, 2)), truth)  # nothing detected: the pose stays

@@ -15,6 +15,7 @@ from radar2lidar.cli.main import app
 from radar2lidar.config import load_config
 from radar2lidar.datasets.conventions import NAVTECH_SWEEP_US
 from radar2lidar.geometry import interpolate_poses, inverse, transform_points
+from radar2lidar.preprocessing.store import load_prepared
 from radar2lidar.simulation.api import simulate
 from radar2lidar.simulation.jobs import map_jobs
 
@@ -70,8 +71,18 @@ def test_benchmark_real_places_every_query_where_the_simulator_put_it(tmp_path: 
     assert set(res["methods"]) >= {"Scan Context (exhaustive)", "Joint", "DiSCO"}
     assert res["cross_modal_realism"]["real"]["scans"] == 40  # the measure, every run
     assert (out / res["cross_modal_realism"]["figure"]).is_file()
-    for m in res["methods"].values():
-        assert 0.0 <= m["recall@1_by_distance"]["10"] <= 1.0
+    (db_path,) = out.rglob("*_map_frame.npz")  # the database, as the methods searched it
+    db_xy = load_prepared(db_path).poses[:, :2]
+    assert res["database"]["frames"] == len(db_xy)
+    metres = np.linalg.norm(placed[:, None, :2] - db_xy[None], axis=2)  # [Q, M]
+    for name, m in res["methods"].items():
+        # the ranking is the whole database, so recall@n ends at the share of queries with a
+        # frame within 10 m (all of them here): a ranking that repeats or loses frames cannot
+        assert m["ranking_length"] == len(db_xy), name
+        assert m["recall@n"][-1] == pytest.approx(np.mean(metres.min(axis=1) <= 10)) == 1.0
+        top1 = metres[np.arange(len(placed)), res["top1"][name]]  # recomputed from the top-1s
+        for d, got in m["recall@1_by_distance"].items():
+            assert got == pytest.approx(np.mean(top1 <= float(d))), (name, d)
     assert all((out / f).stat().st_size > 5_000 for f in res["figures"])
     trained = ["joint", "disco-radar", "disco-lidar"]
     assert res["trained"]["methods"] == trained

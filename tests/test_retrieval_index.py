@@ -8,6 +8,7 @@ import tracemalloc
 
 import numpy as np
 import pytest
+from scipy.spatial.distance import cdist
 from typer.testing import CliRunner
 
 from radar2lidar.errors import DatasetError
@@ -145,7 +146,17 @@ def test_benchmark_retrieval_command(tmp_path):
     res = json.loads((out / "retrieval_benchmark.json").read_text())
     assert res["places"] == 1200 and res["dim"] == 1024 and res["index_built"]
     assert res["factory"].startswith("PCAR128,IVF16,")
-    assert 0 <= res["recall_at_1_index"] <= 1 and res["ms_per_query_single"] > 0
+    assert res["ms_per_query_single"] > 0
+    # exact search by another route: one drive of places 1 m apart, so a top-1 is right within
+    # 3 places of the query's own; these noisy copies are clearly separable
+    bank = np.load(next(out.glob("bank_*.npy")))
+    with np.load(next(out.glob("bank_*.queries.npz"))) as z:
+        queries, places = z["signatures"], z["places"]
+    top1 = np.argmin(cdist(queries, bank, "sqeuclidean"), axis=1)
+    exact = float(np.mean(np.abs(top1 - places) <= 3))
+    assert exact >= 0.9 and res["recall_at_1_exact"] == pytest.approx(exact)
+    # the index is approximate, but a broken one could not come this close
+    assert res["recall_at_1_index"] >= exact - 0.1 and res["top1_agreement_with_exact"] >= 0.9
     assert res["recall_at_1_loss_points"] == pytest.approx(
         100 * (res["recall_at_1_exact"] - res["recall_at_1_index"])
     )

@@ -30,18 +30,9 @@ def test_real_scans_have_the_published_figures(oxford_partial: Path):
         assert lo - 0.005 <= real[key] <= hi + 0.005, (key, real[key])
 
 
-def test_simulated_town_lands_in_the_widened_bands(simulated, oxford_partial: Path):
-    scans, res = simulated
-    sim = intensity_stats(scans, res)
-    real = intensity_stats(real_oxford_scans(oxford_partial), OXFORD_RANGE_RESOLUTION_SDK)
-    report = {k: (round(sim[k], 4), round(real[k], 4)) for k in REAL_BANDS}
-    for key, band in REAL_BANDS.items():
-        lo, hi = widened(band)
-        assert lo <= sim[key] <= hi, f"{key}: simulated vs real {report}"
-
-
-def test_bands_without_real_data(simulated):
-    """The bands are fixed numbers, so this check runs even where the real files are absent."""
+def test_simulated_town_lands_in_the_widened_bands(simulated):
+    """The bands are fixed numbers (the real scans are checked against them above), so this
+    check runs even where the real files are absent."""
     scans, res = simulated
     sim = intensity_stats(scans, res)
     for key, band in REAL_BANDS.items():

@@ -109,7 +109,9 @@ def test_cli_train_and_embed(data, tmp_path):
                             "--out", str(out)])  # fmt: skip
     assert r.exit_code == 2 and "no finished" in r.output
     r = runner.invoke(app, args[:-2] + ["--method", "nope"])
-    assert r.exit_code != 0
+    text = " ".join(r.output.split())
+    assert r.exit_code == 2 and "'nope' is not one of" in text, r.output  # a usage error
+    assert isinstance(r.exception, SystemExit) and "Traceback" not in r.output  # not a crash
 
 
 @pytest.mark.parametrize("mining", ["paper", "batch-hard"])
