@@ -136,7 +136,8 @@ def test_streamed_pr_matches_full_ranking(pair, fake_runs, tmp_path):
         figures=False,
         runs={"joint": fake_runs["joint"]},
     )
-    cfg = EvaluationConfig(full_matrix_max_pairs=1, pr_top_k=10)
+    # a top-k as long as the database streams every pair: the PR must be the full one
+    cfg = EvaluationConfig(full_matrix_max_pairs=1, pr_top_k=len(load_prepared(db)))
     streamed = evaluate(
         db,
         q,
@@ -146,11 +147,16 @@ def test_streamed_pr_matches_full_ranking(pair, fake_runs, tmp_path):
         figures=False,
         runs={"joint": fake_runs["joint"]},
     )
-    for method in ("scan_context", "joint"):
+    # the re-ranking scores its shortlist in both; every other method streams here
+    methods = [m for m, r in full["results"].items() if r["R2L"]["pr_mode"] == "full"]
+    assert methods == ["scan_context", "scan_context_exhaustive", "joint"]
+    for method in methods:
         a, b = full["results"][method]["R2L"], streamed["results"][method]["R2L"]
-        assert b["pr_mode"].startswith("top-")
+        assert b["pr_mode"].startswith("top-") and b["pr_coverage"] == pytest.approx(1.0)
         assert a["recall@n"] == pytest.approx(b["recall@n"])  # ranking does not depend on it
-        assert b["auc"] <= a["auc"] + 1e-9
+        assert b["auc"] == pytest.approx(a["auc"], abs=1e-9)  # neither lower nor higher
+        assert b["max_f1"] == pytest.approx(a["max_f1"], abs=1e-9)
+        assert b["pr"]["max_f1_threshold"] == pytest.approx(a["pr"]["max_f1_threshold"], abs=1e-6)
 
 
 def test_disco_runs_only_where_its_models_are_given(pair, fake_runs, tmp_path):
@@ -296,9 +302,15 @@ def test_margin_and_variant_sweeps_smoke(pair, tmp_path):
             "training.negative_radius=20",
         ],
     )
-    rows = sweep_training("margin", cfg, [db, q], db, q, tmp_path, values=[0.5])
+    # queried with the database itself, a same-sensor task is clearly separable: each query's
+    # own frame is at distance 0, so any working model scores 1.0, however briefly trained
+    rows = sweep_training("margin", cfg, [db, q], db, db, tmp_path, values=[0.5])
     assert {r["task"] for r in rows} == {"L2L", "R2R", "R2L", "L2R"}
     assert all(r["margin"] == 0.5 and 0 <= r["recall_at_1"] <= 1 for r in rows)
+    assert {r["task"]: r["recall_at_1"] for r in rows if r["task"] in ("L2L", "R2R")} == {
+        "L2L": 1.0,
+        "R2R": 1.0,
+    }
     assert (tmp_path / "sweep_margin.png").is_file()
     rows = sweep_training(
         "variant", cfg, [db, q], db, q, tmp_path, values=["separate"], progress=False
