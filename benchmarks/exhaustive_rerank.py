@@ -1,17 +1,20 @@
-"""Joint + exhaustive re-rank: its coarse stage's frequency cut, chosen on simulated radar, and
-its speed at 100,000 places beside exhaustive Scan Context's, measured in the same run.
+"""Joint + exhaustive re-rank: its coarse stage's settings, chosen on simulated radar, and its
+speed at 100,000 places beside exhaustive Scan Context's, measured in the same run.
 
 Part 1 (the choice) queries the simulated radar of a `benchmark real` run (its second drive)
-against its database grown by wrong places, and prints, for each frequency cut, recall@1 and
-how often the top-1 is the full shift search's over every frame. The rule, fixed before any
-figure was read: the smallest cut whose top-1 agrees with the full search on at least 99 % of
-the simulated queries. Real scans take no part in it.
+against its database grown by wrong places and prints, for each frequency cut (all 40 rings
+kept) and then for each number of ring components (at the chosen cut), recall@1 and how often
+the top-1 is the full shift search's over every frame. The rule, written before the 10,000-place
+figures were read (a first look at 1,951 places of one town came before it): the smallest
+setting whose top-1 agrees with the full search on at least 99 % of the simulated queries. Real
+scans take no part in it.
 
 Part 2 (the speed) times each method on the real scans, batched and one query at a time, on a
-database of `--speed-places` places. Rendering 100,000 distinct wrong places is out of reach on
-2 cores, so that database is the grown one, repeated with each copy turned by its own yaw (a
-sector roll of images and embeddings): the search does the work of that many places, but its
-recall there means nothing and is not reported.
+database of `--speed-places` places (`--speed-only`: this part alone, with the code's
+settings). Rendering 100,000 distinct wrong places is out of reach on 2 cores, so that database
+is the grown one repeated, each copy turned by its own yaw (a sector roll of images and
+embeddings): the search does the work of that many places, but its recall there means nothing
+and is not reported.
 
     python benchmarks/exhaustive_rerank.py --bench real_bench --distractors 10000
 """
@@ -26,14 +29,16 @@ from pathlib import Path
 import numpy as np
 
 from radar2lidar.config import EvaluationConfig, load_config
+from radar2lidar.evaluation.ann import ann_search, build_index, plan_index, set_search_params
 from radar2lidar.evaluation.exhaustive_rerank import (
+    COARSE_COMPONENTS,
     COARSE_FREQUENCIES,
-    coarse_spectra,
+    coarse_index,
     exhaustive_rerank,
 )
 from radar2lidar.evaluation.metrics import recall_at_n
 from radar2lidar.evaluation.rerank import rerank
-from radar2lidar.evaluation.retrieval import retrieve_descriptors, retrieve_scan_context
+from radar2lidar.evaluation.retrieval import Retrieval, retrieve_scan_context
 from radar2lidar.evaluation.transfer import correlation_distances
 from radar2lidar.inference.pretrained import joint_run
 from radar2lidar.pipelines.descriptors import load_embedders
@@ -45,23 +50,27 @@ from radar2lidar.preprocessing.store import load_prepared
 AGREEMENT = 0.99  # the rule: the smallest cut whose top-1 is the full search's this often
 
 
-def choose_cut(q_emb, q_poses, db_emb, db_poses, cuts, distance) -> int:
+def choose(q_emb, q_poses, db_emb, db_poses, settings, distance, name, default) -> int:
+    """The first of `settings` ({value: coarse_index keywords}) whose top-1 agrees with the
+    full shift search over every frame on at least AGREEMENT of the queries."""
     full = correlation_distances(q_emb, db_emb).argmin(axis=1)
     hit = recall_at_n(full[:, None], q_poses, db_poses, distance, 1)["recall@1"]
     print(f"full shift search over every frame: R@1 {100 * hit:.1f} % ({len(q_emb)} queries)")
     chosen = None
-    for cut in cuts:
+    for value, keywords in settings.items():
+        index = coarse_index(db_emb, **keywords)
         t0 = time.perf_counter()
-        r = exhaustive_rerank(q_emb, db_emb, 1, db_spectra=coarse_spectra(db_emb, cut))
+        r = exhaustive_rerank(q_emb, db_emb, 1, index=index)
         ms = 1000 * (time.perf_counter() - t0) / len(q_emb)
         agree = float(np.mean(r.ranking[:, 0] == full))
         hit = recall_at_n(r.ranking[:, :1], q_poses, db_poses, distance, 1)["recall@1"]
-        print(f"cut {cut:2d}: R@1 {100 * hit:5.1f} %, top-1 = full search's {100 * agree:5.1f} %, "
-              f"{ms:6.1f} ms / query (batched)")  # fmt: skip
+        print(f"{name} {value:2d}: R@1 {100 * hit:5.1f} %, top-1 = full search's "
+              f"{100 * agree:5.1f} %, {ms:6.1f} ms / query (batched), "
+              f"{index.spectra[:, :, 0].nbytes} bytes a place")  # fmt: skip
         if chosen is None and agree >= AGREEMENT:
-            chosen = cut
-    print(f"chosen by the rule: {chosen} (the code's default: {COARSE_FREQUENCIES})")
-    return chosen or cuts[-1]
+            chosen = value
+    print(f"chosen by the rule: {chosen} (the code's default: {default})")
+    return chosen or max(settings)
 
 
 def turned_copies(x: np.ndarray, copies: int, places: int) -> np.ndarray:
@@ -89,8 +98,10 @@ def main() -> None:
     ap.add_argument("--distractors", type=int, default=10000)
     ap.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped model")
     ap.add_argument("--cuts", default="4,8,12,16,24,32")
+    ap.add_argument("--components", default="4,8,12,16,24,40", help="ring components kept")
     ap.add_argument("--simulated-queries", type=int, default=200)
     ap.add_argument("--speed-places", type=int, default=100_000)
+    ap.add_argument("--speed-only", action="store_true", help="part 2 with the code's settings")
     args = ap.parse_args()
     cfg = load_config("cpu", None, ["simulation.stride=2"])
     pool = distractor_pool(
@@ -106,45 +117,57 @@ def main() -> None:
     emb = load_embedders({"joint": joint_run(args.checkpoint)})["joint"]
     db_emb = emb.embeddings(db.lidar_images(), "lidar")
     db_sig = emb.signatures(db.lidar_images(), "lidar")
-    print(f"part 1: {len(sim)} simulated radar queries, {len(db):,} places")
-    cuts = [int(c) for c in args.cuts.split(",")]
-    cut = choose_cut(emb.embeddings(sim.radar_images(), "radar"), sim.poses, db_emb, db.poses,
-                     cuts, cfg.evaluation.distance_threshold)  # fmt: skip
+    if not args.speed_only:
+        print(f"part 1: {len(sim)} simulated radar queries, {len(db):,} places")
+    cut, components = COARSE_FREQUENCIES, COARSE_COMPONENTS
+    if not args.speed_only:
+        sim_emb, d = emb.embeddings(sim.radar_images(), "radar"), cfg.evaluation.distance_threshold
+        cuts = {int(c): {"frequencies": int(c), "components": 40} for c in args.cuts.split(",")}
+        cut = choose(sim_emb, sim.poses, db_emb, db.poses, cuts, d, "cut", cut)
+        kept = {int(c): {"frequencies": cut, "components": int(c)}
+                for c in args.components.split(",")}  # fmt: skip
+        components = choose(sim_emb, sim.poses, db_emb, db.poses, kept, d, "components",
+                            components)  # fmt: skip
 
     copies = -(-args.speed_places // len(db))
     big_emb = turned_copies(db_emb, copies, args.speed_places)
     big_sc = turned_copies(db.lidar_sc, copies, args.speed_places)
     big_sig = np.concatenate([db_sig] * copies)[: args.speed_places]  # rotation invariant
-    spectra = coarse_spectra(big_emb, cut)
+    t0 = time.perf_counter()
+    index_big = coarse_index(big_emb, cut, components)
+    print(f"coarse index of {len(big_emb):,} places built in {time.perf_counter() - t0:.1f} s")
     q_emb = emb.embeddings(real.radar_images(), "radar")
     q_sig = emb.signatures(real.radar_images(), "radar")
     ev = EvaluationConfig(tasks=("R2L",))
     single = list(range(len(real)))
-    print(f"part 2: {len(real)} real scans, {args.speed_places:,} places, coarse cut {cut}")
+    plan = plan_index(*big_sig.shape)  # as `evaluate` chooses it, built once outside timing
+    index = build_index(big_sig, plan)  # None: exact search
+    if index is not None:
+        set_search_params(index, plan)
+    print(f"part 2: {len(real)} real scans, {args.speed_places:,} places, coarse cut {cut}, "
+          f"{components} components, signature index {plan.kind}")  # fmt: skip
 
-    def signature(s):
-        return retrieve_descriptors(q_sig[s], big_sig, ev, with_pr=False)
+    def signature(s, k=ev.max_n):
+        dist, idx = ann_search(big_sig, index, plan, q_sig[s], k)
+        return Retrieval(idx, dist)
 
     def reranked(s):
-        first = retrieve_descriptors(q_sig[s], big_sig, ev.model_copy(update={"max_n": 100}),
-                                     with_pr=False)  # fmt: skip
-        return rerank(first, q_emb[s], big_emb, ev.rerank_candidates)
+        return rerank(signature(s, ev.rerank_candidates), q_emb[s], big_emb, ev.rerank_candidates)
 
     def exhaustive(s):
-        return exhaustive_rerank(q_emb[s], big_emb, ev.max_n, db_spectra=spectra)
+        return exhaustive_rerank(q_emb[s], big_emb, ev.max_n, index=index_big)
 
     def scan_context(s):
         return retrieve_scan_context(real.radar_sc[s], big_sc, ev, with_pr=False, exhaustive=True)
 
-    signature(slice(0, 1))  # the index is built once, outside the timing
     for label, fn in (("Joint (signature)", signature), ("Joint + re-rank", reranked),
                       ("Joint + exhaustive re-rank", exhaustive),
                       ("Scan Context (exhaustive)", scan_context)):  # fmt: skip
         timed(label, fn, len(real), single)
-    mb = {"embeddings": big_emb.nbytes, "coarse spectra": spectra.nbytes, "scan contexts":
+    mb = {"embeddings": big_emb.nbytes, "coarse index": index_big.nbytes, "scan contexts":
           big_sc.nbytes, "signatures": big_sig.nbytes}  # fmt: skip
-    print(", ".join(f"{k} {v / 1e6:.0f} MB" for k, v in mb.items()),
-          f"; peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")  # fmt: skip
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(", ".join(f"{k} {v / 1e6:.0f} MB" for k, v in mb.items()), f"; peak RSS {rss:.0f} MB")
 
 
 if __name__ == "__main__":

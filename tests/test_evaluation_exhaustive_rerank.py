@@ -5,11 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from radar2lidar.evaluation.exhaustive_rerank import (
-    coarse_scores,
-    coarse_spectra,
-    exhaustive_rerank,
-)
+from radar2lidar.evaluation.exhaustive_rerank import coarse_index, exhaustive_rerank, ring_spectra
 from radar2lidar.evaluation.rerank import shift_search, shift_to_yaw
 
 RINGS, SECTORS = 8, 120
@@ -26,20 +22,38 @@ def band_limited(rng: np.random.Generator, n: int, frequencies: int) -> np.ndarr
     return (images / images.std(axis=(1, 2), keepdims=True)).astype(np.float32)  # unit power
 
 
-def test_coarse_stage_is_the_exact_correlation_for_band_limited_images():
-    """Below its frequency cut the coarse stage loses nothing: a frame turned by a multiple of
-    its shift step scores as high as the frame against itself, above every other frame."""
+@pytest.mark.parametrize("components", [RINGS, 3])
+def test_coarse_stage_is_the_exact_correlation_for_band_limited_images(components: int):
+    """Below its frequency cut, and with the rings' spectra in the span it keeps, the coarse
+    stage loses nothing: a frame turned by a multiple of its shift step scores as high as the
+    frame against itself, above every other frame."""
     rng = np.random.default_rng(0)
     freqs = 15  # 2 x 15 shifts: one every 4 sectors
     db = band_limited(rng, 300, freqs)
+    if components < RINGS:  # every ring a mix of 3 profiles: 3 components span the database
+        db = np.einsum("nps,rp->nrs", db[:, :components], rng.normal(size=(RINGS, components)))
     queries = np.roll(db[[7, 150, 299]], 8, axis=2)
-    spectra = coarse_spectra(db, freqs)
-    assert spectra.shape == (freqs, RINGS, 300) and spectra.dtype == np.complex64
-    scores = coarse_scores(queries, spectra)
-    self_score = coarse_scores(db[:1], spectra)[0, 0]
+    index = coarse_index(db, freqs, components)
+    assert index.spectra.shape == (freqs, components, 300) and len(index) == 300
+    assert index.spectra.dtype == np.complex64
+    scores = index.scores(queries)
+    self_score = index.scores(db[:1])[0, 0]
     np.testing.assert_array_equal(scores.argmax(axis=1), [7, 150, 299])
-    np.testing.assert_allclose(scores.max(axis=1), self_score, rtol=1e-5)
+    np.testing.assert_allclose(scores.max(axis=1), self_score, rtol=1e-4)
     assert np.sort(scores, axis=1)[:, -2].max() < 0.8 * self_score
+    np.testing.assert_allclose(index.head(10).scores(queries), scores[:, :10], rtol=1e-5)
+
+
+def test_components_lose_nothing_within_the_span_and_something_below_it():
+    """Every score, not only the best: kept components that span the rings' spectra give the
+    scores of all 40 rings; one component fewer does not (the control)."""
+    rng = np.random.default_rng(4)
+    base = band_limited(rng, 200, 15)
+    db = np.einsum("nps,rp->nrs", base[:, :3], rng.normal(size=(RINGS, 3)))
+    queries = np.roll(db[:5], 3, axis=2) + 0.5 * rng.normal(size=(5, RINGS, SECTORS))
+    full = coarse_index(db, 15, RINGS).scores(queries)
+    np.testing.assert_allclose(coarse_index(db, 15, 3).scores(queries), full, atol=1e-5)
+    assert np.abs(coarse_index(db, 15, 2).scores(queries) - full).max() > 1e-2
 
 
 def test_exhaustive_rerank_finds_the_frame_anywhere_in_the_database():
@@ -76,4 +90,4 @@ def test_full_ranking_holds_every_frame_once_with_the_tail_scored_worst():
 @pytest.mark.parametrize("chunk", [7, 4096])
 def test_database_spectra_do_not_depend_on_the_chunking(chunk: int):
     db = band_limited(np.random.default_rng(3), 50, 9)
-    np.testing.assert_array_equal(coarse_spectra(db, 9, chunk=chunk), coarse_spectra(db, 9))
+    np.testing.assert_array_equal(ring_spectra(db, 9, chunk=chunk), ring_spectra(db, 9, 4096))

@@ -119,23 +119,25 @@ class DescriptorBank:
             self._joint_pass(session, modality)
         return self._cache[key]
 
-    def coarse_spectra(self, method: str, session: str, modality: str) -> np.ndarray:
-        """The embeddings' low azimuth frequencies that Joint + exhaustive re-rank searches."""
-        from radar2lidar.evaluation.exhaustive_rerank import coarse_spectra
+    def coarse_index(self, method: str, session: str, modality: str) -> Any:
+        """The embeddings' coarse index that Joint + exhaustive re-rank searches first."""
+        from radar2lidar.evaluation.exhaustive_rerank import coarse_index
 
-        key = (f"{signature_method(method)} coarse spectra", session, modality)
+        key = (f"{signature_method(method)} coarse index", session, modality)
         if key not in self._cache:
-            self._cache[key] = coarse_spectra(self.embeddings(method, session, modality))
+            self._cache[key] = coarse_index(self.embeddings(method, session, modality))
         return self._cache[key]
 
     def head(self, session: str, n: int) -> DescriptorBank:
-        """A bank whose `session` is that session's first `n` frames, sharing every descriptor
-        computed so far (a database grown by appended places is embedded once)."""
+        """A bank whose `session` is that session's first `n` frames, sharing every per-frame
+        descriptor computed so far (a database grown by appended places is embedded once)."""
         sessions = dict(self.sessions)
         sessions[session] = sessions[session].select(np.arange(n), sessions[session].name)
         bank = DescriptorBank(sessions, self.embedders, self.log)
+        # descriptors per frame are sliced; an index learned from the frames is built anew
         bank._cache = {
-            k: (v[..., :n] if "coarse spectra" in k[0] else v[:n]) if k[1] == session else v
+            k: v[:n] if k[1] == session else v
             for k, v in self._cache.items()
+            if k[1] != session or isinstance(v, np.ndarray)
         }
         return bank

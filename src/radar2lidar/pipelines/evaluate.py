@@ -91,7 +91,7 @@ def run_tasks(
                 bank.embeddings(method, db_session, db_mod),
                 ranking_length(len(db), cfg),
                 candidates=cfg.rerank_candidates,
-                db_spectra=bank.coarse_spectra(method, db_session, db_mod),
+                index=bank.coarse_index(method, db_session, db_mod),
             )
         else:
             r = retrieve_descriptors(q, db, cfg, with_pr=with_pr)

@@ -39,12 +39,12 @@ def evenly_spaced(seq: PreparedSequence, n: int) -> PreparedSequence:
 
 def database_megabytes(bank: DescriptorBank, method: str) -> float:
     """What `method` keeps per database in memory to search it: scan contexts, signatures, and
-    the embeddings (and their coarse spectra) that the re-ranking methods shift-search."""
+    the embeddings (and their coarse index) that the re-ranking methods shift-search."""
     parts = [bank.get(method, "database", "lidar")]
     if method in RERANK_METHODS:
         parts.append(bank.embeddings(method, "database", "lidar"))
     if method == "joint_exhaustive":
-        parts = parts[1:] + [bank.coarse_spectra(method, "database", "lidar")]
+        parts = parts[1:] + [bank.coarse_index(method, "database", "lidar")]
     return sum(p.nbytes for p in parts) / 1e6
 
 
@@ -59,8 +59,6 @@ def _warm(bank: DescriptorBank, queries: Sequence[str]) -> None:
             bank.get(method, session, modality)
             if method in RERANK_METHODS:
                 bank.embeddings(method, session, modality)
-            if method == "joint_exhaustive" and session == "database":
-                bank.coarse_spectra(method, session, modality)
 
 
 def run_scale_study(
@@ -90,6 +88,8 @@ def run_scale_study(
     result: dict[str, Any] = {name: {} for name in queries}
     for n in counts:
         bank = full.head("database", len(database) + n)
+        if bank.can_run("joint_exhaustive", "R2L"):  # built with the database, not per query
+            bank.coarse_index("joint_exhaustive", "database", "lidar")
         db_poses = bank.sessions["database"].poses
         ranked = timing.model_copy(update={"max_n": len(db_poses)})
         for name, q in queries.items():
