@@ -89,3 +89,6 @@ class FakeEmbedder:
 
     def embeddings(self, images: np.ndarray, modality: str) -> np.ndarray:
         return np.asarray(images, np.float32)
+
+    def embeddings_and_signatures(self, images: np.ndarray, modality: str) -> tuple:
+        return self.embeddings(images, modality), self.signatures(images, modality)

@@ -72,7 +72,7 @@ def test_benchmark_real_places_every_query_where_the_simulator_put_it(tmp_path: 
     assert set(res["methods"]) >= {"Scan Context (exhaustive)", "Joint", "DiSCO"}
     assert res["cross_modal_realism"]["real"]["scans"] == 40  # the measure, every run
     assert (out / res["cross_modal_realism"]["figure"]).is_file()
-    (db_path,) = out.rglob("*_map_frame.npz")  # the database, as the methods searched it
+    db_path = out / "prepared" / "session_00_map_frame.npz"  # the database, as searched
     db_xy = load_prepared(db_path).poses[:, :2]
     assert res["database"]["frames"] == len(db_xy)
     metres = np.linalg.norm(placed[:, None, :2] - db_xy[None], axis=2)  # [Q, M]

@@ -156,8 +156,8 @@ class EvaluationConfig(Section):
         100,
         gt=0,
         description="Joint + re-rank: signature neighbours re-ranked by embeddings (chosen on "
-        "simulation: benchmarks/rerank_candidates.py); Joint + exhaustive re-rank: as many of "
-        "the coarse stage's",
+        "simulation: benchmarks/rerank_candidates.py); Joint + exhaustive re-rank re-ranks as "
+        "many of its coarse stage's best",
     )
     recall_distances: tuple[float, ...] = Field(
         (1.0, 3.0, 5.0, 10.0), description="metres: recall@1 is also reported at each of these"

@@ -26,7 +26,7 @@ METHODS: dict[str, str] = {
     "disco": "DiSCO",
     "joint": "Joint",
     "joint_rerank": "Joint + re-rank",  # signature top-k re-ranked by embedding shift search
-    # the embedding shift search against every frame, pruned by a bound that keeps the best
+    # every frame by the embeddings' low-frequency correlation, its best k shift-searched in full
     "joint_exhaustive": "Joint + exhaustive re-rank",
 }
 RERANK_METHODS = ("joint_rerank", "joint_exhaustive")  # ranked by embedding shift search

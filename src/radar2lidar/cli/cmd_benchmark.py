@@ -221,13 +221,8 @@ def real_command(
     """
     from radar2lidar.inference.pretrained import joint_run
     from radar2lidar.pipelines.distractors import default_sources, parse_source
-    from radar2lidar.pipelines.real_radar import (
-        QUERY_SETS,
-        query_table,
-        run_real_benchmark,
-        scale_table,
-        table_title,
-    )
+    from radar2lidar.pipelines.real_radar import query_table, run_real_benchmark, table_title
+    from radar2lidar.pipelines.real_radar_scale import QUERY_SETS, scale_table
     from radar2lidar.pipelines.report import rich_table
 
     counts = parse_counts(distractors, "--distractors")

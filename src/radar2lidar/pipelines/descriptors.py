@@ -105,6 +105,7 @@ class DescriptorBank:
         return self._cache[key]
 
     def _joint_pass(self, session: str, modality: str) -> None:
+        """Joint's signatures and embeddings of a session, from one forward pass."""
         self.log(f"Joint signatures and embeddings of the {session} {modality} frames")
         images = self.sessions[session].images(modality)
         emb, sig = self.embedder("joint", modality).embeddings_and_signatures(images, modality)

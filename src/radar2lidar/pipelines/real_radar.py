@@ -42,7 +42,7 @@ from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders, lo
 from radar2lidar.pipelines.distractors import DistractorSource, check_capacity, distractor_pool
 from radar2lidar.pipelines.evaluate import run_tasks
 from radar2lidar.pipelines.map_drives import drive_pair, in_map_frame, route_prefix
-from radar2lidar.pipelines.real_radar_scale import QUERY_SETS, evenly_spaced, run_scale_study
+from radar2lidar.pipelines.real_radar_scale import evenly_spaced, run_scale_study, scale_report
 from radar2lidar.pipelines.report import markdown_table
 from radar2lidar.pipelines.stages import StageTimer, make_logger, train_methods
 from radar2lidar.preprocessing.polar_images import quantise, radar_scan_context
@@ -387,38 +387,3 @@ def run_real_benchmark(
     write_json_atomic(out / "real_radar.json", result)
     write_text_atomic(out / "results.md", "\n".join(report))
     return result
-
-
-def scale_table(scale: Mapping[str, Any], queries: str) -> tuple[list[str], list[list[str]]]:
-    """(columns, rows) of the scale study for one query set: a row per method and N."""
-    cols = ["Method", "wrong places", *(f"R@1 {d:g} m" for d in REPORTED_M), "median rank",
-            "worst rank", "in first 100", "ms / query", "database MB"]  # fmt: skip
-    rows = []
-    for n, per_method in scale[queries].items():
-        for name, m in per_method.items():
-            worst = f"{m['worst_rank']:g}" if "worst_rank" in m else "-"
-            if m.get("worst_rank_is_lower_bound"):
-                worst = ">=" + worst
-            rows.append(
-                [
-                    name,
-                    f"{int(n):,}",
-                    *(f"{100 * m['recall@1_by_distance'][f'{d:g}']:.0f}" for d in REPORTED_M),
-                    f"{m['median_rank']:g}" if "median_rank" in m else "-",
-                    worst,
-                    f"{100 * m['share_in_first_100']:.0f} %" if "share_in_first_100" in m else "-",
-                    f"{m['ms_per_query']:.1f}",
-                    f"{m['database_mb']:.1f}",
-                ]
-            )
-    return cols, rows
-
-
-def scale_report(scale: Mapping[str, Any]) -> list[str]:
-    lines = []
-    for queries in ("real", "simulated"):
-        if queries in scale:
-            lines += [f"## {QUERY_SETS[queries]} against the database grown by wrong places"]
-            lines += ["", *markdown_table(*scale_table(scale, queries)), ""]
-    lines += [f"Wrong places from {', '.join(scale['sources'])}; {scale['timed']}.", ""]
-    return lines

@@ -24,6 +24,7 @@ from radar2lidar.evaluation.transfer import bank_transfer
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders
 from radar2lidar.pipelines.distractors import with_distractors
 from radar2lidar.pipelines.evaluate import run_tasks
+from radar2lidar.pipelines.report import markdown_table
 from radar2lidar.preprocessing.store import PreparedSequence
 from radar2lidar.vocabulary import METHODS, RERANK_METHODS
 
@@ -86,6 +87,7 @@ def run_scale_study(
     _warm(full, list(queries))
     timing = cfg.model_copy(update={"tasks": ("R2L",)})
     result: dict[str, Any] = {name: {} for name in queries}
+    result["distances"] = list(distances)
     for n in counts:
         bank = full.head("database", len(database) + n)
         if bank.can_run("joint_exhaustive", "R2L"):  # built with the database, not per query
@@ -117,3 +119,40 @@ def run_scale_study(
         "computed beforehand"
     )
     return result
+
+
+def scale_table(scale: Mapping[str, Any], queries: str) -> tuple[list[str], list[list[str]]]:
+    """(columns, rows) of the scale study for one query set: a row per method and N."""
+    distances = scale["distances"]
+    cols = ["Method", "wrong places", *(f"R@1 {d:g} m" for d in distances), "median rank",
+            "worst rank", "in first 100", "ms / query", "database MB"]  # fmt: skip
+    rows = []
+    for n, per_method in scale[queries].items():
+        for name, m in per_method.items():
+            worst = f"{m['worst_rank']:g}" if "worst_rank" in m else "-"
+            if m.get("worst_rank_is_lower_bound"):
+                worst = ">=" + worst
+            rows.append(
+                [
+                    name,
+                    f"{int(n):,}",
+                    *(f"{100 * m['recall@1_by_distance'][f'{d:g}']:.0f}" for d in distances),
+                    f"{m['median_rank']:g}" if "median_rank" in m else "-",
+                    worst,
+                    f"{100 * m['share_in_first_100']:.0f} %" if "share_in_first_100" in m else "-",
+                    f"{m['ms_per_query']:.1f}",
+                    f"{m['database_mb']:.1f}",
+                ]
+            )
+    return cols, rows
+
+
+def scale_report(scale: Mapping[str, Any]) -> list[str]:
+    """The scale study as markdown: a table per query set, then where the places came from."""
+    lines = []
+    for queries in ("real", "simulated"):
+        if queries in scale:
+            lines += [f"## {QUERY_SETS[queries]} against the database grown by wrong places"]
+            lines += ["", *markdown_table(*scale_table(scale, queries)), ""]
+    lines += [f"Wrong places from {', '.join(scale['sources'])}; {scale['timed']}.", ""]
+    return lines
