@@ -3,8 +3,9 @@ speed at 100,000 places beside exhaustive Scan Context's, measured in the same r
 
 Part 1 (the choice) queries the simulated radar of a `benchmark real` run (its second drive)
 against its database grown by wrong places and prints, for each frequency cut (all 40 rings
-kept) and then for each number of ring components (at the chosen cut), recall@1 and how often
-the top-1 is the full shift search's over every frame. The rule, written before the 10,000-place
+kept), then each number of ring components (at the chosen cut), then each number of candidates
+shift-searched in full (at both), recall@1 and how often the top-1 is the full shift search's
+over every frame. The rule, written before the 10,000-place
 figures were read (a first look at 1,951 places of one town came before it): the smallest
 setting whose top-1 agrees with the full search on at least 99 % of the simulated queries. Real
 scans take no part in it.
@@ -22,6 +23,7 @@ and is not reported.
 from __future__ import annotations
 
 import argparse
+import functools
 import resource
 import time
 from pathlib import Path
@@ -47,20 +49,23 @@ from radar2lidar.pipelines.real_radar_scale import evenly_spaced
 from radar2lidar.pipelines.stages import StageTimer
 from radar2lidar.preprocessing.store import load_prepared
 
-AGREEMENT = 0.99  # the rule: the smallest cut whose top-1 is the full search's this often
+AGREEMENT = 0.99  # the rule: the smallest setting whose top-1 is the full search's this often
 
 
-def choose(q_emb, q_poses, db_emb, db_poses, settings, distance, name, default) -> int:
-    """The first of `settings` ({value: coarse_index keywords}) whose top-1 agrees with the
-    full shift search over every frame on at least AGREEMENT of the queries."""
-    full = correlation_distances(q_emb, db_emb).argmin(axis=1)
+def ints(text: str) -> list[int]:
+    return [int(part) for part in text.split(",")]
+
+
+def choose(full, q_emb, q_poses, db_emb, db_poses, settings, distance, name, default) -> int:
+    """The first of `settings` ({value: (coarse_index keywords, candidates)}) whose top-1 agrees
+    with the full shift search over every frame (`full`) on at least AGREEMENT of the queries."""
     hit = recall_at_n(full[:, None], q_poses, db_poses, distance, 1)["recall@1"]
     print(f"full shift search over every frame: R@1 {100 * hit:.1f} % ({len(q_emb)} queries)")
     chosen = None
-    for value, keywords in settings.items():
+    for value, (keywords, candidates) in settings.items():
         index = coarse_index(db_emb, **keywords)
         t0 = time.perf_counter()
-        r = exhaustive_rerank(q_emb, db_emb, 1, index=index)
+        r = exhaustive_rerank(q_emb, db_emb, 1, candidates=candidates, index=index)
         ms = 1000 * (time.perf_counter() - t0) / len(q_emb)
         agree = float(np.mean(r.ranking[:, 0] == full))
         hit = recall_at_n(r.ranking[:, :1], q_poses, db_poses, distance, 1)["recall@1"]
@@ -99,6 +104,7 @@ def main() -> None:
     ap.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped model")
     ap.add_argument("--cuts", default="4,8,12,16,24,32")
     ap.add_argument("--components", default="4,8,12,16,24,40", help="ring components kept")
+    ap.add_argument("--candidates", default="10,25,50,100", help="shift-searched in full")
     ap.add_argument("--simulated-queries", type=int, default=200)
     ap.add_argument("--speed-places", type=int, default=100_000)
     ap.add_argument("--speed-only", action="store_true", help="part 2 with the code's settings")
@@ -120,14 +126,18 @@ def main() -> None:
     if not args.speed_only:
         print(f"part 1: {len(sim)} simulated radar queries, {len(db):,} places")
     cut, components = COARSE_FREQUENCIES, COARSE_COMPONENTS
+    k = cfg.evaluation.exhaustive_candidates
     if not args.speed_only:
         sim_emb, d = emb.embeddings(sim.radar_images(), "radar"), cfg.evaluation.distance_threshold
-        cuts = {int(c): {"frequencies": int(c), "components": 40} for c in args.cuts.split(",")}
-        cut = choose(sim_emb, sim.poses, db_emb, db.poses, cuts, d, "cut", cut)
-        kept = {int(c): {"frequencies": cut, "components": int(c)}
-                for c in args.components.split(",")}  # fmt: skip
-        components = choose(sim_emb, sim.poses, db_emb, db.poses, kept, d, "components",
-                            components)  # fmt: skip
+        full = correlation_distances(sim_emb, db_emb).argmin(axis=1)
+        pick = functools.partial(choose, full, sim_emb, sim.poses, db_emb, db.poses, distance=d)
+        cuts = {c: ({"frequencies": c, "components": 40}, 100) for c in ints(args.cuts)}
+        cut = pick(cuts, name="cut", default=cut)
+        kept = {c: ({"frequencies": cut, "components": c}, 100) for c in ints(args.components)}
+        components = pick(kept, name="components", default=components)
+        shortlists = {n: ({"frequencies": cut, "components": components}, n)
+                      for n in ints(args.candidates)}  # fmt: skip
+        k = pick(shortlists, name="candidates", default=k)
 
     copies = -(-args.speed_places // len(db))
     big_emb = turned_copies(db_emb, copies, args.speed_places)
@@ -145,7 +155,7 @@ def main() -> None:
     if index is not None:
         set_search_params(index, plan)
     print(f"part 2: {len(real)} real scans, {args.speed_places:,} places, coarse cut {cut}, "
-          f"{components} components, signature index {plan.kind}")  # fmt: skip
+          f"{components} components, {k} candidates, signature index {plan.kind}")  # fmt: skip
 
     def signature(s, k=ev.max_n):
         dist, idx = ann_search(big_sig, index, plan, q_sig[s], k)
@@ -155,7 +165,7 @@ def main() -> None:
         return rerank(signature(s, ev.rerank_candidates), q_emb[s], big_emb, ev.rerank_candidates)
 
     def exhaustive(s):
-        return exhaustive_rerank(q_emb[s], big_emb, ev.max_n, index=index_big)
+        return exhaustive_rerank(q_emb[s], big_emb, ev.max_n, candidates=k, index=index_big)
 
     def scan_context(s):
         return retrieve_scan_context(real.radar_sc[s], big_sc, ev, with_pr=False, exhaustive=True)

@@ -156,8 +156,13 @@ class EvaluationConfig(Section):
         100,
         gt=0,
         description="Joint + re-rank: signature neighbours re-ranked by embeddings (chosen on "
-        "simulation: benchmarks/rerank_candidates.py); Joint + exhaustive re-rank re-ranks as "
-        "many of its coarse stage's best",
+        "simulation: benchmarks/rerank_candidates.py)",
+    )
+    exhaustive_candidates: int = Field(
+        50,
+        gt=0,
+        description="Joint + exhaustive re-rank: its coarse stage's best, shift-searched in full "
+        "(chosen on simulation: benchmarks/exhaustive_rerank.py)",
     )
     recall_distances: tuple[float, ...] = Field(
         (1.0, 3.0, 5.0, 10.0), description="metres: recall@1 is also reported at each of these"

@@ -7,8 +7,8 @@ places). The embeddings' shift search over every frame keeps the place, but cost
 a 4,800-value correlation per frame. Its first stage here keeps only the `frequencies` lowest
 rfft bins along the sectors, and of the 40 rings' spectra at each bin only their principal
 components: one complex matrix product per bin ranks every frame by its low-pass correlation
-peak, read at 2 x `frequencies` shifts. The `candidates` best are then shift-searched in full,
-as Joint + re-rank does with the signature's.
+peak, read at 2 x `frequencies` shifts. The `candidates` best (evaluation.exhaustive_candidates)
+are then shift-searched in full, as Joint + re-rank does with the signature's.
 
 A strict bound was tried first: the inner product of per-ring amplitude spectra bounds the
 correlation at every shift, so a search in bound order can stop early and stay exact. On the
@@ -71,7 +71,8 @@ class CoarseIndex:
         out = np.empty((q.shape[1], m), np.float32)
         step = max(1, COARSE_VALUES // (m * freqs))
         for s in range(0, q.shape[1], step):
-            prod = np.matmul(q[:, s : s + step], self.spectra)  # [F, c, M]
+            block = np.ascontiguousarray(q[:, s : s + step])
+            prod = np.matmul(block, self.spectra)  # [F, c, M]
             parts = np.concatenate([prod.real, prod.imag]).reshape(2 * freqs, -1)
             out[s : s + step] = (synthesis @ parts).max(axis=0).reshape(-1, m)
         return out
@@ -107,7 +108,7 @@ def exhaustive_rerank(
     db_embeddings: np.ndarray,
     ranking_length: int,
     *,
-    candidates: int = 100,
+    candidates: int = 50,
     index: CoarseIndex | None = None,
 ) -> Retrieval:
     """Every query [Q, R, S] against every database embedding [M, R, S]: the `candidates` best
@@ -124,7 +125,7 @@ def exhaustive_rerank(
     else:
         part = np.broadcast_to(np.arange(m), scores.shape)
     order = np.take_along_axis(part, np.argsort(-np.take_along_axis(scores, part, 1), 1), 1)
-    dist, shift = shift_search(query_embeddings, db_embeddings, order[:, :k], dtype=np.float32)
+    dist, shift = shift_search(query_embeddings, db_embeddings, order[:, :k])
     best = np.argsort(dist, axis=1, kind="stable")
     head = np.take_along_axis(order[:, :k], best, 1)
     head_dist = np.take_along_axis(dist, best, 1).astype(np.float32)

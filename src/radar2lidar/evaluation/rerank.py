@@ -14,27 +14,23 @@ from radar2lidar.evaluation.retrieval import Retrieval
 from radar2lidar.geometry import wrap_angle
 
 
-def unit_images(images: np.ndarray, dtype: type = np.float64) -> np.ndarray:
-    """Zero-mean, unit-norm images [N, R, S] (float64 unless told): the correlation becomes a
-    cosine."""
-    x = np.asarray(images, dtype)
-    x = x - x.mean(axis=(1, 2), keepdims=True)
-    norm = np.linalg.norm(x.reshape(len(x), -1), axis=1)
-    return x / np.maximum(norm, 1e-12)[:, None, None]
+def unit_images(images: np.ndarray) -> np.ndarray:
+    """Zero-mean, unit-norm images [N, R, S] in float64: the correlation becomes a cosine.
+    Flat rows and an einsum norm: three times faster than axis-tuple reductions, and the
+    re-rankings normalise every candidate of every query."""
+    x = np.array(images, np.float64).reshape(len(images), -1)
+    x -= x.mean(axis=1, keepdims=True)
+    x /= np.maximum(np.sqrt(np.einsum("ij,ij->i", x, x)), 1e-12)[:, None]
+    return x.reshape(np.shape(images))
 
 
 def shift_search(
-    query: np.ndarray,
-    database: np.ndarray,
-    candidates: np.ndarray,
-    chunk: int = 64,
-    dtype: type = np.float64,
+    query: np.ndarray, database: np.ndarray, candidates: np.ndarray, chunk: int = 64
 ) -> tuple[np.ndarray, np.ndarray]:
     """For each query [Q, R, S] and each of its candidates [Q, K] in `database` [M, R, S]:
     (1 - the best normalised circular cross-correlation over the S sector shifts, that shift),
-    both [Q, K]. Shift s compares query column c with candidate column c + s. float32 `dtype`
-    halves the FFTs' cost (a hot path at scale); distances then differ by about 1e-7."""
-    q = unit_images(query, dtype)
+    both [Q, K]. Shift s compares query column c with candidate column c + s."""
+    q = unit_images(query)
     cand = np.asarray(candidates, np.int64)
     sectors = q.shape[2]
     fq = np.fft.rfft(q, axis=2)
@@ -42,7 +38,7 @@ def shift_search(
     shift = np.empty(cand.shape, np.int64)
     for s in range(0, len(q), chunk):
         c = cand[s : s + chunk]  # only the candidates are normalised: the database can be large
-        db = unit_images(database[c.ravel()], dtype).reshape(*c.shape, *database.shape[1:])
+        db = unit_images(database[c.ravel()]).reshape(*c.shape, *database.shape[1:])
         fd = np.fft.rfft(db, axis=3)  # [c, K, R, F]
         corr = np.fft.irfft((np.conj(fq[s : s + chunk, None]) * fd).sum(axis=2), n=sectors)
         shift[s : s + chunk] = corr.argmax(axis=2)

@@ -90,7 +90,7 @@ def run_tasks(
                 bank.embeddings(method, query_session, q_mod),
                 bank.embeddings(method, db_session, db_mod),
                 ranking_length(len(db), cfg),
-                candidates=cfg.rerank_candidates,
+                candidates=cfg.exhaustive_candidates,
                 index=bank.coarse_index(method, db_session, db_mod),
             )
         else:
