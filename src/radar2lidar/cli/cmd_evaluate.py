@@ -53,9 +53,12 @@ def evaluate_command(
     Scan Context always runs, twice: as the paper runs it (top-1 among 1 % ring-key
     candidates) and exhaustive (every frame at every shift, the stronger baseline). DiSCO runs
     where its runs cover the task (R2R needs --disco-radar, L2L --disco-lidar, R2L and L2R
-    both); Joint and "Joint + re-rank" (its signature's evaluation.rerank_candidates nearest
-    frames re-ordered by embedding shift search, with a yaw estimate) with --checkpoint, or with
-    the shipped pretrained model when none is given (and it fits the sessions' polar grid).
+    both); Joint, "Joint + re-rank" (its signature's evaluation.rerank_candidates nearest
+    frames re-ordered by embedding shift search, with a yaw estimate) and "Joint + exhaustive
+    re-rank" (every frame scored by a coarse embedding correlation, its
+    evaluation.exhaustive_candidates best shift-searched in full: what holds among many wrong
+    places) with --checkpoint, or with the shipped pretrained model when none is given (and it
+    fits the sessions' polar grid).
 
     Writes OUT/metrics.json (recall@1 under both denominators and at 1, 3, 5 and 10 m,
     recall@1..25, recall@1 %, the true place's median rank, PR max F1 and AUC, the re-rank's
