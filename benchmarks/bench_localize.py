@@ -93,7 +93,9 @@ def main() -> None:
     )
     q.detections = pts
     j = rows["joint"]
-    (refined, _), t_refine = timed(lambda: loc.refine_poses(q, db, j["chosen"], j["poses"], False))
+    (refined, _), t_refine = timed(
+        lambda: loc.refine_poses(q, db, j["chosen"], j["poses"], False)
+    )
     place_s = t_read + j["match_s"] + j["yaw_s"]
     sc_s = t_read + rows["scan-context"]["match_s"] + rows["scan-context"]["yaw_s"]
     err_place = pose_errors(j["poses"], q.truth)[0]

@@ -121,8 +121,7 @@ def main() -> None:
     )
     real = load_prepared(args.bench / "real_queries.npz")
     emb = load_embedders({"joint": joint_run(args.checkpoint)})["joint"]
-    db_emb = emb.embeddings(db.lidar_images(), "lidar")
-    db_sig = emb.signatures(db.lidar_images(), "lidar")
+    db_emb, db_sig = emb.embeddings_and_signatures(db.lidar_images(), "lidar")
     if not args.speed_only:
         print(f"part 1: {len(sim)} simulated radar queries, {len(db):,} places")
     cut, components = COARSE_FREQUENCIES, COARSE_COMPONENTS
@@ -146,8 +145,7 @@ def main() -> None:
     t0 = time.perf_counter()
     index_big = coarse_index(big_emb, cut, components)
     print(f"coarse index of {len(big_emb):,} places built in {time.perf_counter() - t0:.1f} s")
-    q_emb = emb.embeddings(real.radar_images(), "radar")
-    q_sig = emb.signatures(real.radar_images(), "radar")
+    q_emb, q_sig = emb.embeddings_and_signatures(real.radar_images(), "radar")
     ev = EvaluationConfig(tasks=("R2L",))
     single = list(range(len(real)))
     plan = plan_index(*big_sig.shape)  # as `evaluate` chooses it, built once outside timing

@@ -108,7 +108,7 @@ def exhaustive_rerank(
     db_embeddings: np.ndarray,
     ranking_length: int,
     *,
-    candidates: int = 50,
+    candidates: int,
     index: CoarseIndex | None = None,
 ) -> Retrieval:
     """Every query [Q, R, S] against every database embedding [M, R, S]: the `candidates` best
@@ -119,7 +119,8 @@ def exhaustive_rerank(
         index = coarse_index(db_embeddings)
     scores = index.scores(query_embeddings)
     m = scores.shape[1]
-    k, length = min(candidates, m), max(min(ranking_length, m), min(candidates, m))
+    k = min(candidates, m)
+    length = max(min(ranking_length, m), k)
     if length < m:
         part = np.argpartition(-scores, length - 1, axis=1)[:, :length]
     else:

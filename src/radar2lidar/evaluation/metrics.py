@@ -88,6 +88,16 @@ def recall_at_n(
     }
 
 
+def recall_by_distance(
+    ranking: np.ndarray, query_poses: np.ndarray, db_poses: np.ndarray, distances
+) -> dict[str, float]:
+    """{'3': recall@1 within 3 m, ...} for each of `distances` metres."""
+    return {
+        f"{d:g}": recall_at_n(ranking[:, :1], query_poses, db_poses, d, 1)["recall@1"]
+        for d in distances
+    }
+
+
 def top1_correct(
     ranking: np.ndarray, query_poses: np.ndarray, db_poses: np.ndarray, distance: float
 ) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from radar2lidar.evaluation.metrics import recall_at_n, true_place_rank
+from radar2lidar.evaluation.metrics import recall_by_distance, true_place_rank
 
 SHORTLIST = 100  # the re-ranking's candidates: a true place beyond them is lost to it
 
@@ -20,10 +20,7 @@ def scale_metrics(
     """Recall@1 within each of `distances` metres, and the median and worst 1-based rank of the
     first frame within `rank_distance` with the share of queries whose true place is in the first
     `SHORTLIST`. A rank beyond the ranking [Q, K] counts as K + 1 (reported as a lower bound)."""
-    recall = {
-        f"{d:g}": recall_at_n(ranking[:, :1], query_poses, db_poses, d, 1)["recall@1"]
-        for d in distances
-    }
+    recall = recall_by_distance(ranking, query_poses, db_poses, distances)
     rank = true_place_rank(ranking, query_poses, db_poses, rank_distance)
     rank = rank[~np.isnan(rank)]
     beyond = ranking.shape[1] + 1.0

@@ -10,6 +10,7 @@ from radar2lidar.config import EvaluationConfig
 from radar2lidar.evaluation.metrics import (
     nearest_database_distance,
     recall_at_n,
+    recall_by_distance,
     top1_correct,
     true_place_rank,
 )
@@ -29,10 +30,9 @@ def task_metrics(
     rank of the true place and, when similarities were kept, PR / max F1 / AUC."""
     d = cfg.distance_threshold if distance is None else distance
     out = recall_at_n(r.ranking, query_poses, db_poses, d, cfg.max_n)
-    out["recall@1_by_distance"] = {
-        f"{x:g}": recall_at_n(r.ranking[:, :1], query_poses, db_poses, x, 1)["recall@1"]
-        for x in cfg.recall_distances
-    }
+    out["recall@1_by_distance"] = recall_by_distance(
+        r.ranking, query_poses, db_poses, cfg.recall_distances
+    )
     # where the true place ranks: None when the median lies beyond the ranking's length
     rank = true_place_rank(r.ranking, query_poses, db_poses, d)
     rank = rank[~np.isnan(rank)]

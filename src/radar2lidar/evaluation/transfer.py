@@ -73,16 +73,15 @@ def transfer_measure(
     return out
 
 
-def bank_transfer(bank, query_poses: np.ndarray, distance: float) -> dict[str, list[float]]:
-    """`transfer_measure` of Joint from a DescriptorBank holding the sessions 'real', 'twin'
-    and 'database' (lidar)."""
-    views = {}
-    for session, modality in (("real", "radar"), ("twin", "radar"), ("database", "lidar")):
-        views[session] = {
+def bank_transfer(bank, distance: float, real: str = "real") -> dict[str, list[float]]:
+    """`transfer_measure` of Joint from a DescriptorBank holding the real scans (session
+    `real`), their twins ('twin') and the lidar 'database'."""
+    views = [
+        {
             "signature": bank.get("joint", session, modality),
             "embedding": bank.embeddings("joint", session, modality),
         }
-    db_poses = bank.sessions["database"].poses
-    return transfer_measure(
-        views["real"], views["twin"], views["database"], query_poses, db_poses, distance
-    )
+        for session, modality in ((real, "radar"), ("twin", "radar"), ("database", "lidar"))
+    ]
+    poses = (bank.sessions[real].poses, bank.sessions["database"].poses)
+    return transfer_measure(*views, *poses, distance)

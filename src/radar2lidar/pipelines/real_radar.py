@@ -118,9 +118,12 @@ def score_queries(
     cfg: EvaluationConfig,
     out: Path,
     progress: bool,
+    twin_path: Path | None = None,
 ) -> dict[str, Any]:
     """R2L of every method for the real queries: metrics, top-1 per query and one figure each.
-    The ranking is the whole database, so the true place's rank is exact."""
+    The ranking is the whole database, so the true place's rank is exact. With the scans'
+    twins (`twin_path`) and a Joint run, Joint's transfer measure too, from the same
+    descriptors."""
     from radar2lidar.plotting.real_radar import plot_real_matches
 
     db, q = load_sessions(db_path, q_path)
@@ -133,8 +136,12 @@ def score_queries(
         }
     )
     embedders = load_embedders(runs, db.radar_sc.shape[1:])
-    bank = DescriptorBank({"database": db, "query": q}, embedders, make_logger(progress))
+    twins = {} if twin_path is None else {"twin": load_prepared(twin_path)}
+    bank = DescriptorBank({"database": db, "query": q, **twins}, embedders, make_logger(progress))
     retrievals = {m: per["R2L"] for m, per in run_tasks(bank, ev).items()}
+    transfer = (
+        bank_transfer(bank, HEADLINE_M, real="query") if twins and "joint" in embedders else None
+    )
     figures = [
         plot_real_matches(out / f"real_matches_{m}.png", METHODS[m], q, db, r.ranking[:, 0])
         for m, r in retrievals.items()
@@ -146,6 +153,7 @@ def score_queries(
         },
         "top1": {METHODS[m]: r.ranking[:, 0].tolist() for m, r in retrievals.items()},
         "figures": [f.name for f in figures],
+        "transfer": transfer,
     }
 
 
@@ -251,18 +259,6 @@ def compare_cross_modal(
     return {**result, "figure": figure.name}
 
 
-def transfer_at(
-    db_path: Path, q_path: Path, twin_path: Path, runs: Mapping[str, Path]
-) -> dict[str, list[float]] | None:
-    """Joint's transfer measure of the real scans and their twins against the database."""
-    if "joint" not in runs:
-        return None
-    db, q = load_sessions(db_path, q_path)
-    sessions = {"database": db, "real": q, "twin": load_prepared(twin_path)}
-    bank = DescriptorBank(sessions, load_embedders({"joint": runs["joint"]}))
-    return bank_transfer(bank, q.poses, HEADLINE_M)
-
-
 def twin_images(
     scans: Sequence[RadarScan], sweeps: np.ndarray, cfg: RepresentationConfig
 ) -> np.ndarray:
@@ -333,8 +329,12 @@ def run_real_benchmark(
     q_path, db_path = scene.queries, scene.database
     all_runs = {**trained, **given}
 
+    # the twins it simulates (OUT/twin_queries.npz) are scored beside the real scans
+    cross_modal = compare_cross_modal(q_path, db_path, queries_dir, map_yaml, cfg.simulation, out)
+    twin_path = out / "twin_queries.npz"
     scored = timer(
-        "evaluate", lambda: score_queries(db_path, q_path, all_runs, cfg.evaluation, out, progress)
+        "evaluate",
+        lambda: score_queries(db_path, q_path, all_runs, cfg.evaluation, out, progress, twin_path),
     )
     result = {
         "queries": {"path": str(queries_dir), "gps": str(scene.gps), "scans": scene.scans},
@@ -348,10 +348,8 @@ def run_real_benchmark(
         "query_poses": load_prepared(q_path).poses.tolist(),
         "models": {k: str(v) for k, v in all_runs.items()},
         "trained": {"methods": missing, "on": [str(p) for p in scene.drives]},
-        "cross_modal_realism": compare_cross_modal(
-            q_path, db_path, queries_dir, map_yaml, cfg.simulation, out
-        ),
-        "transfer": transfer_at(db_path, q_path, out / "twin_queries.npz", all_runs),
+        "cross_modal_realism": cross_modal,
+        "transfer": scored["transfer"],
         "methods": scored["metrics"],
         "top1": scored["top1"],
         "figures": scored["figures"],
@@ -374,7 +372,7 @@ def run_real_benchmark(
                 load_prepared(db_path), queries, pool, distractors, all_runs, cfg.evaluation,
                 distances=REPORTED_M,
                 rank_distance={"real": HEADLINE_M, "simulated": cfg.evaluation.distance_threshold},
-                twins=load_prepared(out / "twin_queries.npz"),
+                twins=load_prepared(twin_path),
                 log=make_logger(progress),
             ),
         )  # fmt: skip

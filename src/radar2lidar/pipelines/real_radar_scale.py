@@ -54,12 +54,11 @@ def _methods(bank: DescriptorBank) -> list[str]:
 
 
 def _warm(bank: DescriptorBank, queries: Sequence[str]) -> None:
-    """Every descriptor the methods search, before any timing."""
+    """Every descriptor the methods search, before any timing (Joint's signatures come with
+    the embeddings its re-rankings search: one forward pass)."""
     for method in _methods(bank):
         for session, modality in [("database", "lidar"), *((q, "radar") for q in queries)]:
             bank.get(method, session, modality)
-            if method in RERANK_METHODS:
-                bank.embeddings(method, session, modality)
 
 
 def run_scale_study(
@@ -111,7 +110,7 @@ def run_scale_study(
                 }
             result[name][str(n)] = per_method
         if twins is not None and "joint" in embedders:
-            transfer = bank_transfer(bank, queries["real"].poses, rank_distance["real"])
+            transfer = bank_transfer(bank, rank_distance["real"])
             result.setdefault("transfer", {})[str(n)] = transfer
     result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     result["timed"] = (
