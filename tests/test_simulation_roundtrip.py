@@ -158,7 +158,8 @@ def test_interrupted_session_leaves_nothing_complete(tmp_path, monkeypatch):
 
     monkeypatch.setattr(api, "simulate_lidar", failing)
     with pytest.raises(KeyboardInterrupt):
-        simulate(tiny_cfg("mulran", sessions=1), tmp_path, progress=False)
+        # in this process (so the patch applies), not with the lidar in a second one
+        simulate(tiny_cfg("mulran", sessions=1), tmp_path, progress=False, workers=1)
     assert list(tmp_path.iterdir()) == []
 
 

@@ -161,6 +161,41 @@ def _progress_name(root: Path) -> str:
     return root.name.split(".")[1] if root.name.startswith(".") else root.name
 
 
+def _session_parts(root: Path, cfg: SimulationConfig, world: World, actors, drive: Drive):
+    """The writer, the schedule and the scene of a session: what each sensor's stream needs."""
+    writer = WRITERS[cfg.layout](root)
+    return writer, _sensor_schedule(cfg, drive), _scene_at(world, actors, int(drive.times_us[0]))
+
+
+def _lidar_model(cfg: SimulationConfig) -> LidarModel:
+    return LIDAR_PRESETS[cfg.lidar_model].with_columns(cfg.lidar_columns)
+
+
+def _lidar_stream(parts: tuple, cfg: SimulationConfig, spec: SessionSpec) -> Iterator[Frame]:
+    """The session's lidar scans. They draw from their own generator, so they come out the
+    same whichever process simulates them."""
+    writer, sched, scene = parts
+    rng = np.random.default_rng([spec.seed, 7300])
+    return _lidar_frames(writer, _lidar_model(cfg), rng, spec.weather, scene, sched)
+
+
+def _simulate_lidar_apart(
+    root: Path,
+    cfg: SimulationConfig,
+    spec: SessionSpec,
+    world: World,
+    actors,
+    drive: Drive,
+    progress: bool,
+    position: int,
+) -> int:
+    """A session's lidar scans written into `root` by a process of their own; returns bytes."""
+    parts = _session_parts(root, cfg, world, actors, drive)
+    n, desc = len(parts[1].lidar_ts), f"{_progress_name(root)} lidar"
+    with tqdm(total=n, unit="frame", desc=desc, position=position, disable=not progress) as bar:
+        return _write_in_background(_lidar_stream(parts, cfg, spec), bar)
+
+
 def simulate_session(
     root: Path,
     cfg: SimulationConfig,
@@ -172,11 +207,15 @@ def simulate_session(
     progress: bool = True,
     position: int = 0,
     bar_class: Callable[..., tqdm] | None = None,
+    lidar_apart: bool = False,
 ) -> dict:
     """Simulate one drive into `root` (which must be a fresh folder). Returns a summary.
     `position` is the progress bar's line, when several sessions run at once; `bar_class`
-    replaces tqdm with a tqdm-like class (a Ray task's `cluster.TaskBar`)."""
-    writer = WRITERS[cfg.layout](root)
+    replaces tqdm with a tqdm-like class (a Ray task's `cluster.TaskBar`). `lidar_apart` runs
+    the lidar in a second process while this one runs the radar (for a core left idle by too
+    few sessions); the files written are the same."""
+    parts = _session_parts(root, cfg, world, actors, drive)
+    writer, sched, scene = parts
     radar_model = replace(
         calibrated(writer.radar_model, cfg.radar_model),
         sub_rays=cfg.radar_sub_rays,
@@ -185,23 +224,28 @@ def simulate_session(
     if cfg.radar_randomise:
         radar_model = randomised(radar_model, np.random.default_rng([spec.seed, 5150]))
     radar = RadarSimulator(radar_model, spec.seed)
-    lidar_model: LidarModel = LIDAR_PRESETS[cfg.lidar_model].with_columns(cfg.lidar_columns)
-    lidar_rng = np.random.default_rng([spec.seed, 7300])
-    sched = _sensor_schedule(cfg, drive)
-    scene = _scene_at(world, actors, int(drive.times_us[0]))
-    bar = (bar_class or functools.partial(tqdm, disable=not progress))(
-        total=len(sched.radar_ts) + len(sched.lidar_ts),
-        unit="frame",
-        desc=_progress_name(root),
-        position=position,
-    )
-    # All radar sweeps first, then all lidar scans: the order the RNGs are drawn in is fixed.
-    frames = chain(
-        _radar_frames(writer, radar, scene, sched),
-        _lidar_frames(writer, lidar_model, lidar_rng, spec.weather, scene, sched),
-    )
-    nbytes = _write_in_background(frames, bar)
-    bar.close()
+    radar_frames = _radar_frames(writer, radar, scene, sched)
+    make_bar = bar_class or functools.partial(tqdm, disable=not progress)
+    if lidar_apart:
+        with spawn_pool(1) as pool:
+            lidar_bytes = pool.submit(
+                _simulate_lidar_apart, root, cfg, spec, world, actors, drive, progress,
+                position + 1,
+            )  # fmt: skip
+            desc = f"{_progress_name(root)} radar"
+            with make_bar(
+                total=len(sched.radar_ts), unit="frame", desc=desc, position=position
+            ) as bar:
+                nbytes = _write_in_background(radar_frames, bar) + lidar_bytes.result()
+    else:
+        bar = make_bar(
+            total=len(sched.radar_ts) + len(sched.lidar_ts),
+            unit="frame",
+            desc=_progress_name(root),
+            position=position,
+        )
+        nbytes = _write_in_background(chain(radar_frames, _lidar_stream(parts, cfg, spec)), bar)
+        bar.close()
     dense_ts, dense_poses = _dense_poses(drive, sched)
     writer.finish(sched.radar_ts, sched.radar_poses, sched.lidar_ts, dense_ts, dense_poses)
     np.savetxt(
@@ -210,6 +254,7 @@ def simulate_session(
         fmt=["%d", "%.6f", "%.6f", "%.9f"],
         header="timestamp_us x y yaw (world frame)",
     )
+    lidar_model = _lidar_model(cfg)
     return {
         "radar_frames": len(sched.radar_ts),
         "lidar_frames": len(sched.lidar_ts),
@@ -248,6 +293,7 @@ def _simulate_into(
     record: dict,
     progress: bool,
     position: int,
+    lidar_apart: bool = False,
     tally: object | None = None,
 ) -> dict:
     """Simulate one job into `final` atomically, with its record; returns its summary. A Ray
@@ -264,6 +310,7 @@ def _simulate_into(
             progress=progress,
             position=position,
             bar_class=bar_class,
+            lidar_apart=lidar_apart,
         )
         write_json_atomic(tmp / "session.json", {**record, **summary})
     return summary
@@ -287,7 +334,8 @@ def simulate(
     A session folder already made with the same settings and inputs is kept, so an interrupted
     run resumes with the missing sessions. Sessions run in parallel processes, `workers` at
     once (None: one per core), or as Ray tasks given `ray` (cluster address, local CPUs; see
-    `cluster.ray_target`), each writing its own folder; the output depends on neither.
+    `cluster.ray_target`), each writing its own folder; the output depends on neither. With at
+    least two cores per session, a session's lidar runs in a process beside its radar.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -323,8 +371,14 @@ def simulate(
     if progress:
         for k in set(range(len(jobs))) - set(todo):
             tqdm.write(f"{finals[k].name}: already simulated with these settings, kept")
-    workers = max(1, min(len(todo), workers or os.cpu_count() or 1))
-    args = [(finals[k], cfg, jobs[k], records[k], progress, pos) for pos, k in enumerate(todo)]
+    cores = workers or os.cpu_count() or 1
+    workers = max(1, min(len(todo), cores))
+    # A core that no session would use runs a session's lidar beside its radar.
+    apart = ray is None and cores >= 2 * len(todo)
+    args = [
+        (finals[k], cfg, jobs[k], records[k], progress, (2 if apart else 1) * pos, apart)
+        for pos, k in enumerate(todo)
+    ]
     if ray is not None and todo:
         with ray_session(*ray) as session:
             done = run_tasks(session, _simulate_into, args, bars=progress)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numba
 import numpy as np
 
 from radar2lidar.simulation.raycast import cast
@@ -48,6 +49,44 @@ WEATHER = {  # visibility (m) drives dropouts; clutter = share of beams returnin
 }
 
 
+@numba.njit(cache=True, nogil=True)
+def _first_surfaces(rng, seg, cosi, z0, z1, tan_e, height):  # pragma: no cover
+    """Per column and beam, the range, segment and incidence of the nearest surface whose
+    height span holds the beam; range inf (and the column's first slot) where none does."""
+    n_cols, n_hits = rng.shape
+    n_beams = tan_e.shape[0]
+    r_obj = np.full((n_cols, n_beams), np.inf, np.float32)
+    seg_obj = np.empty((n_cols, n_beams), np.int32)
+    cos_obj = np.empty((n_cols, n_beams), np.float32)
+    for c in range(n_cols):
+        for b in range(n_beams):
+            seg_obj[c, b] = max(seg[c, 0], 0)
+            cos_obj[c, b] = cosi[c, 0]
+            for h in range(n_hits):
+                s = seg[c, h]
+                if s < 0:  # hits are sorted by range: the rest is padding
+                    break
+                z = height + np.float64(rng[c, h]) * tan_e[b]
+                if z >= z0[s] and z <= z1[s]:
+                    r_obj[c, b] = rng[c, h]
+                    seg_obj[c, b] = s
+                    cos_obj[c, b] = cosi[c, h]
+                    break
+    return r_obj, seg_obj, cos_obj
+
+
+def first_surfaces_reference(rng, seg, cosi, z0, z1, tan_e, height):
+    """`_first_surfaces` in numpy over [columns, beams, hits], the reference it is tested
+    against (and timed against in benchmarks/bench_simulate.py)."""
+    valid = seg >= 0
+    seg = np.maximum(seg, 0)
+    z = height + rng[:, None, :] * tan_e[None, :, None]  # [C, B, H]
+    ok = (z >= z0[seg][:, None, :]) & (z <= z1[seg][:, None, :]) & valid[:, None, :]
+    first = np.argmax(ok, axis=2)  # [C, B]
+    r_obj = np.where(ok.any(axis=2), np.take_along_axis(rng, first, axis=1), np.inf)
+    return r_obj, np.take_along_axis(seg, first, axis=1), np.take_along_axis(cosi, first, axis=1)
+
+
 def simulate_lidar(
     world: World,
     xy: tuple[float, float],
@@ -65,16 +104,9 @@ def simulate_lidar(
     hits = cast(world, xy, yaw, c, model.max_range, max_hits=model.max_surfaces)
     az = np.arange(c) * (2 * np.pi / c)
     elev = np.deg2rad(np.asarray(model.elevations_deg))
-    tan_e = np.tan(elev)[None, :, None]
-    seg = np.maximum(hits.segment, 0)
-    z0, z1 = world.z0[seg][:, None, :], world.z1[seg][:, None, :]
-    z = height + hits.range[:, None, :] * tan_e  # [C, B, H]
-    ok = (z >= z0) & (z <= z1) & hits.valid[:, None, :]
-    first = np.argmax(ok, axis=2)  # [C, B]
-    any_hit = ok.any(axis=2)
-    r_obj = np.where(any_hit, np.take_along_axis(hits.range, first, axis=1), np.inf)
-    seg_obj = np.take_along_axis(seg, first, axis=1)
-    cos_obj = np.take_along_axis(hits.cos_incidence, first, axis=1)
+    r_obj, seg_obj, cos_obj = _first_surfaces(
+        hits.range, hits.segment, hits.cos_incidence, world.z0, world.z1, np.tan(elev), height
+    )
     tan_b = np.tan(elev)[None, :]
     r_ground = np.where(tan_b < 0, height / np.maximum(-tan_b, 1e-9), np.inf)
     is_ground = r_ground < r_obj

@@ -139,13 +139,14 @@ MULRAN_RADAR_MODEL = RadarModel()
 BOREAS_RADAR_MODEL = RadarModel(range_resolution=0.0596, bins=3360)  # CIR204-H before 2021-09-21
 
 
-def facet_brightness(world: World, sigma_db: float) -> np.ndarray:
-    """A fixed log-normal RCS factor per segment, hashed from its position.
+def facet_brightness(a: np.ndarray, b: np.ndarray, sigma_db: float) -> np.ndarray:
+    """A fixed log-normal RCS factor per segment (a[k], b[k]), hashed from its position.
 
     Real scenes mix corner reflectors and dull facets; keying the factor to the segment's place
-    (not to a random draw) keeps a facet equally bright in every frame and every session.
+    (not to a random draw) keeps a facet equally bright in every frame and every session, and
+    lets a sweep hash only the segments it hit.
     """
-    mid = np.round((world.a + world.b) * 2.0)  # half-metre grid, both endpoints summed
+    mid = np.round((a + b) * 2.0)  # half-metre grid, both endpoints summed
     h = np.sin(mid[:, 0] * 12.9898 + mid[:, 1] * 78.233) * 43758.5453
     u = np.clip(h - np.floor(h), 1e-6, 1 - 1e-6)
     return (10 ** (ndtri(u) * sigma_db / 10)).astype(np.float32)
@@ -244,7 +245,9 @@ class RadarSimulator:
         inc = (
             self._refl[mat] * ci**m.diffuse_exponent + self._spec_gain[mat] * ci ** self._spec[mat]
         )
-        bright = facet_brightness(world, m.facet_sigma_db)[seg]
+        hit = seg[valid]
+        bright = np.ones(seg.shape, np.float32)  # empty hits return no power whatever this is
+        bright[valid] = facet_brightness(world.a[hit], world.b[hit], m.facet_sigma_db)
         p = bright * inc * np.sqrt(vis) * t_before**2 * r ** (-m.range_exponent)
         p = np.where(vis > 0, p, 0.0)
         p *= self.rng.lognormal(0.0, 0.5, p.shape)  # aspect-dependent RCS fluctuation

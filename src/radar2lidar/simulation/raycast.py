@@ -2,7 +2,9 @@
 
 The world is 2.5-D, so one planar cast per azimuth serves every lidar beam and every radar range
 bin of that azimuth. The kernel loops over segments (not rays): each segment visits only the rays
-inside its angular span, so the cost is O(segments in range + hits), not rays x segments.
+inside its angular span, so the cost is O(segments tested + hits), not rays x segments. A large
+world's segment grid hands it only the segments near the origin (`World.near`); the exhaustive
+cast over every segment is kept as the reference (`indexed=False`) and gives the same hits.
 """
 
 from __future__ import annotations
@@ -18,7 +20,9 @@ TWO_PI = 2.0 * np.pi
 
 
 @numba.njit(cache=True, nogil=True)
-def _cast(sx, sy, angle0, n_rays, ax, ay, bx, by, max_range, max_hits, thin):  # pragma: no cover
+def _cast(  # pragma: no cover
+    sx, sy, angle0, n_rays, ax, ay, bx, by, ids, max_range, max_hits, thin
+):
     rng = np.full((n_rays, max_hits), np.inf, np.float32)
     seg = np.full((n_rays, max_hits), -1, np.int32)
     cosi = np.zeros((n_rays, max_hits), np.float32)
@@ -28,7 +32,7 @@ def _cast(sx, sy, angle0, n_rays, ax, ay, bx, by, max_range, max_hits, thin):  #
     far_slot = np.zeros(n_rays, np.int32)
     dth = 2.0 * np.pi / n_rays
     r2max = max_range * max_range
-    for s in range(ax.shape[0]):
+    for s in ids:
         px = ax[s] - sx
         py = ay[s] - sy
         qx = bx[s] - sx
@@ -123,11 +127,13 @@ def cast(
     max_range: float,
     max_hits: int = 24,
     thin: bool = False,
+    indexed: bool = True,
 ) -> Hits:
     """Cast `n_rays` rays at world angles angle0 + 2*pi*k/n_rays (CCW) from `origin`.
 
     `thin=True` also credits segments narrower than the ray spacing to their nearest ray (the
-    radar's wide beam sees a pole between two sub-rays; a lidar beam does not).
+    radar's wide beam sees a pole between two sub-rays; a lidar beam does not). `indexed=False`
+    tests every segment of the world (the reference the grid is checked against).
     """
     if len(world) == 0:
         shape = (n_rays, max_hits)
@@ -137,6 +143,9 @@ def cast(
             np.zeros(shape, np.float32),
             np.zeros(shape, np.float32),
         )
+    ids = world.near(origin, max_range) if indexed else None
+    if ids is None:
+        ids = np.arange(len(world))
     rng, seg, cosi, cover, _ = _cast(
         float(origin[0]),
         float(origin[1]),
@@ -146,6 +155,7 @@ def cast(
         world.a[:, 1],
         world.b[:, 0],
         world.b[:, 1],
+        ids.astype(np.int64, copy=False),
         float(max_range),
         int(max_hits),
         bool(thin),

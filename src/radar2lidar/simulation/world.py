@@ -12,6 +12,10 @@ from enum import IntEnum
 
 import numpy as np
 
+from radar2lidar.simulation.segment_grid import SegmentGrid
+
+INDEX_MIN_SEGMENTS = 20_000  # below this (a procedural town), testing every segment is cheaper
+
 
 class Material(IntEnum):
     BUILDING = 0
@@ -76,9 +80,28 @@ class World:
     z1: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
     material: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
     obj: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    # built on first use; covers the first `_grid.n_segments` segments (the static world of a
+    # scene, whose moving actors come after it and are always cast against)
+    _grid: SegmentGrid | None = field(default=None, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.a)
+
+    def grid(self) -> SegmentGrid | None:
+        """The segment grid of a large world (None for a small one), built once."""
+        if self._grid is None and len(self) >= INDEX_MIN_SEGMENTS:
+            self._grid = SegmentGrid.build(self.a, self.b)
+        return self._grid
+
+    def near(self, xy: tuple[float, float], radius: float) -> np.ndarray | None:
+        """Ascending ids of a superset of the segments within `radius` of `xy`; None: all."""
+        grid = self.grid()
+        if grid is None:
+            return None
+        ids = grid.near(xy[0], xy[1], radius)
+        if grid.n_segments < len(self):
+            ids = np.concatenate([ids, np.arange(grid.n_segments, len(self))])
+        return ids
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -91,6 +114,7 @@ class World:
         if not worlds:
             return World()
         offsets = np.cumsum([0] + [int(w.obj.max()) + 1 for w in worlds[:-1]])
+        grid = worlds[0].grid()  # the first world's segments keep their ids, and so its grid
         return World(
             np.concatenate([w.a for w in worlds]),
             np.concatenate([w.b for w in worlds]),
@@ -98,6 +122,7 @@ class World:
             np.concatenate([w.z1 for w in worlds]),
             np.concatenate([w.material for w in worlds]),
             np.concatenate([w.obj + o for w, o in zip(worlds, offsets, strict=True)]),
+            _grid=grid,
         )
 
 

@@ -150,8 +150,6 @@ class OxfordWriter:
         self.ins_mount = np.array([ins.x, ins.y, ins.yaw])
         for d in ("radar", "velodyne_left", "gt", "gps"):
             (self.root / d).mkdir(parents=True, exist_ok=True)
-        self._radar_ts: list[int] = []
-        self._lidar_ts: list[int] = []
 
     @property
     def lidar_mount(self) -> Mount:
@@ -166,13 +164,11 @@ class OxfordWriter:
         meta[:, 8:10] = enc.view(np.uint8).reshape(n_az, 2)
         meta[:, 10] = 255
         _png(self.root / "radar" / f"{ts_us}.png", np.concatenate([meta, scan], axis=1))
-        self._radar_ts.append(int(ts_us))
         return scan.nbytes + meta.nbytes
 
     def write_lidar(self, ts_us: int, points_vehicle: np.ndarray) -> int:
         pts = _to_sensor(points_vehicle, self.lidar_to_vehicle)
         _points_file(self.root / "velodyne_left" / f"{ts_us}.bin", pts.T)
-        self._lidar_ts.append(int(ts_us))
         return pts.nbytes
 
     def finish(

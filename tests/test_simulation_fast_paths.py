@@ -1,0 +1,120 @@
+"""The simulator's fast paths against their references: the segment grid against the exhaustive
+cast, the compiled first-surface search against numpy, and a session whose lidar runs in a second
+process against the same session in one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import radar2lidar.simulation.world as world_module
+from radar2lidar.config import load_config
+from radar2lidar.simulation.api import simulate
+from radar2lidar.simulation.lidar import LIDAR_PRESETS, _first_surfaces, first_surfaces_reference
+from radar2lidar.simulation.raycast import cast
+from radar2lidar.simulation.segment_grid import SegmentGrid
+from radar2lidar.simulation.world import Material, World, WorldBuilder, rectangle
+from tests.map_world_util import hand_made_world
+
+HIT_FIELDS = ("range", "segment", "cos_incidence", "cover")
+
+
+def city(n_blocks: int = 3000, seed: int = 0) -> World:
+    """Boxes on a 4 m lattice over 400 m (shared corners and collinear faces give equal ranges,
+    where the order segments are met in decides), plus short random segments (thin poles)."""
+    rng = np.random.default_rng(seed)
+    b = WorldBuilder()
+    cells = rng.choice(100 * 100, n_blocks, replace=False)
+    for c in cells:
+        x, y = (c % 100) * 4.0 - 200, (c // 100) * 4.0 - 200
+        b.polygon(rectangle(x, y, 4.0, 4.0), 0.0, float(rng.uniform(1, 20)), Material.BUILDING)
+    for _ in range(500):
+        p = rng.uniform(-200, 200, 2)
+        b.polygon(np.array([p, p + rng.normal(0, 0.05, 2)]), 0.0, 3.0, Material.POLE)
+    return b.build()
+
+
+def brute_near(w: World, xy: np.ndarray, radius: float) -> np.ndarray:
+    """Ids of the segments whose nearest point lies within `radius` of `xy`."""
+    d = w.b - w.a
+    t = np.clip(np.einsum("ij,ij->i", xy - w.a, d) / np.maximum((d * d).sum(1), 1e-12), 0, 1)
+    return np.flatnonzero(np.hypot(*(w.a + t[:, None] * d - xy).T) <= radius)
+
+
+@pytest.fixture(scope="module")
+def indexed_city():
+    w = city()
+    assert len(w) < world_module.INDEX_MIN_SEGMENTS  # small enough to be cheap to test...
+    w._grid = SegmentGrid.build(w.a, w.b, cell=16.0)  # ...so index it by hand
+    return w
+
+
+def test_grid_lists_every_segment_within_range(indexed_city):
+    rng = np.random.default_rng(1)
+    for xy in rng.uniform(-260, 260, (40, 2)):
+        for radius in (5.0, 40.0, 165.0):
+            near = indexed_city.near(tuple(xy), radius)
+            assert np.all(np.diff(near) > 0)  # ascending, no repeats
+            assert np.isin(brute_near(indexed_city, xy, radius), near).all()
+    assert len(indexed_city.near((0.0, 0.0), 40.0)) < len(indexed_city) / 4  # it does prune
+
+
+@pytest.mark.parametrize("thin", [False, True])
+def test_indexed_cast_is_the_exhaustive_cast(indexed_city, thin):
+    rng = np.random.default_rng(2)
+    for x, y, yaw in np.column_stack([rng.uniform(-210, 210, (12, 2)), rng.uniform(-3, 3, 12)]):
+        for n_rays, max_range, max_hits in ((720, 100.0, 16), (1200, 165.0, 32), (360, 30.0, 4)):
+            fast = cast(indexed_city, (x, y), yaw, n_rays, max_range, max_hits, thin)
+            ref = cast(indexed_city, (x, y), yaw, n_rays, max_range, max_hits, thin, indexed=False)
+            for f in HIT_FIELDS:
+                np.testing.assert_array_equal(getattr(fast, f), getattr(ref, f), err_msg=f)
+            assert fast.valid.any()
+
+
+def test_a_scene_keeps_its_static_worlds_grid_and_casts_its_actors(indexed_city):
+    car = WorldBuilder()
+    car.polygon(rectangle(3.0, 0.0, 4.5, 1.8), 0.0, 1.5, Material.CAR)
+    scene = World.concat([indexed_city, car.build()])
+    assert scene.grid() is indexed_city.grid()
+    near = scene.near((0.0, 0.0), 50.0)
+    assert set(range(len(indexed_city), len(scene))) <= set(near.tolist())
+    hits = cast(scene, (0.0, 0.0), 0.0, 720, 50.0)
+    exhaustive = cast(scene, (0.0, 0.0), 0.0, 720, 50.0, indexed=False)
+    np.testing.assert_array_equal(hits.range, exhaustive.range)
+    assert hits.segment[0, 0] >= len(indexed_city)  # the car, dead ahead, is the first surface
+
+
+def test_small_worlds_are_cast_exhaustively():
+    assert city(50).near((0.0, 0.0), 100.0) is None
+
+
+def test_compiled_first_surfaces_match_numpy(indexed_city):
+    w = indexed_city
+    tan_e = np.tan(np.deg2rad(np.asarray(LIDAR_PRESETS["hdl32"].elevations_deg)))
+    rng = np.random.default_rng(3)
+    for x, y in rng.uniform(-220, 220, (6, 2)):
+        hits = cast(w, (x, y), 0.4, 900, 100.0, max_hits=16)
+        fast = _first_surfaces(hits.range, hits.segment, hits.cos_incidence, w.z0, w.z1, tan_e, 1.8)
+        ref = first_surfaces_reference(
+            hits.range, hits.segment, hits.cos_incidence, w.z0, w.z1, tan_e, 1.8
+        )
+        for a, b in zip(fast, ref, strict=True):
+            assert a.dtype == b.dtype
+            np.testing.assert_array_equal(a, b)
+        assert np.isinf(fast[0]).any() and np.isfinite(fast[0]).any()  # misses and hits both
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+
+def test_lidar_in_a_second_process_writes_the_same_session(tmp_path):
+    map_yaml, route = hand_made_world(tmp_path)
+    cfg = load_config("cpu", overrides=["simulation.world=map"]).simulation
+    kwargs = {"map_yaml": map_yaml, "pose_files": [route], "progress": False}
+    one = simulate(cfg, tmp_path / "one", workers=1, **kwargs)[0]
+    two = simulate(cfg, tmp_path / "two", workers=2, **kwargs)[0]  # 2 cores, 1 session: apart
+    assert len(list((one / "sensor_data" / "Ouster").iterdir())) > 10
+    assert _files(one) == _files(two)
