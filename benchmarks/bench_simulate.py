@@ -9,6 +9,14 @@ written again as raw files of the same sizes (no simulation, no encoding) in the
     python benchmarks/bench_simulate.py --quick    # 300 m, one minute or less
     python benchmarks/bench_simulate.py --preset cpu     # the demo's drive: 1.5 km, 4 Hz lidar
     python benchmarks/bench_simulate.py --radar-models 60   # radar sweep cost, both models
+
+A map world (a real occupancy map and a real drive): the per-sensor rates and where the time
+goes (in one process, so the timers see every stage), then the wall time as `simulate` runs it
+(the lidar in a second process on a spare core), then the same with the reference paths (every
+segment cast, first surfaces in numpy, the lidar in the same process), in the same run:
+
+    python benchmarks/bench_simulate.py --map ../shared/real/maps/oxford/map.yaml \
+        --poses ../shared/real/maps/oxford/poses_seq01.txt --first 400 --stride 2
 """
 
 from __future__ import annotations
@@ -82,6 +90,74 @@ def compare_radar_models(cfg, sweeps: int) -> None:
         print(f"  {name:10s} {med:6.1f} ms/sweep (median of {sweeps})  {med / base:.3f} x original")
 
 
+def bench_map(args: argparse.Namespace) -> None:
+    """Frames/s and stage times of a drive through a map world, and its wall time against the
+    reference paths."""
+    import functools
+
+    import radar2lidar.simulation.lidar as lidar
+    import radar2lidar.simulation.radar as radar
+    import radar2lidar.simulation.raycast as raycast
+
+    sets = ["simulation.world=map", f"simulation.stride={args.stride}"]
+    cfg = load_config(args.preset, overrides=sets + [f"simulation.layout={args.layout}"])
+    cfg = cfg.simulation
+    scratch = Path(tempfile.mkdtemp(prefix="bench_simulate_", dir=args.dir))
+    poses = scratch / "poses.txt"
+    lines = args.poses.read_text().splitlines()
+    poses.write_text("\n".join(lines[: args.first] if args.first else lines) + "\n")
+    stages = {
+        "radar sweep": (api.RadarSimulator, "sweep"),
+        "lidar scan": (api, "simulate_lidar"),
+        "cast (both sensors)": (raycast, "_cast"),
+        "radar: facet brightness": (radar, "facet_brightness"),
+        "radar: beam deposit": (radar, "_deposit"),
+        "radar: compose": (radar, "_compose"),
+        "lidar: first surfaces": (lidar, "_first_surfaces"),
+        "radar PNG + write": (writers.WRITERS[cfg.layout], "write_radar"),
+        "lidar write": (writers.WRITERS[cfg.layout], "write_lidar"),
+        "map world (once)": (api, "map_jobs"),
+    }
+    timers = {name: Timer() for name in stages}
+    originals = {name: getattr(obj, attr) for name, (obj, attr) in stages.items()}
+
+    def run(name: str, workers: int | None) -> float:
+        t = time.perf_counter()
+        api.simulate(cfg, scratch / name, map_yaml=args.map, pose_files=[poses], workers=workers)
+        return time.perf_counter() - t
+
+    try:
+        for name, (obj, attr) in stages.items():
+            setattr(obj, attr, timers[name].wrap(originals[name]))
+        one_process = run("timed", 1)
+        for name, (obj, attr) in stages.items():
+            setattr(obj, attr, originals[name])
+        fast = run("fast", None)
+        # the reference paths: every segment tested, first surfaces in numpy, one process
+        radar.cast = lidar.cast = functools.partial(raycast.cast, indexed=False)
+        lidar._first_surfaces = lidar.first_surfaces_reference
+        reference = run("reference", 1)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    n_radar, n_lidar = timers["radar sweep"].calls, timers["lidar scan"].calls
+    print(
+        f"\nmap world {args.map} ({len(lines)} poses, first {args.first or len(lines)}, stride "
+        f"{args.stride}), preset {args.preset}, layout {args.layout}, {os.cpu_count()} cores"
+    )
+    for name, tm in timers.items():
+        per = tm.seconds / max(1, tm.calls) * 1e3
+        print(f"  {name:26s} {tm.seconds:7.2f} s  {tm.calls:6d} calls  {per:7.2f} ms/call")
+    print(
+        f"  radar {n_radar} frames {n_radar / timers['radar sweep'].seconds:.1f} "
+        f"frames/s, lidar {n_lidar} frames "
+        f"{n_lidar / timers['lidar scan'].seconds:.1f} frames/s (simulation only)"
+    )
+    frames = n_radar + n_lidar
+    print(f"  one process, timed: {one_process:.1f} s")
+    print(f"  as simulate runs it: {fast:.1f} s, {frames / fast:.1f} frames/s")
+    print(f"  reference paths:     {reference:.1f} s  ({reference / fast:.2f} x slower)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="300 m per session")
@@ -103,7 +179,16 @@ def main() -> None:
         "--radar-models", type=int, default=0, metavar="N",
         help="only time N radar sweeps of each radar model, interleaved",
     )  # fmt: skip
+    ap.add_argument("--map", type=Path, default=None, help="a map.yaml: the map-world case")
+    ap.add_argument("--poses", type=Path, default=None, help="the map world's pose file")
+    ap.add_argument("--first", type=int, default=400, help="poses of --poses used (0: all)")
+    ap.add_argument("--stride", type=int, default=2, help="every k-th pose (map world)")
     args = ap.parse_args()
+    if args.map is not None:
+        if args.poses is None:
+            ap.error("--map needs --poses")
+        bench_map(args)
+        return
     sets = [f"simulation.sessions={args.sessions}", f"simulation.layout={args.layout}"]
     if args.radar_model:
         sets.append(f"simulation.radar_model={args.radar_model}")

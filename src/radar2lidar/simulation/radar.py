@@ -241,15 +241,16 @@ class RadarSimulator:
         t_one = 1 - vis * (1 - self._trans[mat])
         t_before = np.cumprod(np.concatenate([np.ones((n_rays, 1)), t_one[:, :-1]], axis=1), axis=1)
         # Lambertian roughness plus a specular lobe: flat walls flare face-on, go dark edge-on.
-        ci = hits.cos_incidence.astype(np.float64)
+        # Only the surfaces the beam sees are computed (a few of the max_hits slots of a ray).
+        on = vis > 0
+        ci, on_mat, hit = hits.cos_incidence[on].astype(np.float64), mat[on], seg[on]
         inc = (
-            self._refl[mat] * ci**m.diffuse_exponent + self._spec_gain[mat] * ci ** self._spec[mat]
+            self._refl[on_mat] * ci**m.diffuse_exponent
+            + self._spec_gain[on_mat] * ci ** (self._spec[on_mat])
         )
-        hit = seg[valid]
-        bright = np.ones(seg.shape, np.float32)  # empty hits return no power whatever this is
-        bright[valid] = facet_brightness(world.a[hit], world.b[hit], m.facet_sigma_db)
-        p = bright * inc * np.sqrt(vis) * t_before**2 * r ** (-m.range_exponent)
-        p = np.where(vis > 0, p, 0.0)
+        bright = facet_brightness(world.a[hit], world.b[hit], m.facet_sigma_db)
+        p = np.zeros(seg.shape)
+        p[on] = bright * inc * np.sqrt(vis[on]) * t_before[on] ** 2 * r[on] ** (-m.range_exponent)
         p *= self.rng.lognormal(0.0, 0.5, p.shape)  # aspect-dependent RCS fluctuation
         return r, p, self._vol[mat] > 1.0
 

@@ -102,7 +102,16 @@ def _cast(  # pragma: no cover
                         best = h
                 far[k] = rng[k, best]
                 far_slot[k] = best
-    return rng, seg, cosi, cover, count
+    for k in range(n_rays):  # sort each ray's surfaces by range; stable, as ties keep slot order
+        for i in range(1, count[k]):
+            r, s, ci, cv = rng[k, i], seg[k, i], cosi[k, i], cover[k, i]
+            j = i - 1
+            while j >= 0 and rng[k, j] > r:
+                rng[k, j + 1], seg[k, j + 1] = rng[k, j], seg[k, j]
+                cosi[k, j + 1], cover[k, j + 1] = cosi[k, j], cover[k, j]
+                j -= 1
+            rng[k, j + 1], seg[k, j + 1], cosi[k, j + 1], cover[k, j + 1] = r, s, ci, cv
+    return rng, seg, cosi, cover
 
 
 @dataclass
@@ -146,20 +155,19 @@ def cast(
     ids = world.near(origin, max_range) if indexed else None
     if ids is None:
         ids = np.arange(len(world))
-    rng, seg, cosi, cover, _ = _cast(
-        float(origin[0]),
-        float(origin[1]),
-        float(angle0),
-        int(n_rays),
-        world.a[:, 0],
-        world.a[:, 1],
-        world.b[:, 0],
-        world.b[:, 1],
-        ids.astype(np.int64, copy=False),
-        float(max_range),
-        int(max_hits),
-        bool(thin),
+    return Hits(
+        *_cast(
+            float(origin[0]),
+            float(origin[1]),
+            float(angle0),
+            int(n_rays),
+            world.a[:, 0],
+            world.a[:, 1],
+            world.b[:, 0],
+            world.b[:, 1],
+            ids.astype(np.int64, copy=False),
+            float(max_range),
+            int(max_hits),
+            bool(thin),
+        )
     )
-    order = np.argsort(rng, axis=1, kind="stable")
-    take = lambda x: np.take_along_axis(x, order, axis=1)  # noqa: E731
-    return Hits(take(rng), take(seg), take(cosi), take(cover))

@@ -14,6 +14,7 @@ import zlib
 from pathlib import Path
 
 import numpy as np
+from isal import isal_zlib
 
 from radar2lidar.datasets import conventions as cv
 from radar2lidar.datasets.base import Mount
@@ -32,15 +33,15 @@ def _chunk(kind: bytes, data: bytes) -> bytes:
 
 
 def png_bytes(img: np.ndarray) -> bytes:
-    """An 8-bit greyscale PNG, Huffman-only deflate: ~10x faster than zlib level 1 on radar
-    scans (mostly small codes) and still about half the raw size."""
+    """An 8-bit greyscale PNG deflated by ISA-L at level 1: on radar scans (mostly small codes)
+    3x faster than zlib's Huffman-only mode, which was 10x faster than zlib level 1, at about
+    half the raw size. Any PNG reader inflates it."""
     img = np.ascontiguousarray(img, dtype=np.uint8)
     h, w = img.shape
     raw = np.empty((h, w + 1), np.uint8)
     raw[:, 0] = 0  # filter type None per row
     raw[:, 1:] = img
-    comp = zlib.compressobj(1, zlib.DEFLATED, 15, 9, zlib.Z_HUFFMAN_ONLY)
-    idat = comp.compress(raw.tobytes()) + comp.flush()
+    idat = isal_zlib.compress(raw.data, 1)
     ihdr = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)
     return (
         b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", idat) + _chunk(b"IEND", b"")
