@@ -47,7 +47,7 @@ def paper_command(
         Path, typer.Option("--maps", help="Folder with oxford/ and kaist/ maps.", exists=True)
     ] = Path("../shared/real/maps"),
     out: OutOption = Path("paper_bench"),
-    max_km: MaxKmOption = 2.0,
+    max_km: MaxKmOption = None,
     stride: StrideOption = 2,
     train_fraction: Annotated[
         float, typer.Option(help="Share of seq01 (from its start) used for training.")
@@ -60,6 +60,7 @@ def paper_command(
     and lidar; train on the first part of seq01; evaluate the rest of seq01 (database) against
     the same stretch of seq07 (query); then KAIST 02 (database) against KAIST 01 (query) with
     the same models, as the paper's generalisation test. Prints the Table 3 / Table 4 layout.
+    Whole drives by default (13 min on 2 cores); --max-km 1.5 takes 7 min.
 
     [bold]Example[/]:
 

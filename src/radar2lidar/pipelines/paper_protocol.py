@@ -53,7 +53,7 @@ def run_paper_protocol(
     out: Path,
     cfg: Radar2LidarConfig,
     *,
-    max_km: float | None = 2.0,
+    max_km: float | None = None,
     train_fraction: float = 0.5,
     progress: bool = True,
     log: Callable[[str], None] = print,
