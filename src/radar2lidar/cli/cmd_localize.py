@@ -53,11 +53,19 @@ def localize_command(
         ),
     ] = None,
     method: Annotated[str, typer.Option(help="joint or scan-context.")] = "joint",
+    shortlist: Annotated[
+        str,
+        typer.Option(
+            help="Joint's first stage: coarse (every place by the embeddings' low-pass "
+            "correlation) or signature (the signature's nearest)."
+        ),
+    ] = "coarse",
     candidates: Annotated[
         int | None,
         typer.Option(
-            help="Signature candidates re-ranked by shift search (0: all; default: "
-            "evaluation.rerank_candidates, as `evaluate` re-ranks).",
+            help="Shortlisted places re-ranked by shift search (0: all; default: "
+            "evaluation.exhaustive_candidates for coarse, evaluation.rerank_candidates for "
+            "signature, as `evaluate` re-ranks).",
             min=0,
         ),
     ] = None,
@@ -93,8 +101,8 @@ def localize_command(
 
     The database is a map with a route through it (lidar scan contexts rendered along the
     route once, cached under OUT) or a prepared drive (its map accumulated from its own lidar
-    unless --map is given). Stages: place (signature candidates re-ranked by embedding shift
-    search, or exhaustive Scan Context), yaw (the best shift, below a sector), --sequence N
+    unless --map is given). Stages: place (a shortlist re-ranked by embedding shift search, or
+    exhaustive Scan Context), yaw (the best shift, below a sector), --sequence N
     (a Bayes filter over places along the scans' motion), metric refinement (radar
     detections registered to the map) and acceptance by score.
 
@@ -107,10 +115,16 @@ def localize_command(
         radar2lidar localize drive/ --map maps/oxford/map.yaml --route poses_seq01.txt --out loc
         radar2lidar localize sim/session_01 --database prep/session_00.npz --sequence 5 --out loc
     """
-    from radar2lidar.pipelines.localize import LOCALIZE_METHODS, LocalizeOptions, run_localization
+    from radar2lidar.pipelines.localize import (
+        LOCALIZE_METHODS,
+        SHORTLISTS,
+        LocalizeOptions,
+        run_localization,
+    )
     from radar2lidar.pipelines.stages import make_logger
 
     check_choice(method, LOCALIZE_METHODS, "--method")
+    check_choice(shortlist, SHORTLISTS, "--shortlist")
     check_choice(detector, ("k-strongest", "cfar"), "--detector")
     if (database is None) == (route is None):
         raise typer.BadParameter("give --database, or --map with --route", param_hint="--database")
@@ -119,6 +133,7 @@ def localize_command(
     cfg = build_config(preset, config, [*fields("simulation", stride=stride), *(overrides or [])])
     opts = LocalizeOptions(
         method=method,  # type: ignore[arg-type]
+        shortlist=shortlist,  # type: ignore[arg-type]
         candidates=candidates,
         refine=refine,
         detector=detector,  # type: ignore[arg-type]

@@ -1,7 +1,10 @@
 """`localize`: radar scans to metric poses in a lidar map, stage by stage, into OUT.
 
-1. place: the database places nearest by signature, re-ranked by the shift search of the
-   learned embeddings (or exhaustive Scan Context);
+1. place: a shortlist of places, re-ranked by the shift search of the learned embeddings (or
+   exhaustive Scan Context). The shortlist comes from scoring every place by the embeddings'
+   low-pass correlation (`coarse`, as Joint + exhaustive re-rank does), or from the signature's
+   nearest (`signature`, as Joint + re-rank does), which loses real scans' places among
+   thousands of wrong ones (issue 22);
 2. yaw: the best shift against the chosen place, refined below a sector;
 3. sequence (optional): a Bayes filter over places along the last N scans' motion;
 4. metric refinement (optional): radar detections registered to the occupancy map;
@@ -47,6 +50,8 @@ from radar2lidar.preprocessing.polar_images import quantise, radar_scan_context
 
 Method = Literal["joint", "scan-context"]
 LOCALIZE_METHODS: tuple[str, ...] = ("joint", "scan-context")
+Shortlist = Literal["coarse", "signature"]
+SHORTLISTS: tuple[str, ...] = ("coarse", "signature")
 RECALL_M = (3.0, 5.0, 10.0)
 WINDOW_SNAP_M = 20.0  # map windows are centred on this grid, so scans share them
 # accept thresholds per method, set on simulated towns only: the right town against another
@@ -58,7 +63,8 @@ APART_M = 25.0  # a place this far from the chosen one is another place
 @dataclass
 class LocalizeOptions:
     method: Method = "joint"
-    candidates: int | None = None  # signature top-k re-ranked (0: all; None: the config's)
+    shortlist: Shortlist = "coarse"  # Joint's first stage (evaluation.exhaustive_rerank)
+    candidates: int | None = None  # shortlist length re-ranked (0: all; None: the config's)
     refine: bool = True
     detector: Detector = "k-strongest"
     per_azimuth: int = 12  # detections kept per azimuth
@@ -144,12 +150,17 @@ def place_distances(
         q_feat, spectra = q.images, unit_spectra(db.prepared.lidar_sc)
         dist = sc_distance_matrix(q_feat, db.prepared.lidar_sc).astype(np.float64)
     else:
+        from radar2lidar.evaluation.exhaustive_rerank import coarse_index
         from radar2lidar.evaluation.knn import knn
 
         db_sig, db_feat = dbs.joint_features(embedder, db, out)
         q_feat, q_sig = embedder.embeddings_and_signatures(q.images / np.float32(255), "radar")
         k = m if candidates <= 0 else min(candidates, m)
-        _, cand = knn(db_sig, q_sig, k)
+        if opts.shortlist == "signature" or k == m:
+            _, cand = knn(db_sig, q_sig, k)
+        else:  # every place scored by the embeddings' low-pass correlation
+            scores = coarse_index(db_feat).scores(q_feat)
+            cand = np.argpartition(-scores, k - 1, axis=1)[:, :k]
         spectra = unit_spectra(db_feat)
         d, _ = correlate(q_feat, spectra, sectors, cand)
         dist = np.full((len(q_feat), m), np.inf)
@@ -283,7 +294,10 @@ def run_localization(
     truth_from = (gps, db.prepared.poses if route is None else load_pose_file(route))
     refine = opts.refine and db.occupancy is not None
     q = timer("read queries", lambda: read_queries(seq, db, truth_from, opts, progress, refine))
-    k = cfg.evaluation.rerank_candidates if opts.candidates is None else opts.candidates
+    k = opts.candidates
+    if k is None:  # as `evaluate` re-ranks each shortlist
+        ev = cfg.evaluation
+        k = ev.exhaustive_candidates if opts.shortlist == "coarse" else ev.rerank_candidates
     dist, shift_to = timer("place", lambda: place_distances(q, db, opts, embedder, out, k))
     single = np.argmin(dist, axis=1)
     stages = [_stage("place and yaw", _poses_at(db, single, shift_to(single)), q, opts)]
@@ -316,6 +330,7 @@ def run_localization(
             "database": str(db.path),
             "map": None if db.occupancy is None else str(db.occupancy.path),
             "method": opts.method,
+            "candidates": k if opts.method == "joint" else None,
             "options": asdict(opts),
             "accept_threshold": threshold,
             "odometry": odometry,
