@@ -72,18 +72,19 @@ def main() -> None:
     seq_cut = _Subset(seq, keep)
     embedder = load_embedder(joint_run(None, log=lambda s: None))
     opts = {m: loc.LocalizeOptions(method=m) for m in loc.LOCALIZE_METHODS}
+    opts["joint-signature"] = loc.LocalizeOptions(method="joint", shortlist="signature")
+    k = {m: loc.shortlist_length(o, cfg.evaluation) for m, o in opts.items()}
     truth = (None, db.prepared.poses)
-    k = cfg.evaluation.rerank_candidates
     loc.place_distances(  # untimed: caches the database's features, as a first run does
         loc.read_queries(_Subset(seq, keep[:2]), db, truth, opts["joint"], False, False),
-        db, opts["joint"], embedder, out, k,
+        db, opts["joint"], embedder, out, k["joint"],
     )  # fmt: skip
 
     q, t_read = timed(lambda: loc.read_queries(seq_cut, db, truth, opts["joint"], False, False))
     rows, n = {}, len(keep)
-    for method in loc.LOCALIZE_METHODS:
+    for method in [*opts, *opts]:  # twice, the second round kept: the first warms torch up
         (dist, shift_to), t_match = timed(
-            lambda m=method: loc.place_distances(q, db, opts[m], embedder, out, k)
+            lambda m=method: loc.place_distances(q, db, opts[m], embedder, out, k[m])
         )
         chosen = np.argmin(dist, axis=1)
         poses, t_yaw = timed(lambda c=chosen, f=shift_to: loc._poses_at(db, c, f(c)))
@@ -109,6 +110,7 @@ def main() -> None:
             "read_and_scan_context": t_read,
             "joint_match": j["match_s"],
             "joint_yaw": j["yaw_s"],
+            "joint_signature_shortlist_match": rows["joint-signature"]["match_s"],
             "scan_context_match": rows["scan-context"]["match_s"],
             "detections": t_detect,
             "refinement": t_refine,

@@ -152,3 +152,31 @@ def test_queries_from_elsewhere_are_rejected_not_crashed(tmp_path: Path, town):
     assert res.exit_code == 0, res.output
     rows = _rows(out / "poses.csv")
     assert np.mean([r["accepted"] == "1" for r in rows]) < 0.25
+
+
+def test_each_shortlist_keeps_the_place_the_full_search_picks(tmp_path: Path, town):
+    """A short list of 5 places keeps, for nearly every scan, the place that shift-searching
+    every place picks; the summary says which shortlist and how long it was."""
+    picks = {}
+    runs = {
+        "all": ["--candidates", "0"],
+        "coarse": ["--candidates", "5"],
+        "signature": ["--shortlist", "signature", "--candidates", "5"],
+    }
+    for name, extra in runs.items():
+        out = tmp_path / name
+        args = [str(town["query"]), "--database", str(town["database"]), "--out", str(out)]
+        res = _run([*args, "--no-refine", *extra])
+        assert res.exit_code == 0, res.output
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["options"]["shortlist"] == ("signature" if name == "signature" else "coarse")
+        picks[name] = np.array([int(r["database_index"]) for r in _rows(out / "poses.csv")])
+    assert np.mean(picks["coarse"] == picks["all"]) >= 0.95
+    assert np.mean(picks["signature"] == picks["all"]) >= 0.8
+
+
+def test_an_unknown_shortlist_names_the_choices(tmp_path: Path, town):
+    res = _run([str(town["query"]), "--database", str(town["database"]), "--out",
+                str(tmp_path / "o"), "--shortlist", "kd-tree"])  # fmt: skip
+    assert res.exit_code == 2
+    assert "coarse" in res.output and "signature" in res.output

@@ -110,11 +110,19 @@ def _files(root: Path) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in root.rglob("*") if p.is_file()}
 
 
-def test_lidar_in_a_second_process_writes_the_same_session(tmp_path):
+def test_lidar_in_a_second_process_writes_the_same_session(tmp_path, monkeypatch):
+    import radar2lidar.simulation.api as api
+
+    monkeypatch.setattr(api, "LIDAR_APART_MIN_FRAMES", 0)  # a short drive, split all the same
+    pools: list[int] = []
+    spawn = api.spawn_pool
+    monkeypatch.setattr(api, "spawn_pool", lambda n: pools.append(n) or spawn(n))
     map_yaml, route = hand_made_world(tmp_path)
     cfg = load_config("cpu", overrides=["simulation.world=map"]).simulation
     kwargs = {"map_yaml": map_yaml, "pose_files": [route], "progress": False}
     one = simulate(cfg, tmp_path / "one", workers=1, **kwargs)[0]
+    assert pools == []
     two = simulate(cfg, tmp_path / "two", workers=2, **kwargs)[0]  # 2 cores, 1 session: apart
+    assert pools == [1]  # the lidar's process
     assert len(list((one / "sensor_data" / "Ouster").iterdir())) > 10
     assert _files(one) == _files(two)

@@ -27,7 +27,7 @@ from typing import Any, Literal
 import numpy as np
 from tqdm import tqdm
 
-from radar2lidar.config import Radar2LidarConfig
+from radar2lidar.config import EvaluationConfig, Radar2LidarConfig
 from radar2lidar.datasets.base import Sequence
 from radar2lidar.datasets.factory import open_sequence
 from radar2lidar.datasets.occupancy_map import load_pose_file
@@ -135,6 +135,14 @@ def read_queries(
     points = read_detections(seq, opts, cfg.max_range, progress) if with_detections else None
     truth, source = _truth(seq, *truth_from, db)
     return Queries(seq, np.stack(images), points, truth, source)
+
+
+def shortlist_length(opts: LocalizeOptions, ev: EvaluationConfig) -> int:
+    """Places re-ranked by shift search: the option's, else as `evaluate` re-ranks each
+    shortlist."""
+    if opts.candidates is not None:
+        return opts.candidates
+    return ev.exhaustive_candidates if opts.shortlist == "coarse" else ev.rerank_candidates
 
 
 def place_distances(
@@ -294,10 +302,7 @@ def run_localization(
     truth_from = (gps, db.prepared.poses if route is None else load_pose_file(route))
     refine = opts.refine and db.occupancy is not None
     q = timer("read queries", lambda: read_queries(seq, db, truth_from, opts, progress, refine))
-    k = opts.candidates
-    if k is None:  # as `evaluate` re-ranks each shortlist
-        ev = cfg.evaluation
-        k = ev.exhaustive_candidates if opts.shortlist == "coarse" else ev.rerank_candidates
+    k = shortlist_length(opts, cfg.evaluation)
     dist, shift_to = timer("place", lambda: place_distances(q, db, opts, embedder, out, k))
     single = np.argmin(dist, axis=1)
     stages = [_stage("place and yaw", _poses_at(db, single, shift_to(single)), q, opts)]

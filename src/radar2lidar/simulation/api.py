@@ -41,6 +41,9 @@ from radar2lidar.simulation.world import World
 from radar2lidar.simulation.writers import WRITERS, BoreasWriter, MulRanWriter, OxfordWriter
 
 LIDAR_PHASE_S = 0.013  # lidar and radar clocks are not aligned in real rigs
+# A second process takes 1-2 s to start and receive the world, what 150-500 lidar scans cost:
+# shorter sessions keep their lidar in the radar's process.
+LIDAR_APART_MIN_FRAMES = 500
 Writer = MulRanWriter | OxfordWriter | BoreasWriter
 
 
@@ -212,8 +215,8 @@ def simulate_session(
     """Simulate one drive into `root` (which must be a fresh folder). Returns a summary.
     `position` is the progress bar's line, when several sessions run at once; `bar_class`
     replaces tqdm with a tqdm-like class (a Ray task's `cluster.TaskBar`). `lidar_apart` runs
-    the lidar in a second process while this one runs the radar (for a core left idle by too
-    few sessions); the files written are the same."""
+    the lidar of a long session in a second process while this one runs the radar (for a core
+    left idle by too few sessions); the files written are the same."""
     parts = _session_parts(root, cfg, world, actors, drive)
     writer, sched, scene = parts
     radar_model = replace(
@@ -226,7 +229,7 @@ def simulate_session(
     radar = RadarSimulator(radar_model, spec.seed)
     radar_frames = _radar_frames(writer, radar, scene, sched)
     make_bar = bar_class or functools.partial(tqdm, disable=not progress)
-    if lidar_apart:
+    if lidar_apart and len(sched.lidar_ts) >= LIDAR_APART_MIN_FRAMES:
         with spawn_pool(1) as pool:
             lidar_bytes = pool.submit(
                 _simulate_lidar_apart, root, cfg, spec, world, actors, drive, progress,
