@@ -41,9 +41,9 @@ from radar2lidar.simulation.world import World
 from radar2lidar.simulation.writers import WRITERS, BoreasWriter, MulRanWriter, OxfordWriter
 
 LIDAR_PHASE_S = 0.013  # lidar and radar clocks are not aligned in real rigs
-# A second process takes 1-2 s to start and receive the world, what 150-500 lidar scans cost:
-# shorter sessions keep their lidar in the radar's process.
-LIDAR_APART_MIN_FRAMES = 500
+# A second process takes 1-2 s to start and receive the world, what about 200 lidar scans of a
+# map world cost: shorter sessions keep their lidar in the radar's process.
+LIDAR_APART_MIN_FRAMES = 200
 Writer = MulRanWriter | OxfordWriter | BoreasWriter
 
 
