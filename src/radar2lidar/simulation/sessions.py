@@ -12,14 +12,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from radar2lidar.simulation.town import Town, Tree
-from radar2lidar.simulation.world import (
-    RECTANGLE_CORNERS,
-    Material,
-    World,
-    WorldBuilder,
-    circle,
-    rectangle,
-)
+from radar2lidar.simulation.world import Material, World, WorldBuilder, circle, rectangle
 
 
 @dataclass(frozen=True)
@@ -109,35 +102,19 @@ class Actors:
     is_car: np.ndarray  # [A] bool
 
     def world_at(self, t_s: float) -> World:
-        """Cars as rectangles and people as pentagons where they are at `t_s`, in actor order
-        (the same polygons `rectangle` and `circle` draw, for all actors at once)."""
+        wb = WorldBuilder()
         s = (self.offset + self.speed * t_s) % self.length
         pos = self.start + self.direction * s[:, None]
-        car = self.is_car
-        yaw = np.arctan2(self.direction[car, 1], self.direction[car, 0])
-        c, si = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-        half = RECTANGLE_CORNERS * (self.size[car] / 2)[:, None, :]  # [cars, 4, 2]
-        rotated = np.stack(
-            [half[..., 0] * c + half[..., 1] * -si, half[..., 0] * si + half[..., 1] * c], axis=-1
-        )
-        ring = np.arange(5) * (2 * np.pi / 5)
-        radius = self.size[~car, 1:2] / 2
-        people = np.stack([radius * np.cos(ring), radius * np.sin(ring)], axis=-1)
-        outlines = [(car, rotated + pos[car][:, None]), (~car, people + pos[~car][:, None])]
-        sides = np.where(car, 4, 5)
-        first = np.cumsum(sides) - sides  # actor k's segments start there, in actor order
-        a, b = np.empty((sides.sum(), 2)), np.empty((sides.sum(), 2))
-        for chosen, corners in outlines:
-            rows = first[chosen][:, None] + np.arange(corners.shape[1])
-            a[rows], b[rows] = corners, np.roll(corners, -1, axis=1)
-        return WorldBuilder().segments(
-            a,
-            b,
-            np.repeat(np.where(car, 0.2, 0.0), sides),
-            np.repeat(self.height, sides),
-            np.repeat(np.where(car, Material.CAR, Material.PERSON), sides),
-            np.repeat(np.arange(len(car)), sides),
-        )
+        for p, d, size, h, car in zip(
+            pos, self.direction, self.size, self.height, self.is_car, strict=True
+        ):
+            if car:
+                wb.polygon(
+                    rectangle(*p, size[0], size[1], np.arctan2(d[1], d[0])), 0.2, h, Material.CAR
+                )
+            else:
+                wb.polygon(circle(*p, size[1] / 2, 5), 0.0, h, Material.PERSON)
+        return wb.build()
 
 
 def town_actors(

@@ -57,13 +57,10 @@ def material_table(column: str) -> np.ndarray:
     )
 
 
-RECTANGLE_CORNERS = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], np.float64)
-
-
 def rectangle(cx: float, cy: float, length: float, width: float, yaw: float = 0.0) -> np.ndarray:
     """Corners [4, 2] of a rectangle centred at (cx, cy), its length along `yaw`."""
     c, s = np.cos(yaw), np.sin(yaw)
-    half = RECTANGLE_CORNERS * [length / 2, width / 2]
+    half = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], np.float64) * [length / 2, width / 2]
     rot = np.array([[c, -s], [s, c]])
     return half @ rot.T + [cx, cy]
 
