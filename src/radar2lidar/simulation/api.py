@@ -382,10 +382,13 @@ def simulate(
             tqdm.write(f"{finals[k].name}: already simulated with these settings, kept")
     cores = workers or os.cpu_count() or 1
     workers = max(1, min(len(todo), cores))
-    # A core that no session would use runs a session's lidar beside its radar; sessions that
-    # fill the cores run their kernels on one thread each (15 % less wall on the demo's town).
+    # A core that no session would use runs a session's lidar beside its radar. Sessions that
+    # fill the cores all along (as many as the workers, or a multiple) run their kernels on
+    # their share of threads: 15 % less wall on the demo's town. A session left to run alone
+    # at the end keeps every thread.
     apart = ray is None and cores >= 2 * len(todo)
-    threads = None if workers == 1 else max(1, cores // workers)
+    even = workers > 1 and len(todo) % workers == 0
+    threads = max(1, cores // workers) if even else None
     if ray is not None:
         threads = 1  # a task has one CPU
     args = [
