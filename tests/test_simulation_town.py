@@ -3,10 +3,20 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from radar2lidar.config import load_config
+from radar2lidar.errors import ConfigError
 from radar2lidar.geometry import path_length
+from radar2lidar.simulation.jobs import town_jobs
 from radar2lidar.simulation.sessions import session_specs, session_world, town_actors
-from radar2lidar.simulation.town import generate_town, random_route
+from radar2lidar.simulation.town import (
+    TOWN_KINDS,
+    TownParams,
+    generate_town,
+    random_route,
+    town_params,
+)
 from radar2lidar.simulation.trajectory import route_drive
 from radar2lidar.simulation.world import Material
 
@@ -18,6 +28,39 @@ def test_town_is_deterministic_and_seed_dependent():
     kinds = set(np.unique(a.static.material).tolist())
     assert {Material.BUILDING, Material.WALL, Material.POLE, Material.CAR} <= kinds
     assert len(a.trees) > 50 and len(a.parking) > 50
+
+
+def _building_sizes(town) -> tuple[np.ndarray, np.ndarray]:
+    """Footprint side lengths (min, max) of each building polygon (4 walls each)."""
+    walls = town.static.material == Material.BUILDING
+    lengths = np.linalg.norm(town.static.b[walls, :2] - town.static.a[walls, :2], axis=1)
+    sides = lengths.reshape(-1, 4)
+    return sides.min(axis=1), sides.max(axis=1)
+
+
+def test_town_kinds_differ_as_named_and_mixed_cycles_through_them():
+    towns = {kind: generate_town(5, 1500, params) for kind, params in TOWN_KINDS.items()}
+    for town in towns.values():  # every kind is drivable: a connected net and a full route
+        route = random_route(town, 1500, 5)
+        assert np.linalg.norm(np.diff(route, axis=0), axis=1).sum() >= 1500
+    depth = {k: np.median(_building_sizes(t)[1]) for k, t in towns.items()}
+    assert depth["industrial"] > 1.5 * depth["grid"]  # long sheds
+    assert np.median(_building_sizes(towns["old_town"])[0]) < np.median(
+        _building_sizes(towns["grid"])[0]
+    )  # narrow terraced lots
+    per_metre = {k: len(t.trees) / t.street_length for k, t in towns.items()}
+    assert per_metre["suburb"] > per_metre["industrial"]
+    assert [town_params("mixed", s) for s in range(10, 15)] == list(TOWN_KINDS.values())
+    assert town_params("suburb", 3) is TOWN_KINDS["suburb"]
+    assert TOWN_KINDS["grid"] == TownParams()  # the default town is the one before kinds
+
+
+def test_config_town_kind_reaches_the_town_and_unknown_kinds_are_refused():
+    cfg = load_config("cpu", overrides=["simulation.town_kind=industrial", "simulation.seed=5"])
+    _, described = town_jobs(cfg.simulation)
+    assert tuple(described["params"]["building_depth"]) == (20.0, 50.0)
+    with pytest.raises(ConfigError, match="town_kind"):
+        load_config("cpu", overrides=["simulation.town_kind=metropolis"])
 
 
 def test_two_km_route_revisits_places_in_both_directions():

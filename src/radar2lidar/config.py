@@ -59,6 +59,9 @@ class SimulationConfig(Section):
         1, ge=1, description="towns `pretrain` simulates, seeds seed, seed + 1, ... (town world)"
     )
     seed: int = 0
+    town_kind: Literal["grid", "old_town", "suburb", "industrial", "campus", "mixed"] = Field(
+        "grid", description="procedural town kind; 'mixed': the kind cycles with the seed"
+    )
     layout: Literal["mulran", "oxford", "boreas"] = "mulran"
     route_length: float = Field(2000.0, gt=0, description="town route length, metres")
     speed: float = Field(10.0, gt=0, description="mean driving speed, m/s")

@@ -21,7 +21,7 @@ from radar2lidar.simulation.sessions import (
     session_world,
     town_actors,
 )
-from radar2lidar.simulation.town import TownParams, generate_town, random_route
+from radar2lidar.simulation.town import generate_town, random_route, town_params
 from radar2lidar.simulation.trajectory import DAY_US, SIM_EPOCH_US, Drive, pose_drive, route_drive
 from radar2lidar.simulation.world import World
 
@@ -48,7 +48,7 @@ def town_jobs(cfg: SimulationConfig) -> tuple[list[SessionJob], dict]:
 
     Returns the jobs and the world's entry for world.json.
     """
-    town = generate_town(cfg.seed, cfg.route_length, TownParams())
+    town = generate_town(cfg.seed, cfg.route_length, town_params(cfg.town_kind, cfg.seed))
     route = random_route(town, cfg.route_length, cfg.seed)
     specs = session_specs(cfg.sessions, cfg.seed, cfg.speed, cfg.weather, cfg.weather_from_session)
     jobs = []

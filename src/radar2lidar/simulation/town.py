@@ -1,6 +1,10 @@
 """A seeded procedural town: a road grid with jittered blocks, lots with buildings, fences,
 hedges and trees, street furniture, parking slots, and a route that revisits its streets.
 
+Towns come in kinds (`TOWN_KINDS`: grid, old town, suburb, industrial estate, campus) that differ
+in block size, street width, lot width, building share, height and depth, trees and parking, so
+that a model trained on several kinds sees more than one street layout.
+
 The grid is sized from the route length so a route of any length revisits most streets, often
 in the opposite direction (a random walk without U-turns on a small grid does that naturally).
 """
@@ -22,6 +26,7 @@ class TownParams:
     sidewalk: float = 3.5
     building_share: float = 0.6  # share of lots with a building
     building_height: tuple[float, float] = (4.0, 28.0)
+    building_depth: tuple[float, float] = (8.0, 20.0)
     lot_width: tuple[float, float] = (10.0, 30.0)
     tree_street_share: float = 0.6  # share of street sides lined with trees
     tree_spacing: tuple[float, float] = (7.0, 14.0)
@@ -30,6 +35,42 @@ class TownParams:
     parking_density: float = 0.45  # share of curb slots with a parked car
     park_share: float = 0.15  # share of blocks that are parks (trees and hedges, no buildings)
     removed_road_share: float = 0.1  # share of grid streets removed (keeps the net connected)
+
+
+TOWN_KINDS: dict[str, TownParams] = {
+    "grid": TownParams(),
+    # small irregular blocks, narrow streets, terraces of narrow lots, few street trees
+    "old_town": TownParams(
+        block_size=70.0, block_jitter=0.45, road_half_width=4.0, sidewalk=2.0,
+        building_share=0.75, building_height=(6.0, 20.0), lot_width=(6.0, 14.0),
+        tree_street_share=0.2, parking_density=0.3, park_share=0.05, removed_road_share=0.2,
+    ),
+    # large blocks of low detached houses in hedged gardens, tree-lined streets
+    "suburb": TownParams(
+        block_size=140.0, road_half_width=5.0, building_share=0.35,
+        building_height=(3.0, 9.0), building_depth=(8.0, 14.0), lot_width=(14.0, 26.0),
+        tree_street_share=0.9, tree_spacing=(5.0, 10.0), parking_density=0.3, park_share=0.05,
+    ),
+    # wide roads, long deep sheds, sparse trees and clutter, many parked vehicles
+    "industrial": TownParams(
+        block_size=160.0, block_jitter=0.2, road_half_width=7.5, sidewalk=2.0,
+        building_share=0.7, building_height=(6.0, 16.0), building_depth=(20.0, 50.0),
+        lot_width=(30.0, 60.0), tree_street_share=0.2, furniture_spacing=(8.0, 25.0),
+        parking_density=0.6, park_share=0.05,
+    ),
+    # tall separate buildings among lawns and trees
+    "campus": TownParams(
+        block_size=130.0, road_half_width=5.0, building_share=0.45,
+        building_height=(8.0, 24.0), building_depth=(15.0, 35.0), lot_width=(25.0, 45.0),
+        tree_street_share=0.8, park_share=0.15,
+    ),
+}  # fmt: skip
+
+
+def town_params(kind: str, seed: int) -> TownParams:
+    """The kind's parameters; 'mixed' cycles through the kinds with the seed."""
+    kinds = list(TOWN_KINDS)
+    return TOWN_KINDS[kinds[seed % len(kinds)] if kind == "mixed" else kind]
 
 
 @dataclass
@@ -140,7 +181,7 @@ def _lots_along(
         shares = np.array([p.building_share, 0.1, 0.15, max(0.0, 0.75 - p.building_share)])
         kind = rng.choice(4, p=shares / shares.sum())
         if kind == 0:  # building
-            depth = min(rng.uniform(8, 20), max_depth)
+            depth = min(rng.uniform(*p.building_depth), max_depth)
             setback = rng.uniform(0, 3)
             c = mid + inward * (setback + depth / 2)
             lo, hi = p.building_height
