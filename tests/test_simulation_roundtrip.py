@@ -204,6 +204,18 @@ def test_radar_model_is_part_of_a_sessions_settings(tmp_path):
     assert first_scan.read_bytes() != old_bytes
 
 
+def test_town_kind_is_part_of_a_sessions_settings(tmp_path):
+    """A grid town's session records no kind, so sessions simulated before kinds existed are
+    kept; another kind is another world, simulated again."""
+    grid = simulate(tiny_cfg("mulran", sessions=1), tmp_path, progress=False)[0]
+    assert "town_kind" not in json.loads((grid / "session.json").read_text())["config"]
+    poses = (grid / "global_pose.csv").read_bytes()
+    simulate(tiny_cfg("mulran", sessions=1, town_kind="old_town"), tmp_path, progress=False)
+    record = json.loads((grid / "session.json").read_text())
+    assert record["config"]["town_kind"] == "old_town"
+    assert (grid / "global_pose.csv").read_bytes() != poses  # another town, another route
+
+
 def test_map_world_with_pose_files(tmp_path):
     occ = np.zeros((200, 200), np.uint8)
     occ[40:60, 20:180] = 255  # a long building left of the path (x up the image, y left)

@@ -364,9 +364,9 @@ def simulate(
     else:
         jobs, description["world"] = town_jobs(cfg)
     # Session k does not depend on how many follow it, so asking for more sessions keeps these;
-    # `towns` is read by `pretrain` only, and an unrandomised original radar is the radar of
-    # before these settings existed, so none of them makes older sessions look stale.
-    as_before = {"radar_randomise": False, "radar_model": "original"}
+    # `towns` is read by `pretrain` only, and an unrandomised original radar in a grid town is
+    # the world of before these settings existed, so none of them makes older sessions look stale.
+    as_before = {"radar_randomise": False, "radar_model": "original", "town_kind": "grid"}
     settings = {
         k: v
         for k, v in description["config"].items()
