@@ -87,16 +87,14 @@ def main() -> None:
             lambda m=method: loc.place_distances(q, db, opts[m], embedder, out, k[m])
         )
         chosen = np.argmin(dist, axis=1)
-        poses, t_yaw = timed(lambda c=chosen, f=shift_to: loc._poses_at(db, c, f(c)))
+        poses, t_yaw = timed(lambda c=chosen, f=shift_to: loc.poses_at(db, c, f(c)))
         rows[method] = {"match_s": t_match, "yaw_s": t_yaw, "poses": poses, "chosen": chosen}
     pts, t_detect = timed(
         lambda: loc.read_detections(seq_cut, opts["joint"], cfg.representation.max_range, False)
     )
     q.detections = pts
     j = rows["joint"]
-    (refined, _), t_refine = timed(
-        lambda: loc.refine_poses(q, db, j["chosen"], j["poses"], False)
-    )
+    (refined, _), t_refine = timed(lambda: loc.refine_poses(q, db, j["chosen"], j["poses"], False))
     place_s = t_read + j["match_s"] + j["yaw_s"]
     sc_s = t_read + rows["scan-context"]["match_s"] + rows["scan-context"]["yaw_s"]
     err_place = pose_errors(j["poses"], q.truth)[0]

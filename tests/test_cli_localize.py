@@ -180,3 +180,38 @@ def test_an_unknown_shortlist_names_the_choices(tmp_path: Path, town):
                 str(tmp_path / "o"), "--shortlist", "kd-tree"])  # fmt: skip
     assert res.exit_code == 2
     assert "coarse" in res.output and "signature" in res.output
+
+
+@pytest.mark.slow
+def test_the_python_localizer_gives_the_commands_poses_scan_by_scan(town):
+    """`Localizer`, one scan at a time with the query's odometry, answers as `localize` does
+    over the whole drive: the same places, poses, scores and decisions, sequence filter and
+    refinement included; `reset` starts a new drive."""
+    from radar2lidar.datasets.factory import open_sequence
+    from radar2lidar.localization.sequence import step_lengths
+    from radar2lidar.pipelines.localize import LocalizeOptions
+    from radar2lidar.pipelines.localizer import Localizer
+
+    out = town["root"] / "loc_api"
+    res = _run(
+        [str(town["query"]), "--database", str(town["database"]), "--out", str(out),
+         "--sequence", "3"]
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    rows = _rows(out / "poses.csv")
+    seq = open_sequence(town["query"])
+    loc = Localizer.open(
+        town["database"], options=LocalizeOptions(sequence=3), cache=out, mount=seq.radar_mount
+    )
+    steps = step_lengths(seq.poses)
+    poses = [loc.localize(seq.radar(i), step_m=float(steps[i])) for i in range(len(seq))]
+    assert [p.place for p in poses] == [int(r["database_index"]) for r in rows]
+    # a scan embedded alone rounds as in a batch to ~1e-6; refinement carries that to mm
+    got = np.array([[p.x, p.y, p.yaw, p.score] for p in poses])
+    want = np.array([[float(r[k]) for k in ("x", "y", "yaw", "score")] for r in rows])
+    np.testing.assert_allclose(got[:, :2], want[:, :2], atol=0.02)
+    np.testing.assert_allclose(got[:, 2:], want[:, 2:], atol=1e-3)
+    assert [p.accepted for p in poses] == [r["accepted"] == "1" for r in rows]
+    assert all(p.fitness is not None for p in poses)  # refined on the accumulated map
+    loc.reset()  # a new drive: the first scan again answers as the first did
+    assert loc.localize(seq.radar(0), step_m=0.0) == poses[0]

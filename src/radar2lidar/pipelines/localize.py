@@ -145,39 +145,68 @@ def shortlist_length(opts: LocalizeOptions, ev: EvaluationConfig) -> int:
     return ev.exhaustive_candidates if opts.shortlist == "coarse" else ev.rerank_candidates
 
 
+class PlaceSearch:
+    """Every place's features, built once, so that each batch of scans (or each scan of a
+    running robot) costs only its own search: (match distance to every place [Q, M], inf where
+    not a candidate), and the sub-sector shift against a chosen place."""
+
+    def __init__(
+        self, db: dbs.Database, opts: LocalizeOptions, embedder, cache: Path | None, candidates: int
+    ):
+        self.method, self.shortlist = opts.method, opts.shortlist
+        self.sectors, self.places = db.prepared.config.sectors, len(db.prepared)
+        self.embedder = embedder
+        self.k = self.places if candidates <= 0 else min(candidates, self.places)
+        if opts.method == "scan-context":
+            self.scan_contexts = db.prepared.lidar_sc
+            self.spectra = unit_spectra(self.scan_contexts)
+            return
+        from radar2lidar.evaluation.exhaustive_rerank import coarse_index
+
+        self.signatures, features = dbs.joint_features(embedder, db, cache)
+        self.spectra = unit_spectra(features)
+        self.coarse = None
+        if opts.shortlist == "coarse" and self.k < self.places:
+            self.coarse = coarse_index(features)
+
+    def features(self, images: np.ndarray) -> np.ndarray:
+        """What the shift search compares: the scan contexts, or the embeddings of uint8
+        radar images [Q, R, S]."""
+        if self.method == "scan-context":
+            return images
+        return self.embedder.embeddings(images / np.float32(255), "radar")
+
+    def distances(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distance to every place [Q, M], the features `shifts` takes)."""
+        if self.method == "scan-context":
+            from radar2lidar.baselines.scan_context import sc_distance_matrix
+
+            return sc_distance_matrix(images, self.scan_contexts).astype(np.float64), images
+        from radar2lidar.evaluation.knn import knn
+
+        q_feat, q_sig = self.embedder.embeddings_and_signatures(images / np.float32(255), "radar")
+        if self.coarse is None:
+            _, cand = knn(self.signatures, q_sig, self.k)
+        else:  # every place scored by the embeddings' low-pass correlation
+            cand = np.argpartition(-self.coarse.scores(q_feat), self.k - 1, axis=1)[:, : self.k]
+        d, _ = correlate(q_feat, self.spectra, self.sectors, cand)
+        dist = np.full((len(q_feat), self.places), np.inf)
+        np.put_along_axis(dist, cand, d, axis=1)
+        return dist, q_feat
+
+    def shifts(self, features: np.ndarray, chosen: np.ndarray) -> np.ndarray:
+        """The sub-sector shift of each query [Q] against its chosen place."""
+        return correlate(features, self.spectra, self.sectors, chosen[:, None])[1][:, 0]
+
+
 def place_distances(
     q: Queries, db: dbs.Database, opts: LocalizeOptions, embedder, out: Path, candidates: int
 ) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
     """(match distance to every place [Q, M], inf where not a candidate; a function giving the
     sub-sector shift of each query against one chosen place [Q])."""
-    sectors = db.prepared.config.sectors
-    m = len(db.prepared)
-    if opts.method == "scan-context":
-        from radar2lidar.baselines.scan_context import sc_distance_matrix
-
-        q_feat, spectra = q.images, unit_spectra(db.prepared.lidar_sc)
-        dist = sc_distance_matrix(q_feat, db.prepared.lidar_sc).astype(np.float64)
-    else:
-        from radar2lidar.evaluation.exhaustive_rerank import coarse_index
-        from radar2lidar.evaluation.knn import knn
-
-        db_sig, db_feat = dbs.joint_features(embedder, db, out)
-        q_feat, q_sig = embedder.embeddings_and_signatures(q.images / np.float32(255), "radar")
-        k = m if candidates <= 0 else min(candidates, m)
-        if opts.shortlist == "signature" or k == m:
-            _, cand = knn(db_sig, q_sig, k)
-        else:  # every place scored by the embeddings' low-pass correlation
-            scores = coarse_index(db_feat).scores(q_feat)
-            cand = np.argpartition(-scores, k - 1, axis=1)[:, :k]
-        spectra = unit_spectra(db_feat)
-        d, _ = correlate(q_feat, spectra, sectors, cand)
-        dist = np.full((len(q_feat), m), np.inf)
-        np.put_along_axis(dist, cand, d, axis=1)
-
-    def shift_to(chosen: np.ndarray) -> np.ndarray:
-        return correlate(q_feat, spectra, sectors, chosen[:, None])[1][:, 0]
-
-    return dist, shift_to
+    search = PlaceSearch(db, opts, embedder, out, candidates)
+    dist, features = search.distances(q.images)
+    return dist, lambda chosen: search.shifts(features, chosen)
 
 
 def distinctiveness(
@@ -196,26 +225,34 @@ def distinctiveness(
     return np.clip(np.where(np.isfinite(best), score, 0.0), 0.0, 1.0)
 
 
-def _poses_at(db: dbs.Database, chosen: np.ndarray, shift: np.ndarray) -> np.ndarray:
+def poses_at(db: dbs.Database, chosen: np.ndarray, shift: np.ndarray) -> np.ndarray:
     """Each scan at its chosen place, turned by the yaw its shift gives."""
     place = db.prepared.poses[chosen]
     yaw = place[:, 2] + shift_to_yaw(shift, db.prepared.config.sectors)
     return np.column_stack([place[:, :2], np.arctan2(np.sin(yaw), np.cos(yaw))])
 
 
+def refine_pose(
+    db: dbs.Database, windows: dict, points: np.ndarray, initial: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """(refined pose [3], fitness) of one scan's detections; `windows` caches the map's
+    distance fields, made per window on a WINDOW_SNAP_M grid that neighbouring scans share."""
+    key = tuple(np.round(initial[:2] / WINDOW_SNAP_M).astype(int).tolist())
+    if key not in windows:
+        radius = db.prepared.config.max_range + 10.0 + WINDOW_SNAP_M  # covers the search too
+        windows[key] = map_window(db.occupancy, np.array(key) * WINDOW_SNAP_M, radius)
+    reg = register(windows[key], points, initial)
+    return reg.pose, reg.fitness
+
+
 def refine_poses(
     q: Queries, db: dbs.Database, chosen: np.ndarray, initial: np.ndarray, progress: bool
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(refined poses [Q, 3], fitness [Q]); the map's distance field is made per window."""
-    radius = db.prepared.config.max_range + 10.0 + WINDOW_SNAP_M  # covers the search too
-    fields: dict[tuple[int, int], Any] = {}
+    """(refined poses [Q, 3], fitness [Q])."""
+    windows: dict[tuple[int, int], Any] = {}
     poses, fitness = initial.copy(), np.zeros(len(initial))
     for i in tqdm(range(len(initial)), desc="refine", disable=not progress, leave=False):
-        key = tuple(np.round(initial[i, :2] / WINDOW_SNAP_M).astype(int).tolist())
-        if key not in fields:  # neighbouring scans share a window on a WINDOW_SNAP_M grid
-            fields[key] = map_window(db.occupancy, np.array(key) * WINDOW_SNAP_M, radius)
-        reg = register(fields[key], q.detections[i], initial[i])
-        poses[i], fitness[i] = reg.pose, reg.fitness
+        poses[i], fitness[i] = refine_pose(db, windows, q.detections[i], initial[i])
     return poses, fitness
 
 
@@ -305,7 +342,7 @@ def run_localization(
     k = shortlist_length(opts, cfg.evaluation)
     dist, shift_to = timer("place", lambda: place_distances(q, db, opts, embedder, out, k))
     single = np.argmin(dist, axis=1)
-    stages = [_stage("place and yaw", _poses_at(db, single, shift_to(single)), q, opts)]
+    stages = [_stage("place and yaw", poses_at(db, single, shift_to(single)), q, opts)]
     try:
         steps, odometry = step_lengths(q.seq.poses), "the query's poses"
     except DatasetError:
@@ -315,7 +352,7 @@ def run_localization(
     chosen = single
     if opts.sequence > 1:
         chosen = sequence_filter(dist, steps, db.prepared.poses, opts.sequence)[0]
-    poses = _poses_at(db, chosen, shift_to(chosen))
+    poses = poses_at(db, chosen, shift_to(chosen))
     if opts.sequence > 1:
         stages.append(_stage(f"sequence {opts.sequence}", poses, q, opts))
     score = distinctiveness(dist, chosen, db.prepared.poses)

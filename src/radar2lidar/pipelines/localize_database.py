@@ -79,18 +79,21 @@ def from_map(
 def from_prepared(
     path: Path,
     map_yaml: Path | None,
-    out: Path,
+    out: Path | None,
     cfg: RepresentationConfig,
     log: Callable[[str], None],
     progress: bool,
 ) -> Database:
-    """A prepared drive; its map is `map_yaml`, or one accumulated from the drive's lidar."""
+    """A prepared drive; its map is `map_yaml`, or one accumulated from the drive's lidar and
+    cached under `out` (None: no map)."""
     from radar2lidar.preprocessing.lidar_map import accumulate_occupancy, save_occupancy_map
 
     seq = load_prepared(path)
     check_representation(path, seq.config, cfg)
     if map_yaml is not None:
         return Database(seq, path, load_occupancy_map(map_yaml), map_frame=False)
+    if out is None:
+        return Database(seq, path, None, map_frame=False)
     cached = out / "database_map" / "map.yaml"
     if cached.is_file():
         return Database(seq, path, load_occupancy_map(cached), map_frame=False)
@@ -111,14 +114,16 @@ def weights_digest(embedder) -> str:
     return hashlib.sha256(Path(embedder.weights).read_bytes()).hexdigest()[:16]
 
 
-def joint_features(embedder, db: Database, out: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(signatures, embeddings) of the database's lidar images, cached under OUT by content."""
+def joint_features(embedder, db: Database, out: Path | None) -> tuple[np.ndarray, np.ndarray]:
+    """(signatures, embeddings) of the database's lidar images, cached under OUT by content
+    (None: not cached)."""
     key = array_digest(db.prepared.lidar_sc, extra=weights_digest(embedder))
-    path = out / "database_features.npz"
-    if path.is_file():
+    path = None if out is None else out / "database_features.npz"
+    if path is not None and path.is_file():
         with np.load(path, allow_pickle=False) as z:
             if str(z["key"]) == key:
                 return z["signatures"], z["embeddings"]
     emb, sigs = embedder.embeddings_and_signatures(db.prepared.lidar_images(), "lidar")
-    savez_atomic(path, key=np.array(key), signatures=sigs, embeddings=emb)
+    if path is not None:
+        savez_atomic(path, key=np.array(key), signatures=sigs, embeddings=emb)
     return sigs, emb

@@ -1,0 +1,143 @@
+"""A localizer for a running robot: one radar scan in, one pose out, no files written.
+
+It holds what `localize` builds once (the database, the model, every place's features) and
+runs `localize`'s stages on each scan as it arrives: the place and yaw, the sequence filter
+over the last scans (its state is the window of their match distances and steps), metric
+refinement against the map, and the accept decision.
+
+    from radar2lidar.pipelines.localizer import Localizer
+
+    loc = Localizer.open("prepared/KAIST02.npz", map_yaml="map.yaml")
+    for scan in scans:  # radar2lidar.datasets.base.RadarScan: polar power and its bearings
+        pose = loc.localize(scan)  # Pose(x, y, yaw, score, accepted, place, fitness)
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from radar2lidar.config import Radar2LidarConfig, load_config
+from radar2lidar.datasets.base import Mount, RadarScan
+from radar2lidar.localization.detections import detect
+from radar2lidar.localization.registration import points_field, register
+from radar2lidar.localization.sequence import sequence_filter
+from radar2lidar.pipelines import localize_database as dbs
+from radar2lidar.pipelines.localize import (
+    ACCEPT,
+    LocalizeOptions,
+    PlaceSearch,
+    distinctiveness,
+    poses_at,
+    refine_pose,
+    shortlist_length,
+)
+from radar2lidar.preprocessing.polar_images import quantise, radar_scan_context
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A scan's pose in the database's frame, with how much to trust it."""
+
+    x: float
+    y: float
+    yaw: float  # radians
+    score: float  # distinctiveness of the chosen place: 0 aliased, towards 1 unique
+    accepted: bool  # score at or above the method's threshold
+    place: int  # the chosen database frame
+    fitness: float | None = None  # of the metric refinement, when it ran
+
+
+class Localizer:
+    """Scans to poses, one at a time, against one database (see the module's docstring)."""
+
+    def __init__(
+        self,
+        db: dbs.Database,
+        search: PlaceSearch,
+        opts: LocalizeOptions,
+        mount: Mount = Mount(),
+    ):
+        self.db, self.search, self.opts, self.mount = db, search, opts, mount
+        self.refines = opts.refine and db.occupancy is not None
+        self.threshold = ACCEPT[opts.method] if opts.accept is None else opts.accept
+        self._windows: dict = {}
+        self.reset()
+
+    @classmethod
+    def open(
+        cls,
+        database: str | Path,
+        checkpoint: str | Path | None = None,
+        *,
+        map_yaml: str | Path | None = None,
+        options: LocalizeOptions | None = None,
+        config: Radar2LidarConfig | None = None,
+        mount: Mount = Mount(),
+        cache: str | Path | None = None,
+        log: Callable[[str], None] = lambda _: None,
+    ) -> Localizer:
+        """A prepared database (`prepare`'s .npz; its map is `map_yaml`, or none and no
+        refinement), the model (`checkpoint`, else the shipped one) and the options of
+        `localize`. `cache` keeps the database's features (and a map accumulated from its
+        drive's lidar, when no map is given) between runs, as `localize --out` does; without
+        it and without a map, poses are not refined."""
+        opts = options or LocalizeOptions()
+        cfg = config or load_config("cpu")  # as `localize` defaults to
+        cache_dir = None if cache is None else Path(cache)
+        if cache_dir is not None:
+            cache_dir.mkdir(parents=True, exist_ok=True)
+        map_path = None if map_yaml is None else Path(map_yaml)
+        db = dbs.from_prepared(Path(database), map_path, cache_dir, cfg.representation, log, False)
+        embedder = None
+        if opts.method == "joint":
+            from radar2lidar.inference.embedder import load_embedder
+            from radar2lidar.inference.pretrained import joint_run
+
+            run = joint_run(None if checkpoint is None else Path(checkpoint), log=log)
+            embedder = load_embedder(run)
+        k = shortlist_length(opts, cfg.evaluation)
+        return cls(db, PlaceSearch(db, opts, embedder, cache_dir, k), opts, mount)
+
+    def reset(self) -> None:
+        """Forget the scans seen so far (the sequence filter's window and the odometry)."""
+        self._distances: deque[np.ndarray] = deque(maxlen=max(1, self.opts.sequence))
+        self._steps: deque[float] = deque(maxlen=max(1, self.opts.sequence))
+        self._last_points: np.ndarray | None = None
+        self._motion = np.zeros(3)
+
+    def localize(self, scan: RadarScan, step_m: float | None = None) -> Pose:
+        """The pose of one scan. `step_m` is the distance driven since the previous scan (from
+        odometry); without it, and where the sequence filter or refinement needs them, the
+        scan's detections are registered to the previous scan's."""
+        cfg = self.db.prepared.config
+        image = quantise(radar_scan_context(scan, cfg))[None]
+        dist, features = self.search.distances(image)
+        points = None
+        if self.refines or (self.opts.sequence > 1 and step_m is None):
+            points = detect(
+                scan, self.mount, self.opts.detector, self.opts.per_azimuth, cfg.max_range
+            )
+        if step_m is None and points is not None and self._last_points is not None:
+            self._motion = register(points_field(self._last_points), points, self._motion).pose
+            step_m = float(np.hypot(self._motion[0], self._motion[1]))
+        self._last_points = points
+        self._distances.append(dist[0])
+        self._steps.append(0.0 if step_m is None or len(self._steps) == 0 else float(step_m))
+        chosen = np.argmin(dist, axis=1)
+        window = np.stack(self._distances)
+        if self.opts.sequence > 1 and len(window) > 1:
+            chosen = sequence_filter(
+                window, np.asarray(self._steps), self.db.prepared.poses, len(window)
+            )[0][-1:]
+        pose = poses_at(self.db, chosen, self.search.shifts(features, chosen))[0]
+        score = float(distinctiveness(dist, chosen, self.db.prepared.poses)[0])
+        fitness = None
+        if self.refines:
+            pose, fitness = refine_pose(self.db, self._windows, points, pose)
+        x, y, yaw = (float(v) for v in pose)
+        return Pose(x, y, yaw, score, score >= self.threshold, int(chosen[0]), fitness)
