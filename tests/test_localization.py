@@ -115,6 +115,11 @@ def test_refinement_never_makes_a_pose_worse(drive, occupancy):
     reg = register(field, np.zeros((0, 2)), truth)  # nothing detected: the pose stays
     np.testing.assert_array_equal(reg.pose, truth)
     assert reg.fitness == 0.0
+    far = truth + np.array([10_000.0, 0.0, 0.0])  # a place off the map: an empty window
+    pts = detect(drive.radar(8), drive.radar_mount, "k-strongest", 12)
+    reg = register(map_window(occupancy, far[:2], 90.0), pts, far)
+    np.testing.assert_array_equal(reg.pose, far)
+    assert reg.fitness == 0.0
 
 
 def test_lidar_map_round_trip(tmp_path: Path, occupancy):

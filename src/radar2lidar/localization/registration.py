@@ -137,7 +137,7 @@ def register(
 ) -> Registration:
     """The pose near `initial` that best explains `points` (vehicle frame) in `field`."""
     initial = np.asarray(initial, np.float64)
-    if len(points) == 0:
+    if len(points) == 0 or field.metres.size == 0:  # nothing seen, or a window off the map
         c0 = float(TRUNCATE_M)
         return Registration(initial, c0, c0, 0.0)
     if len(points) > max_points:  # an even thinning keeps every direction represented
