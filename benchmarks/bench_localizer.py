@@ -4,8 +4,9 @@ Context one scan at a time on the same database in the same run.
 
 The database is `bench_localize.py`'s 750-place town, repeated to --places: each copy's lidar
 images turned by a random number of sectors and its poses moved 10 km on, so the copies are
-wrong places that cost the search what distinct places would. The map for refinement is
-accumulated from the drive's lidar, as `localize` does for a prepared database.
+wrong places that cost the search what distinct places would. A turned copy is the same place
+to a yaw-invariant search, so recall here means nothing and none is given. The map for
+refinement is accumulated from the drive's lidar, as `localize` does for a prepared database.
 
     python benchmarks/bench_localizer.py [--work bench_localize --places 10000 --queries 200]
 """
@@ -52,18 +53,18 @@ def repeated(path: Path, places: int, out: Path) -> Path:
     return out
 
 
-def latencies(loc: Localizer, seq, steps: np.ndarray, n: int) -> tuple[np.ndarray, list]:
-    """Seconds per scan over the first `n` scans (after 5 untimed ones) and the poses."""
+def latencies(loc: Localizer, seq, steps: np.ndarray, n: int) -> np.ndarray:
+    """Seconds per scan over the first `n` scans, after 5 untimed ones."""
     for i in range(5):
         loc.localize(seq.radar(i), step_m=float(steps[i]))
     loc.reset()
-    times, poses = [], []
+    times = []
     for i in range(n):
         scan = seq.radar(i)  # reading the file is the driver's part, not timed
         t = time.perf_counter()
-        poses.append(loc.localize(scan, step_m=float(steps[i])))
+        loc.localize(scan, step_m=float(steps[i]))
         times.append(time.perf_counter() - t)
-    return np.array(times), poses
+    return np.array(times)
 
 
 def summary(times: np.ndarray) -> dict[str, float]:
@@ -94,7 +95,6 @@ def main() -> None:
         "places": args.places,
         "queries": n,
     }
-    truth = seq.poses[:n, :2]
     for name, opts in {
         "place_and_yaw": LocalizeOptions(refine=False),
         "with_refinement": LocalizeOptions(refine=True),
@@ -102,9 +102,7 @@ def main() -> None:
     }.items():
         loc = Localizer.open(db_big, options=opts, cache=cache)
         k = args.scan_context_queries if opts.method == "scan-context" else n
-        times, poses = latencies(loc, seq, steps, k)
-        err = np.hypot(*(np.array([[p.x, p.y] for p in poses]) - truth[:k]).T)
-        result[name] = {**summary(times), "scans": k, "recall_3m": float(np.mean(err <= 3.0))}
+        result[name] = {**summary(latencies(loc, seq, steps, k)), "scans": k}
     result["scan_context_over_joint_p50"] = (
         result["scan_context_place_and_yaw"]["p50_ms"] / result["place_and_yaw"]["p50_ms"]
     )
