@@ -66,8 +66,13 @@ class OccupancyMap:
 
 
 def load_occupancy_map(yaml_path: str | Path) -> OccupancyMap:
-    """Read `map.yaml` (or a directory holding one) and its image; every defect names the file."""
+    """Read `map.yaml` (or a directory holding one) and its image, or a point-cloud map
+    (`.pcd`, `.ply`, `.las`, `.laz`: `point_cloud_map`); every defect names the file."""
     yaml_path = Path(yaml_path)
+    from radar2lidar.datasets.point_cloud_map import POINT_CLOUD_SUFFIXES, load_point_cloud_map
+
+    if yaml_path.suffix.lower() in POINT_CLOUD_SUFFIXES:
+        return load_point_cloud_map(yaml_path)
     if yaml_path.is_dir():
         yaml_path = yaml_path / "map.yaml"
     if not yaml_path.is_file():
