@@ -215,3 +215,35 @@ def test_the_python_localizer_gives_the_commands_poses_scan_by_scan(town):
     assert all(p.fitness is not None for p in poses)  # refined on the accumulated map
     loc.reset()  # a new drive: the first scan again answers as the first did
     assert loc.localize(seq.radar(0), step_m=0.0) == poses[0]
+
+
+@pytest.mark.slow
+def test_localize_refines_on_a_point_cloud_map(town):
+    """A .pcd map (the drive's accumulated map as a point cloud: obstacle columns on sloping
+    ground) refines as its occupancy map does."""
+    pypcd4 = pytest.importorskip("pypcd4")
+    from radar2lidar.datasets.occupancy_map import load_occupancy_map
+
+    first = town["root"] / "loc_pcd_ref"
+    args = [str(town["query"]), "--database", str(town["database"])]
+    assert _run([*args, "--out", str(first)]).exit_code == 0
+    occ = load_occupancy_map(first / "database_map" / "map.yaml")
+    walls = occ.occupied_world_points()
+    rng = np.random.default_rng(0)
+    lo, hi = walls.min(axis=0) - 20, walls.max(axis=0) + 20
+    ground = rng.uniform(lo, hi, (int(np.prod(hi - lo) / 4), 2))
+    slope = lambda xy: 50.0 + 0.03 * xy[:, 0]  # noqa: E731
+    cloud = np.concatenate(
+        [np.column_stack([walls, slope(walls) + h]) for h in (0.8, 1.6, 2.4)]
+        + [np.column_stack([ground, slope(ground)])]
+    )
+    pcd = town["root"] / "map.pcd"
+    pypcd4.PointCloud.from_xyz_points(cloud.astype(np.float32)).save(pcd)
+    out = town["root"] / "loc_pcd"
+    res = _run([*args, "--map", str(pcd), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["map"] == str(pcd) and summary["refined"]
+    refined = summary["stages"][-1]
+    assert refined["stage"] == "metric refinement"
+    assert refined["correct"]["position_error_m"]["median"] < 0.5

@@ -82,7 +82,14 @@ def paper_command(
 
 @friendly_errors
 def map_command(
-    map_yaml: Annotated[Path, typer.Option("--map", help="map.yaml of the world.", exists=True)],
+    map_yaml: Annotated[
+        Path,
+        typer.Option(
+            "--map",
+            help="map.yaml of the world, or a point-cloud map (.pcd, .ply, .las, .laz).",
+            exists=True,
+        ),
+    ],
     database: Annotated[Path, typer.Option("--database", help="Pose file of the map drive.")],
     query: Annotated[Path, typer.Option("--query", help="Pose file of the query drive.")],
     out: OutOption = Path("map_bench"),
@@ -129,7 +136,12 @@ def real_command(
         ),
     ] = Path("../shared/real/oxford-radar-partial"),
     map_yaml: Annotated[
-        Path, typer.Option("--map", help="map.yaml of the lidar map.", exists=True)
+        Path,
+        typer.Option(
+            "--map",
+            help="map.yaml of the lidar map, or a point cloud (.pcd, .ply, .las, .laz).",
+            exists=True,
+        ),
     ] = Path("../shared/real/maps/oxford/map.yaml"),
     route: Annotated[
         Path,

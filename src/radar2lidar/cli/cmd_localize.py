@@ -30,7 +30,12 @@ def localize_command(
     ],
     out: Annotated[Path, typer.Option("--out", help="Output folder (also the database cache).")],
     map_yaml: Annotated[
-        Path | None, typer.Option("--map", help="Lidar occupancy map (map.yaml).", exists=True)
+        Path | None,
+        typer.Option(
+            "--map",
+            help="Lidar map: map.yaml, or a point cloud (.pcd, .ply, .las, .laz).",
+            exists=True,
+        ),
     ] = None,
     route: Annotated[
         Path | None,

@@ -45,7 +45,9 @@ def simulate_command(
     ] = None,
     map_yaml: Annotated[
         Path | None,
-        typer.Option("--map", help="Occupancy map.yaml to drive in (world 'map').", exists=True),
+        typer.Option(
+            "--map", help="Map to drive in (world 'map'): map.yaml or a point cloud.", exists=True
+        ),
     ] = None,
     poses: Annotated[
         list[Path] | None,
