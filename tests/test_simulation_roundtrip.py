@@ -260,6 +260,30 @@ def test_map_world_with_pose_files(tmp_path):
     np.testing.assert_allclose(moved.poses[:, 1], seq.poses[:, 1] + 0.5, atol=1e-3)
 
 
+def test_map_world_from_a_point_cloud(tmp_path):
+    """`simulate --map map.ply`: the building of a point-cloud map stands where its points do."""
+    plyfile = pytest.importorskip("plyfile")
+    rng = np.random.default_rng(0)
+    wall = rng.uniform([10.0, -20.0], [15.0, 20.0], (20_000, 2))  # x 10..15 m ahead
+    ground = rng.uniform([-30.0, -30.0], [30.0, 30.0], (20_000, 2))
+    xyz = np.concatenate(
+        [np.column_stack([wall, rng.uniform(0.6, 8.0, len(wall))]),
+         np.column_stack([ground, rng.normal(0.0, 0.02, len(ground))])]
+    )  # fmt: skip
+    v = np.zeros(len(xyz), dtype=[("x", "f8"), ("y", "f8"), ("z", "f8")])
+    v["x"], v["y"], v["z"] = xyz.T
+    plyfile.PlyData([plyfile.PlyElement.describe(v, "vertex")]).write(str(tmp_path / "map.ply"))
+    poses = np.column_stack([np.linspace(-10, 0, 6), np.zeros(6), np.zeros(6)])
+    np.savetxt(tmp_path / "poses.txt", poses)
+    cfg = tiny_cfg("mulran", sessions=1, world="map", max_frames=2)
+    (path,) = simulate(cfg, tmp_path / "out", map_yaml=tmp_path / "map.ply",
+                       pose_files=[tmp_path / "poses.txt"], progress=False)  # fmt: skip
+    seq = open_sequence(path, utm_origin=WRITERS["mulran"].utm_origin)
+    cloud = seq.lidar_scan(seq.nearest_lidar(0))
+    ahead = cloud[(np.abs(cloud[:, 1]) < 1) & (cloud[:, 2] > 0.3)]
+    assert abs(ahead[:, 0].min() + seq.poses[0, 0] - 10.0) < 0.5
+
+
 def test_real_map_redrive(real_maps: Path, tmp_path: Path):
     """A few frames of a real KAIST drive, re-driven in its real occupancy map."""
     cfg = tiny_cfg("mulran", world="map", max_frames=2, stride=20, radar_sub_rays=3)
