@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from radar2lidar.config import Radar2LidarConfig, load_config
 from radar2lidar.datasets.base import Mount, RadarScan
@@ -66,6 +67,10 @@ class Localizer:
         self.refines = opts.refine and db.occupancy is not None
         self.threshold = ACCEPT[opts.method] if opts.accept is None else opts.accept
         self._windows: dict = {}
+        # one scan's matrix products are too small to share: BLAS threads left spinning after
+        # them slow the network's next forward pass threefold (62 against 22 ms a scan at
+        # 10,000 places, benchmarks/bench_localizer.py), so numpy's BLAS runs on one thread here
+        self._blas = ThreadpoolController()
         self.reset()
 
     @classmethod
@@ -114,6 +119,10 @@ class Localizer:
         """The pose of one scan. `step_m` is the distance driven since the previous scan (from
         odometry); without it, and where the sequence filter or refinement needs them, the
         scan's detections are registered to the previous scan's."""
+        with self._blas.limit(limits=1, user_api="blas"):
+            return self._localize(scan, step_m)
+
+    def _localize(self, scan: RadarScan, step_m: float | None) -> Pose:
         cfg = self.db.prepared.config
         image = quantise(radar_scan_context(scan, cfg))[None]
         dist, features = self.search.distances(image)
