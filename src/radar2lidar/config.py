@@ -243,16 +243,25 @@ def _deep_update(base: dict[str, Any], new: Mapping[str, Any]) -> dict[str, Any]
 
 
 # The shipped pretrained model's recipe (`radar2lidar pretrain`): the cpu preset's simulator and
-# batch-hard mining, towns no other command simulates (seeds 100-103; the demo's is 0), a wider
-# model, radar augmentation against the sim-to-real gap, bfloat16 for 2.7x training speed.
+# batch-hard mining, six towns of every kind (seeds 200-205, which no other command simulates;
+# the demo's is 0) with randomised radars, a wider model, radar augmentation against the
+# sim-to-real gap. Simulated Oxford re-drive among 10,000 wrong places: 83.0 -> 97.5 % (the four
+# grid towns before; docs/benchmarks.md). float32: on CPUs without native bfloat16 (AMD EPYC
+# VMs) bfloat16 is emulated and several times slower.
 PRESETS["sim2real"] = _deep_update(
     json.loads(json.dumps(PRESETS["cpu"])),
     {
-        "simulation": {"towns": 4, "sessions": 3, "seed": 100},
+        "simulation": {
+            "towns": 6,
+            "sessions": 2,
+            "seed": 200,
+            "town_kind": "mixed",
+            "radar_randomise": True,
+        },
         "model": {"base_channels": 16},
         "training": {
             "radar_augment": {"enabled": True},
-            "precision": "bfloat16",
+            "precision": "float32",
             "epochs": 10,
             "triplets_per_epoch": 3200,
             "lr_decay": 0.85,

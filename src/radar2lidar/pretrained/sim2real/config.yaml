@@ -15,9 +15,10 @@ representation:
   radar_normalise: minmax
 simulation:
   world: town
-  sessions: 3
-  towns: 4
-  seed: 100
+  sessions: 2
+  towns: 6
+  seed: 200
+  town_kind: mixed
   layout: mulran
   route_length: 1500.0
   speed: 10.0
@@ -29,7 +30,7 @@ simulation:
   weather_from_session: 1
   radar_sub_rays: 3
   radar_model: calibrated
-  radar_randomise: false
+  radar_randomise: true
   radar_echo_range: 100.0
   max_frames: null
   stride: 1
@@ -53,7 +54,7 @@ training:
     clutter: 0.02
     dropout: 0.3
     occlusion: 0.3
-  precision: bfloat16
+  precision: float32
   lr: 0.001
   lr_decay: 0.85
   batch_size: 16
@@ -77,6 +78,7 @@ evaluation:
   loop_exclusion_frames: 50
   sc_candidate_fraction: 0.01
   rerank_candidates: 100
+  exhaustive_candidates: 50
   recall_distances:
   - 1.0
   - 3.0
