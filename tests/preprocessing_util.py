@@ -48,7 +48,7 @@ class SyntheticSequence(Sequence):
         m = self.spec["mount"]
         self.radar_mount = Mount(x=m[0], y=m[1], z=m[2], yaw=m[3])
 
-    def poses_at(self, t_us: np.ndarray) -> np.ndarray:
+    def _poses_at(self, t_us: np.ndarray) -> np.ndarray:
         s = (np.asarray(t_us, np.float64) - self.spec["start_us"]) / 1e6 * self.spec["speed"]
         a = s / self.spec["radius"]
         r = self.spec["radius"]
@@ -61,7 +61,7 @@ class SyntheticSequence(Sequence):
 
     @property
     def poses(self) -> np.ndarray:
-        p = self.poses_at(self.timestamps)
+        p = self._poses_at(self.timestamps)
         count = self.spec["pose_count"]
         return p if count is None else p[: int(count)]
 
@@ -75,7 +75,7 @@ class SyntheticSequence(Sequence):
 
     @cached_property
     def lidar_poses(self) -> np.ndarray:
-        return self.poses_at(self.lidar_timestamps)
+        return self._poses_at(self.lidar_timestamps)
 
     @cached_property
     def world_points(self) -> np.ndarray:
@@ -213,6 +213,6 @@ def write_mulran_scene(
         ouster_bin(lidar_dir / f"{int(t) * 1000}.bin", np.column_stack([xyz, pts[:, 3]]))
     t0, t1 = seq.lidar_timestamps[0] - 100_000, seq.lidar_timestamps[-1] + 100_000
     t = np.arange(t0, t1, 50_000)
-    p = seq.poses_at(t)
+    p = seq._poses_at(t)
     mulran_global_pose(root, t * 1000, p[:, 0] + utm[0], p[:, 1] + utm[1], p[:, 2])
     return seq

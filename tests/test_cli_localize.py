@@ -39,14 +39,21 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-@pytest.mark.slow
-def test_localize_a_town_drive_against_a_prepared_database(town):
+@pytest.fixture(scope="module")
+def localized(town) -> Path:
+    """The query drive localised with `--sequence 3` against the prepared database."""
     out = town["root"] / "loc"
     res = _run(
         [str(town["query"]), "--database", str(town["database"]), "--out", str(out),
          "--sequence", "3"]
     )  # fmt: skip
     assert res.exit_code == 0, res.output
+    return out
+
+
+@pytest.mark.slow
+def test_localize_a_town_drive_against_a_prepared_database(localized):
+    out = localized
     rows = _rows(out / "poses.csv")
     summary = json.loads((out / "summary.json").read_text())
     assert len(rows) == summary["scans"] > 20
@@ -183,7 +190,7 @@ def test_an_unknown_shortlist_names_the_choices(tmp_path: Path, town):
 
 
 @pytest.mark.slow
-def test_the_python_localizer_gives_the_commands_poses_scan_by_scan(town):
+def test_the_python_localizer_gives_the_commands_poses_scan_by_scan(town, localized):
     """`Localizer`, one scan at a time with the query's odometry, answers as `localize` does
     over the whole drive: the same places, poses, scores and decisions, sequence filter and
     refinement included; `reset` starts a new drive."""
@@ -192,17 +199,12 @@ def test_the_python_localizer_gives_the_commands_poses_scan_by_scan(town):
     from radar2lidar.pipelines.localize import LocalizeOptions
     from radar2lidar.pipelines.localizer import Localizer
 
-    out = town["root"] / "loc_api"
-    res = _run(
-        [str(town["query"]), "--database", str(town["database"]), "--out", str(out),
-         "--sequence", "3"]
-    )  # fmt: skip
-    assert res.exit_code == 0, res.output
-    rows = _rows(out / "poses.csv")
+    rows = _rows(localized / "poses.csv")
     seq = open_sequence(town["query"])
     loc = Localizer.open(
-        town["database"], options=LocalizeOptions(sequence=3), cache=out, mount=seq.radar_mount
-    )
+        town["database"], options=LocalizeOptions(sequence=3), cache=localized,
+        mount=seq.radar_mount,
+    )  # fmt: skip
     steps = step_lengths(seq.poses)
     poses = [loc.localize(seq.radar(i), step_m=float(steps[i])) for i in range(len(seq))]
     assert [p.place for p in poses] == [int(r["database_index"]) for r in rows]

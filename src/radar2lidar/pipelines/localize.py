@@ -153,7 +153,7 @@ class PlaceSearch:
     def __init__(
         self, db: dbs.Database, opts: LocalizeOptions, embedder, cache: Path | None, candidates: int
     ):
-        self.method, self.shortlist = opts.method, opts.shortlist
+        self.method = opts.method
         self.sectors, self.places = db.prepared.config.sectors, len(db.prepared)
         self.embedder = embedder
         self.k = self.places if candidates <= 0 else min(candidates, self.places)
@@ -169,15 +169,9 @@ class PlaceSearch:
         if opts.shortlist == "coarse" and self.k < self.places:
             self.coarse = coarse_index(features)
 
-    def features(self, images: np.ndarray) -> np.ndarray:
-        """What the shift search compares: the scan contexts, or the embeddings of uint8
-        radar images [Q, R, S]."""
-        if self.method == "scan-context":
-            return images
-        return self.embedder.embeddings(images / np.float32(255), "radar")
-
     def distances(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(distance to every place [Q, M], the features `shifts` takes)."""
+        """(distance to every place [Q, M] of uint8 radar images [Q, R, S], and what `shifts`
+        takes of them: their scan contexts, or their embeddings)."""
         if self.method == "scan-context":
             from radar2lidar.baselines.scan_context import sc_distance_matrix
 
