@@ -1,6 +1,6 @@
 """`Localizer` latency, one scan at a time as a robot calls it: p50 and p99 per scan for place
-and yaw, and with metric refinement, against a database of --places places; exhaustive Scan
-Context one scan at a time on the same database in the same run.
+and yaw, with the sequence filter, and with metric refinement, against a database of --places
+places; exhaustive Scan Context one scan at a time on the same database in the same run.
 
 The database is `bench_localize.py`'s 750-place town, repeated to --places: each copy's lidar
 images turned by a random number of sectors and its poses moved 10 km on, so the copies are
@@ -80,6 +80,7 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=Path("bench_localize"))
     ap.add_argument("--places", type=int, default=10_000)
     ap.add_argument("--queries", type=int, default=200, help="scans timed, one at a time")
+    ap.add_argument("--sequence", type=int, default=5, help="scans the stateful filter fuses")
     ap.add_argument("--scan-context-queries", type=int, default=10)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
@@ -98,6 +99,9 @@ def main() -> None:
     for name, opts in {
         "place_and_yaw": LocalizeOptions(refine=False),
         "with_refinement": LocalizeOptions(refine=True),
+        f"place_and_yaw_sequence_{args.sequence}": LocalizeOptions(
+            refine=False, sequence=args.sequence
+        ),
         "scan_context_place_and_yaw": LocalizeOptions(method="scan-context", refine=False),
     }.items():
         loc = Localizer.open(db_big, options=opts, cache=cache)

@@ -17,7 +17,7 @@ from radar2lidar.geometry import compose, transform_points, wrap_angle
 from radar2lidar.localization.detections import ca_cfar, detect, k_strongest
 from radar2lidar.localization.matching import correlate, unit_spectra
 from radar2lidar.localization.registration import cost, map_window, points_field, register
-from radar2lidar.localization.sequence import sequence_filter, step_lengths
+from radar2lidar.localization.sequence import SequenceFilter, reach, sequence_filter, step_lengths
 from radar2lidar.pipelines.localize import registered_steps
 from radar2lidar.preprocessing.lidar_map import accumulate_occupancy, save_occupancy_map
 from radar2lidar.preprocessing.polar_images import radar_scan_context
@@ -164,6 +164,22 @@ def test_sequence_filter_beats_single_scans():
     assert ((prob > 0) & (prob <= 1)).all()
     # a window of one is the single-scan choice
     np.testing.assert_array_equal(sequence_filter(dist, steps, places, window=1)[0], single)
+
+
+def test_a_step_moves_belief_only_within_its_reach_and_grows_the_graph_once():
+    """The stateful filter's graph is built once and rebuilt only for a step beyond it; each
+    transition is a distribution over the spots within that step's reach."""
+    places = np.column_stack([np.arange(200) * 1.0, np.zeros(200), np.zeros(200)])
+    filt = SequenceFilter(places)
+    move = filt.transition(2.0)
+    graph = filt.graph
+    np.testing.assert_allclose(np.asarray(move.sum(axis=0)).ravel(), 1.0)
+    dst, src = move.nonzero()
+    assert np.abs(dst - src).max() == int(reach(2.0))  # 1 m apart: spots up to 8 m on
+    filt.transition(2.5)
+    assert filt.graph is graph  # within the room built for the first step
+    filt.transition(20.0)
+    assert filt.graph is not graph and filt.graph.reach_m >= reach(20.0)
 
 
 def test_localization_metrics_and_pr():

@@ -39,7 +39,7 @@ def evidence(distances: np.ndarray) -> np.ndarray:
 
 
 class PlaceGraph:
-    """Pairs of spots within reach of one step, with their distances."""
+    """Pairs of spots within `reach_m` of each other, with their distances."""
 
     def __init__(self, spots_xy: np.ndarray, reach_m: float):
         xy = np.asarray(spots_xy, np.float64)[:, :2]
@@ -47,13 +47,21 @@ class PlaceGraph:
         self.src = np.repeat(np.arange(len(xy)), [len(p) for p in pairs])
         self.dst = np.concatenate([np.asarray(p, np.int64) for p in pairs])
         self.dist = np.hypot(*(xy[self.dst] - xy[self.src]).T)
-        self.size = len(xy)
+        self.size, self.reach_m = len(xy), float(reach_m)
 
     def transition(self, step_m: float) -> sparse.csr_matrix:
-        """T [S, S] with T[dst, src] the chance of moving src -> dst by about `step_m`."""
-        w = np.exp(-0.5 * ((self.dist - step_m) / STEP_SIGMA_M) ** 2)
-        w /= np.bincount(self.src, weights=w, minlength=self.size)[self.src]
-        return sparse.csr_matrix((w, (self.dst, self.src)), shape=(self.size, self.size))
+        """T [S, S] with T[dst, src] the chance of moving src -> dst by about `step_m`: a
+        Gaussian in the pair's distance, cut at `reach(step_m)`, which the graph must cover."""
+        near = self.dist <= reach(step_m)
+        src, dst = self.src[near], self.dst[near]
+        w = np.exp(-0.5 * ((self.dist[near] - step_m) / STEP_SIGMA_M) ** 2)
+        w /= np.bincount(src, weights=w, minlength=self.size)[src]  # a spot reaches itself
+        return sparse.csr_matrix((w, (dst, src)), shape=(self.size, self.size))
+
+
+def reach(step_m: float) -> float:
+    """How far from its spot one step of `step_m` may end."""
+    return float(step_m) + 3 * STEP_SIGMA_M
 
 
 def spots(places_xy: np.ndarray, cell_m: float = SPOT_M) -> tuple[np.ndarray, np.ndarray]:
@@ -71,36 +79,70 @@ def spots(places_xy: np.ndarray, cell_m: float = SPOT_M) -> tuple[np.ndarray, np
     return spot, centre
 
 
+class SequenceFilter:
+    """One database's spots and the graph between them, built once, so that a running robot's
+    scans each cost only their own evidence, one transition and the window's products."""
+
+    def __init__(self, places_xy: np.ndarray, reach_m: float = 0.0):
+        self.spot, self.centre = spots(places_xy)
+        self.order = np.argsort(self.spot, kind="stable")
+        self.starts = np.r_[0, np.flatnonzero(np.diff(self.spot[self.order])) + 1]
+        self.graph = PlaceGraph(self.centre, reach_m) if reach_m > 0 else None
+
+    def likelihood(self, distances: np.ndarray) -> np.ndarray:
+        """Evidence at every spot [Q, S]: its best place's match distance, standardised."""
+        d = np.asarray(distances, np.float64)
+        return evidence(np.minimum.reduceat(d[:, self.order], self.starts, axis=1))
+
+    def transition(self, step_m: float) -> sparse.csr_matrix:
+        """The move into a scan `step_m` after the one before; a step beyond the graph's reach
+        rebuilds it with room to spare, as the first steps of a drive do."""
+        if self.graph is None or reach(step_m) > self.graph.reach_m:
+            self.graph = PlaceGraph(self.centre, 1.5 * reach(step_m))
+        return self.graph.transition(step_m)
+
+    def choose(
+        self,
+        like: np.ndarray,
+        moves: list[sparse.csr_matrix],
+        steps: np.ndarray,
+        distances: np.ndarray,
+    ) -> tuple[int, float]:
+        """(chosen place, its spot's posterior) of a window's last scan: `like` [W, S] of the
+        window's scans, oldest first; `moves` [W - 1] the transitions into each scan after the
+        first; `steps` [W] each scan's step; `distances` [M] the last scan's. Within the chosen
+        spot, the place is the scan's best match."""
+        # a scan taken before the vehicle moved on repeats the next one's view: it counts only as
+        # much as the vehicle then moved (up to SPOT_M), so a stop is not many independent looks
+        moved = np.r_[np.clip(np.asarray(steps, np.float64)[1:] / SPOT_M, 0.0, 1.0), 1.0]
+        belief = like[0] ** moved[0]
+        for u in range(1, len(like)):
+            belief /= belief.sum()
+            belief = (moves[u - 1] @ belief) * (1 - TELEPORT) + TELEPORT / len(belief)
+            belief *= like[u] ** moved[u]
+        belief /= belief.sum()
+        chosen = int(belief.argmax())
+        best = int(np.argmin(np.where(self.spot == chosen, distances, np.inf)))
+        if self.spot[best] != chosen:  # no finite distance there: its first place
+            best = int(np.flatnonzero(self.spot == chosen)[0])
+        return best, float(belief[chosen])
+
+
 def sequence_filter(
     distances: np.ndarray, steps: np.ndarray, places_xy: np.ndarray, window: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """(chosen place [Q], its spot's posterior probability [Q]) of each scan from the last
-    `window` scans' evidence; window 1 is the single-scan choice. Within the chosen spot, the
-    place is the scan's best match."""
+    `window` scans' evidence; window 1 is the single-scan choice."""
     d = np.asarray(distances, np.float64)
-    spot, centre = spots(places_xy)
-    order = np.argsort(spot, kind="stable")
-    starts = np.r_[0, np.flatnonzero(np.diff(spot[order])) + 1]
-    like = evidence(np.minimum.reduceat(d[:, order], starts, axis=1))  # [Q, S]: a spot's best
+    steps = np.asarray(steps, np.float64)
+    filt = SequenceFilter(places_xy, reach(float(np.max(steps, initial=0.0))))
+    like = filt.likelihood(d)
+    moves = [filt.transition(float(s)) for s in steps]
     window = max(1, int(window))
-    graph = PlaceGraph(centre, float(np.max(steps, initial=0.0)) + 3 * STEP_SIGMA_M)
-    moves = [graph.transition(float(s)) for s in steps]
-    # a scan taken before the vehicle moved on repeats the next one's view: it counts only as
-    # much as the vehicle then moved (up to SPOT_M), so a stop is not many independent looks
-    moved = np.clip(np.r_[np.asarray(steps, np.float64)[1:], 0.0] / SPOT_M, 0.0, 1.0)
     best = np.empty(len(d), np.int64)
     prob = np.empty(len(d), np.float64)
     for t in range(len(d)):
         first = max(0, t - window + 1)
-        belief = like[first] ** (moved[first] if first < t else 1.0)
-        for u in range(first + 1, t + 1):
-            belief /= belief.sum()
-            belief = (moves[u] @ belief) * (1 - TELEPORT) + TELEPORT / graph.size
-            belief *= like[u] ** (moved[u] if u < t else 1.0)
-        belief /= belief.sum()
-        chosen = int(belief.argmax())
-        best[t] = int(np.argmin(np.where(spot == chosen, d[t], np.inf)))
-        if spot[best[t]] != chosen:  # no finite distance there: its first place
-            best[t] = int(np.flatnonzero(spot == chosen)[0])
-        prob[t] = float(belief[chosen])
+        span = slice(first, t + 1)
+        best[t], prob[t] = filt.choose(like[span], moves[first + 1 : t + 1], steps[span], d[t])
     return best, prob

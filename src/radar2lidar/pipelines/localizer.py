@@ -26,7 +26,7 @@ from radar2lidar.config import Radar2LidarConfig, load_config
 from radar2lidar.datasets.base import Mount, RadarScan
 from radar2lidar.localization.detections import detect
 from radar2lidar.localization.registration import points_field, register
-from radar2lidar.localization.sequence import sequence_filter
+from radar2lidar.localization.sequence import SequenceFilter
 from radar2lidar.pipelines import localize_database as dbs
 from radar2lidar.pipelines.localize import (
     ACCEPT,
@@ -67,6 +67,7 @@ class Localizer:
         self.refines = opts.refine and db.occupancy is not None
         self.threshold = ACCEPT[opts.method] if opts.accept is None else opts.accept
         self._windows: dict = {}
+        self._filter = SequenceFilter(db.prepared.poses) if opts.sequence > 1 else None
         # one scan's matrix products are too small to share: BLAS threads left spinning after
         # them slow the network's next forward pass threefold (62 against 22 ms a scan at
         # 10,000 places, benchmarks/bench_localizer.py), so numpy's BLAS runs on one thread here
@@ -110,8 +111,10 @@ class Localizer:
 
     def reset(self) -> None:
         """Forget the scans seen so far (the sequence filter's window and the odometry)."""
-        self._distances: deque[np.ndarray] = deque(maxlen=max(1, self.opts.sequence))
-        self._steps: deque[float] = deque(maxlen=max(1, self.opts.sequence))
+        window = max(1, self.opts.sequence)
+        self._likelihoods: deque[np.ndarray] = deque(maxlen=window)  # [S] per scan
+        self._moves: deque = deque(maxlen=window - 1)  # the transition into each but the first
+        self._steps: deque[float] = deque(maxlen=window)
         self._last_points: np.ndarray | None = None
         self._motion = np.zeros(3)
 
@@ -135,14 +138,18 @@ class Localizer:
             self._motion = register(points_field(self._last_points), points, self._motion).pose
             step_m = float(np.hypot(self._motion[0], self._motion[1]))
         self._last_points = points
-        self._distances.append(dist[0])
-        self._steps.append(0.0 if step_m is None or len(self._steps) == 0 else float(step_m))
         chosen = np.argmin(dist, axis=1)
-        window = np.stack(self._distances)
-        if self.opts.sequence > 1 and len(window) > 1:
-            chosen = sequence_filter(
-                window, np.asarray(self._steps), self.db.prepared.poses, len(window)
-            )[0][-1:]
+        if self._filter is not None:
+            step = 0.0 if step_m is None or not self._steps else float(step_m)
+            if self._steps:
+                self._moves.append(self._filter.transition(step))
+            self._steps.append(step)
+            self._likelihoods.append(self._filter.likelihood(dist)[0])
+            if len(self._steps) > 1:
+                place, _ = self._filter.choose(
+                    np.stack(self._likelihoods), list(self._moves), np.array(self._steps), dist[0]
+                )
+                chosen = np.array([place])
         pose = poses_at(self.db, chosen, self.search.shifts(features, chosen))[0]
         score = float(distinctiveness(dist, chosen, self.db.prepared.poses)[0])
         fitness = None
