@@ -8,6 +8,7 @@ from radar2lidar import __version__
 from radar2lidar.cli import (
     cmd_align,
     cmd_benchmark,
+    cmd_database,
     cmd_demo,
     cmd_embed,
     cmd_evaluate,
@@ -37,6 +38,7 @@ cmd_show.register(app)
 cmd_align.register(app)
 cmd_simulate.register(app)
 cmd_prepare.register(app)
+cmd_database.register(app)
 cmd_train.register(app)
 cmd_pretrain.register(app)
 cmd_embed.register(app)

@@ -1,9 +1,10 @@
 """The database `localize` searches: lidar scan contexts at known places, the occupancy map
 around them, and each method's features of them, each built once and cached under OUT.
 
-Two sources: a map with a route through it (rendered by the simulator's lidar along the route,
-as every map benchmark does, so the lidar images match what the models were trained on), or a
-prepared drive, whose map is accumulated from that drive's own lidar when none is given.
+Three sources: a map with a route through it (rendered by the simulator's lidar along the route,
+as every map benchmark does, so the lidar images match what the models were trained on), a
+prepared drive, whose map is accumulated from that drive's own lidar when none is given, or a
+database built straight from a map (`radar2lidar database`), which names its map.
 """
 
 from __future__ import annotations
@@ -84,14 +85,24 @@ def from_prepared(
     log: Callable[[str], None],
     progress: bool,
 ) -> Database:
-    """A prepared drive; its map is `map_yaml`, or one accumulated from the drive's lidar and
-    cached under `out` (None: no map)."""
+    """A prepared drive, or a database built from a map; its map is `map_yaml`, else the one
+    that built it, else one accumulated from the drive's lidar and cached under `out` (None: no
+    map)."""
+    from radar2lidar.pipelines.map_database import SOURCE_PREFIX, built_from_map, check_map
     from radar2lidar.preprocessing.lidar_map import accumulate_occupancy, save_occupancy_map
 
     seq = load_prepared(path)
     check_representation(path, seq.config, cfg)
+    from_map = built_from_map(seq)  # `radar2lidar database`: its poses are in the map's frame
+    if map_yaml is None and from_map:
+        map_yaml = Path(seq.source.removeprefix(SOURCE_PREFIX))
+        if not map_yaml.exists():
+            log(f"no map for metric refinement ({map_yaml}, which built {path}, is gone)")
+            return Database(seq, path, None, map_frame=True)
     if map_yaml is not None:
-        return Database(seq, path, load_occupancy_map(map_yaml), map_frame=False)
+        occ = load_occupancy_map(map_yaml)
+        check_map(path, seq, occ)
+        return Database(seq, path, occ, map_frame=from_map)
     if out is None:
         return Database(seq, path, None, map_frame=False)
     cached = out / "database_map" / "map.yaml"
