@@ -10,6 +10,7 @@ the examples per reader (default 40); R2L_FUZZ_REPORT=path.json records how many
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import io
 import json
 import os
@@ -391,6 +392,124 @@ def test_boreas_lidar_bin(edit):
         if res is not None:
             assert res.ndim == 2 and res.shape[1] == 4
             finite(res)
+
+
+# --- ROS bags --------------------------------------------------------------------------------
+needs_rosbags = pytest.mark.skipif(
+    importlib.util.find_spec("rosbags") is None, reason="rosbags (the 'ros' extra) not installed"
+)
+
+
+def _read_bag(path: Path):
+    from radar2lidar.datasets.rosbag import RosbagSequence
+
+    seq = RosbagSequence(path)
+    radar = [seq.radar(i) for i in range(len(seq))]
+    lidar = [seq.lidar_scan(k) for k in range(len(seq.lidar_timestamps))]
+    return seq, radar, lidar, seq.poses, seq.lidar_poses, seq.radar_mount
+
+
+def _check_bag(res) -> None:
+    seq, radar, lidar, poses, lidar_poses, mount = res
+    assert poses.shape == (len(seq), 3) and lidar_poses.shape == (len(lidar), 3)
+    assert seq.timestamps.dtype == np.int64 and (np.diff(seq.timestamps) > 0).all()
+    for scan in radar:
+        assert scan.power.ndim == 2 and scan.bearings.shape == scan.power.shape[:1]
+        assert scan.power.min() >= 0 and scan.power.max() <= 1
+        finite(scan.power, scan.bearings)
+    for cloud in lidar:
+        assert cloud.ndim == 2 and cloud.shape[1] == 4 and cloud.dtype == np.float32
+        finite(cloud)
+    finite(poses, lidar_poses, [mount.x, mount.y, mount.z, mount.yaw])
+
+
+@needs_rosbags
+@FUZZ
+@given(st.data(), st.booleans())
+def test_rosbag_bytes(data, ros2):
+    """ROS bags: a ROS 1 .bag or a ROS 2 .db3 truncated, flipped or spliced, or a ROS 2
+    metadata.yaml edited; every error names the bag."""
+    from rosbag_util import Bag, bag_path, drive_topics
+
+    with workdir() as root:
+        bag = Bag(ros2)
+        path = bag.write(bag_path(root, ros2), drive_topics(bag))
+        f = path / data.draw(st.sampled_from(["drive.db3", "metadata.yaml"])) if ros2 else path
+        if f.name == "metadata.yaml":
+            f.write_bytes(data.draw(edited_text(f.read_text(), sep=":")))
+        else:
+            f.write_bytes(data.draw(edited_bytes(f.read_bytes())))
+        res = outcome("rosbag bytes", lambda: _read_bag(path), lambda p: p == path)
+        if res is not None:
+            _check_bag(res)
+
+
+@st.composite
+def odd_message(draw, bag, topics: dict) -> None:
+    """One message of `topics` replaced by an odd one: an image of another encoding or size,
+    a cloud without fields or with a lying layout, a non-finite pose, a degenerate transform,
+    or two messages stamped out of order."""
+    t = bag.t
+    topic = draw(st.sampled_from(["/radar", "/points", "/odom", "/tf_static", "order"]))
+    k = 0 if topic == "/tf_static" else draw(st.integers(0, 2))
+    if topic == "order":
+        name = draw(st.sampled_from(["/radar", "/points", "/odom"]))
+        (t0, m0), (t1, m1) = topics[name][:2]
+        topics[name][:2] = [(t0, m1), (t1, m0)]
+        return
+    stamp, old = topics[topic][k]
+    if topic == "/radar":
+        h = draw(st.sampled_from([0, 1, 16]))
+        w = draw(st.sampled_from([0, 1, 24]))
+        nbytes = draw(st.sampled_from([0, h * w, 2 * h * w, h * w + 1]))
+        msg = t["sensor_msgs/msg/Image"](
+            header=old.header, height=h, width=w, is_bigendian=draw(st.integers(0, 1)),
+            encoding=draw(st.sampled_from(["mono8", "mono16", "bgr8", "8UC1", "", "rgba16"])),
+            step=draw(st.sampled_from([0, w, 2 * w, w + 3])), data=np.ones(nbytes, np.uint8),
+        )  # fmt: skip
+    elif topic == "/points":
+        field = t["sensor_msgs/msg/PointField"]
+        names = draw(st.lists(st.sampled_from(["x", "y", "z", "intensity", "ring"]),
+                              min_size=0, max_size=5, unique=True))  # fmt: skip
+        fields = [field(name=n, offset=draw(st.sampled_from([0, 4 * j, 13, 2**20])),
+                        datatype=draw(st.sampled_from([7, 7, 8, 2, 0, 9])), count=1)
+                  for j, n in enumerate(names)]  # fmt: skip
+        step = draw(st.sampled_from([0, 16, 3, 32]))
+        n = draw(st.sampled_from([0, 1, 5]))
+        vals = draw(st.sampled_from([0.0, np.nan, np.inf, 1e30, 3.0]))
+        data = np.full(n * 8, vals, "<f4").view(np.uint8)[: draw(st.sampled_from([n * 32, 7]))]
+        msg = t["sensor_msgs/msg/PointCloud2"](
+            header=old.header, height=draw(st.sampled_from([1, 0, 2])), width=n, fields=fields,
+            is_bigendian=draw(st.booleans()), point_step=step,
+            row_step=draw(st.sampled_from([step * n, 0, 1])), data=data, is_dense=False,
+        )  # fmt: skip
+    elif topic == "/odom":
+        value = draw(st.sampled_from([np.nan, np.inf, 1e308, 0.0]))
+        msg = bag.odometry(stamp, value, 0.0, 0.0)
+        msg.pose.pose.orientation.w = draw(st.sampled_from([0.0, 1.0, np.nan]))
+    else:
+        msg = bag.tf_static(stamp, draw(st.sampled_from(["radar", "base_link", ""])),
+                            draw(st.sampled_from([0.0, np.nan, 1e300])), 0.0, 0.0, 0.0)  # fmt: skip
+        msg.transforms[0].transform.rotation.w = draw(st.sampled_from([0.0, 1.0, np.inf]))
+        msg.transforms[0].header.frame_id = draw(st.sampled_from(["base_link", "radar"]))
+    topics[topic][k] = (stamp, msg)
+
+
+@needs_rosbags
+@FUZZ
+@given(st.data(), st.booleans())
+def test_rosbag_messages(data, ros2):
+    """Well-formed bags holding odd messages: images, clouds, poses, transforms, stamps."""
+    from rosbag_util import Bag, bag_path, drive_topics
+
+    with workdir() as root:
+        bag = Bag(ros2)
+        topics = drive_topics(bag)
+        data.draw(odd_message(bag, topics))
+        path = bag.write(bag_path(root, ros2), topics)
+        res = outcome("rosbag messages", lambda: _read_bag(path), lambda p: p == path)
+        if res is not None:
+            _check_bag(res)
 
 
 # --- index and pose files ------------------------------------------------------------------

@@ -62,7 +62,7 @@ class SimulationConfig(Section):
     town_kind: Literal["grid", "old_town", "suburb", "industrial", "campus", "mixed"] = Field(
         "grid", description="procedural town kind; 'mixed': the kind cycles with the seed"
     )
-    layout: Literal["mulran", "oxford", "boreas"] = "mulran"
+    layout: Literal["mulran", "oxford", "boreas", "rosbag1", "rosbag2"] = "mulran"
     route_length: float = Field(2000.0, gt=0, description="town route length, metres")
     speed: float = Field(10.0, gt=0, description="mean driving speed, m/s")
     radar_rate_hz: float = Field(4.0, gt=0)

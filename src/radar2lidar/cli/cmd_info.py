@@ -71,28 +71,47 @@ def map_tables(summary: dict[str, Any]) -> list[Table]:
 POSE_SOURCES = ("auto", "ins", "odometry")
 
 
+def _topic_option(what: str) -> Any:
+    return typer.Option(help=f"ROS bags only: the {what} topic, when the bag has several.")
+
+
 @friendly_errors
 def info_command(
     dataset_dir: Annotated[
-        Path, typer.Argument(help="An Oxford Radar RobotCar, MulRan or map-with-poses folder.")
+        Path,
+        typer.Argument(
+            help="An Oxford Radar RobotCar, MulRan, Boreas or map-with-poses folder, or a ROS bag."
+        ),
     ],
     pose_source: Annotated[
         str,
         typer.Option(help="Oxford only: auto (INS if present), ins or odometry."),
     ] = "auto",
+    radar_topic: Annotated[str | None, _topic_option("radar sensor_msgs/Image")] = None,
+    lidar_topic: Annotated[str | None, _topic_option("lidar sensor_msgs/PointCloud2")] = None,
+    pose_topic: Annotated[str | None, _topic_option("Odometry or PoseStamped")] = None,
+    gps_topic: Annotated[str | None, _topic_option("sensor_msgs/NavSatFix")] = None,
 ) -> None:
     """Detect a dataset's layout and print frame counts, duration, driven km and time span.
 
     [bold]Example[/]:
 
         radar2lidar info ../shared/real/oxford-radar-partial
+
+        radar2lidar info drive.bag --radar-topic /radar/polar
     """
     from radar2lidar.datasets.base import Sequence
     from radar2lidar.datasets.factory import detect_layout, open_dataset
 
     check_choice(pose_source, POSE_SOURCES, "--pose-source")
     layout = detect_layout(dataset_dir)
-    options = {"pose_source": pose_source} if layout == "oxford" else {}
+    options: dict[str, Any] = {"pose_source": pose_source} if layout == "oxford" else {}
+    if layout in ("rosbag1", "rosbag2"):
+        topics = dict(
+            radar_topic=radar_topic, lidar_topic=lidar_topic, pose_topic=pose_topic,
+            gps_topic=gps_topic,
+        )  # fmt: skip
+        options = {k: v for k, v in topics.items() if v is not None}
     ds = open_dataset(dataset_dir, **options)
     if isinstance(ds, Sequence):
         tables = [sequence_table(ds.summary_without_poses_if_broken())]

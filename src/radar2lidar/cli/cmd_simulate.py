@@ -41,7 +41,11 @@ def simulate_command(
     seed: Annotated[int | None, typer.Option("--seed", help="Random seed (deterministic).")] = None,
     layout: Annotated[
         str | None,
-        typer.Option("--layout", help="On-disk layout: 'mulran' (default), 'oxford' or 'boreas'."),
+        typer.Option(
+            "--layout",
+            help="On-disk layout: 'mulran' (default), 'oxford', 'boreas', or a ROS bag: 'rosbag1' "
+            "(.bag) or 'rosbag2' (SQLite .db3; both need the 'ros' extra).",
+        ),
     ] = None,
     map_yaml: Annotated[
         Path | None,
@@ -88,7 +92,8 @@ def simulate_command(
     """Simulate multi-session drives with a Navtech-like radar and a spinning lidar.
 
     Each session is written atomically in the MulRan layout (or Oxford or Boreas with --layout
-    oxford|boreas), so the dataset readers read it unchanged; out/world.json and out/config.yaml
+    oxford|boreas, or as a ROS bag with --layout rosbag1|rosbag2), so the dataset readers read
+    it unchanged; out/world.json and out/config.yaml
     record how to reproduce it. Re-running the same command keeps the sessions already finished
     with the same settings, so an interrupted run resumes. Sessions run in parallel, one process
     per core, or as Ray tasks with --ray (a local instance) or --ray-address (a cluster), with
@@ -109,6 +114,8 @@ def simulate_command(
         radar2lidar simulate --preset cpu --world town --out sim/demo --layout oxford
 
         radar2lidar simulate --preset cpu --world town --out sim/boreas --layout boreas
+
+        radar2lidar simulate --preset cpu --world town --out sim/bags --layout rosbag2
 
         radar2lidar simulate --world town --sessions 8 --out sim/town8 --ray-address auto
 

@@ -1,5 +1,6 @@
 """GPS / INS tracks in UTM (Oxford's `gps/gps.csv` and `gps/ins.csv`, or any CSV with the same
-`timestamp`, `northing` and `easting` columns), as times and planar points in our convention."""
+`timestamp`, `northing` and `easting` columns), or a ROS bag's NavSatFix fixes, as times and
+planar points in our convention."""
 
 from __future__ import annotations
 
@@ -15,8 +16,14 @@ TRACK_COLUMNS = ("timestamp", "northing", "easting")
 
 def read_utm_track(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(microsecond timestamps [N], points [N, 2]) with x = northing and y = -easting: x north,
-    y west (to the left of north), the right-handed frame the Oxford reader puts INS poses in."""
+    y west (to the left of north), the right-handed frame the Oxford reader puts INS poses in.
+    A ROS bag gives its NavSatFix topic on a plane with these axes, from its first fix
+    (`RosbagSequence.gps_track`)."""
+    from radar2lidar.datasets.rosbag import RosbagSequence, is_rosbag
+
     path = Path(path)
+    if is_rosbag(path):
+        return RosbagSequence(path).gps_track()
     header, rows = read_csv_table(path, TRACK_COLUMNS)
     col = {name: rows[:, header.index(name)] for name in TRACK_COLUMNS}
     t = to_int64(path, col["timestamp"], "timestamp")

@@ -35,6 +35,7 @@ from radar2lidar.simulation.radar import (
     calibrated,
     randomised,
 )
+from radar2lidar.simulation.rosbag_writer import Rosbag1Writer
 from radar2lidar.simulation.sessions import Actors, SessionSpec
 from radar2lidar.simulation.trajectory import Drive
 from radar2lidar.simulation.world import World
@@ -44,7 +45,7 @@ LIDAR_PHASE_S = 0.013  # lidar and radar clocks are not aligned in real rigs
 # A second process takes 1-2 s to start and receive the world, what about 200 lidar scans of a
 # map world cost: shorter sessions keep their lidar in the radar's process.
 LIDAR_APART_MIN_FRAMES = 200
-Writer = MulRanWriter | OxfordWriter | BoreasWriter
+Writer = MulRanWriter | OxfordWriter | BoreasWriter | Rosbag1Writer
 
 
 def _sensor_pose(vehicle: np.ndarray, mount: Mount) -> np.ndarray:
@@ -350,6 +351,8 @@ def simulate(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     writer_cls = WRITERS[cfg.layout]
+    if hasattr(writer_cls, "check_installed"):  # here: a worker's error would not pickle
+        writer_cls.check_installed()
     description: dict = {
         "config": cfg.model_dump(mode="json"),
         "layout": cfg.layout,

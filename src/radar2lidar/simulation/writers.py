@@ -1,4 +1,5 @@
-"""Write simulated sessions in the real datasets' on-disk layouts (MulRan, Oxford and Boreas).
+"""Write simulated sessions in the real datasets' on-disk layouts (MulRan, Oxford and Boreas;
+ROS bags in `rosbag_writer`).
 
 The simulator works in our vehicle frame (x forward, y left, z up, origin `base_height` above
 the ground); writers apply the inverse of the published extrinsics that the readers apply, so
@@ -26,6 +27,7 @@ from radar2lidar.simulation.radar import (
     OXFORD_RADAR_MODEL,
     RadarModel,
 )
+from radar2lidar.simulation.rosbag_writer import Rosbag1Writer, Rosbag2Writer
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:
@@ -308,7 +310,13 @@ class BoreasWriter:
         np.savetxt(self.root / "calib" / "T_radar_lidar.txt", cv.BOREAS_T_RADAR_LIDAR, fmt="%.18e")
 
 
-WRITERS = {"mulran": MulRanWriter, "oxford": OxfordWriter, "boreas": BoreasWriter}
+WRITERS = {
+    "mulran": MulRanWriter,
+    "oxford": OxfordWriter,
+    "boreas": BoreasWriter,
+    "rosbag1": Rosbag1Writer,
+    "rosbag2": Rosbag2Writer,
+}
 
 
 def _to_sensor(points_vehicle: np.ndarray, sensor_to_vehicle: np.ndarray) -> np.ndarray:
