@@ -249,3 +249,34 @@ def test_localize_refines_on_a_point_cloud_map(town):
     refined = summary["stages"][-1]
     assert refined["stage"] == "metric refinement"
     assert refined["correct"]["position_error_m"]["median"] < 0.5
+
+
+def test_a_rerun_recording_holds_the_map_route_and_every_scan(town, tmp_path: Path):
+    """`--rerun`: the file is written and read back with the SDK: the map and route once,
+    each scan's estimate, detections and images on the scan timeline."""
+    pytest.importorskip("rerun")
+    from rerun.chunk import RrdReader
+
+    recording = tmp_path / "loc.rrd"
+    res = _run(
+        [str(town["query"]), "--database", str(town["database"]), "--out", str(tmp_path / "loc"),
+         "--method", "scan-context", "--rerun", str(recording)]
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(recording).store().stream().to_chunks():
+        entity = str(chunk.entity_path)
+        rows[entity] = rows.get(entity, 0) + chunk.num_rows
+    scans = json.loads((tmp_path / "loc" / "summary.json").read_text())["scans"]
+    assert rows["/world/map"] == rows["/world/route"] == 1
+    for entity in ("/world/estimate", "/world/detections", "/world/truth", "/images/radar",
+                   "/images/lidar_of_chosen_place", "/score"):  # fmt: skip
+        assert rows[entity] == scans, (entity, rows)
+    assert not list(tmp_path.glob(".*partial"))
+
+
+def test_a_recording_that_is_not_rrd_fails_before_any_work(town, tmp_path: Path):
+    res = _run([str(town["query"]), "--database", str(town["database"]), "--out",
+                str(tmp_path / "loc"), "--rerun", str(tmp_path / "loc.txt")])  # fmt: skip
+    assert res.exit_code != 0 and "loc.txt" in res.output
+    assert not list((tmp_path / "loc").glob("*"))  # nothing written (a lock at most)

@@ -97,6 +97,14 @@ def localize_command(
         ),
     ] = None,
     figure_scan: Annotated[int | None, typer.Option(help="Scan drawn onto the map.")] = None,
+    rerun: Annotated[
+        Path | None,
+        typer.Option(
+            "--rerun",
+            help="Also write the run as a Rerun recording (.rrd): map, route, each scan's "
+            "estimate, detections and images on a timeline (pip install 'radar2lidar[viewer]').",
+        ),
+    ] = None,
     preset: PresetOption = "cpu",
     config: ConfigOption = None,
     overrides: SetOption = None,
@@ -119,6 +127,7 @@ def localize_command(
 
         radar2lidar localize drive/ --map maps/oxford/map.yaml --route poses_seq01.txt --out loc
         radar2lidar localize sim/session_01 --database prep/session_00.npz --sequence 5 --out loc
+        radar2lidar localize sim/session_01 --database prep/session_00.npz --out loc --rerun loc.rrd
     """
     from radar2lidar.pipelines.localize import (
         LOCALIZE_METHODS,
@@ -150,7 +159,8 @@ def localize_command(
     summary = run_localization(
         query, out, cfg, opts,
         map_yaml=map_yaml, route=route, database=database, route_frames=route_frames,
-        checkpoint=checkpoint, gps=gps, progress=progress, log=make_logger(progress),
+        checkpoint=checkpoint, gps=gps, rerun=rerun, progress=progress,
+        log=make_logger(progress),
     )  # fmt: skip
     _print_summary(summary, out)
 

@@ -292,17 +292,22 @@ def run_localization(
     route_frames: int | None = None,
     checkpoint: Path | None = None,
     gps: Path | None = None,
+    rerun: Path | None = None,
     progress: bool = True,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Localise every scan of `query_dir`; writes OUT/poses.csv, poses.tum (and truth.tum),
-    summary.json and figures, and returns the summary."""
+    summary.json and figures (and the Rerun recording `rerun`), and returns the summary."""
     if (database is None) == (route is None):
         raise ValueError("give either a prepared database, or a map and a route")
     if route is not None and map_yaml is None:
         raise ValueError("a route needs its map (--map)")
     if opts.method not in LOCALIZE_METHODS:
         raise ValueError(f"unknown method {opts.method!r}; choose from {LOCALIZE_METHODS}")
+    if rerun is not None:  # before any work
+        from radar2lidar.plotting.rerun_recording import require_rerun
+
+        require_rerun(Path(rerun))
     query_dir, out = Path(query_dir), Path(out)
     out.mkdir(parents=True, exist_ok=True)
     timer = StageTimer(3 + opts.refine + (route is not None), log)  # map: simulate + prepare
@@ -382,6 +387,17 @@ def run_localization(
     if q.truth is not None and opts.sequence > 1:
         summary["recall_by_sequence"] = _recall_by_sequence(q, db, dist, steps, opts)
     summary["figures"] = _figures(out, q, db, poses, accepted, summary, opts)
+    if rerun is not None:
+        from radar2lidar.plotting.rerun_recording import write_recording
+
+        if q.detections is None:
+            q.detections = read_detections(seq, opts, db.prepared.config.max_range, progress)
+        stamps = np.asarray(q.seq.timestamps, np.int64)
+        write_recording(
+            Path(rerun), db, poses, accepted, score, chosen, q.truth, stamps, q.images,
+            q.detections,
+        )  # fmt: skip
+        summary["rerun"] = str(rerun)
     write_json_atomic(out / "summary.json", summary)
     return summary
 

@@ -13,7 +13,7 @@ from radar2lidar.plotting.common import BAD, GOOD, GREY, new_figure, save_figure
 MAX_MAP_POINTS = 200_000
 
 
-def _map_points(occ, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def map_points(occ, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """World points of the occupied cells inside the box [lo, hi] (thinned for drawing)."""
     corners = np.array([[x, y] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
     px = occ.world_to_pixel(corners)
@@ -34,7 +34,7 @@ def plot_localization(path: Path, db, poses, accepted, truth, scan: int, detecti
     lo, hi = np.min([s.min(0) for s in shown], 0) - 60, np.max([s.max(0) for s in shown], 0) + 60
     here = poses[scan]
     if db.occupancy is not None:
-        pts = _map_points(db.occupancy, lo, hi)
+        pts = map_points(db.occupancy, lo, hi)
         left.scatter(pts[:, 1], pts[:, 0], s=0.2, c="#444444", linewidths=0)
         near = pts[np.abs(pts - here[:2]).max(axis=1) < 90]
         right.scatter(near[:, 1], near[:, 0], s=0.5, c="#444444", linewidths=0, label="lidar map")
