@@ -26,9 +26,10 @@ from radar2lidar.preprocessing.submaps import submap_windows
 
 RAYS = 1440  # a quarter degree: 0.35 m apart at 80 m, under the 4 m of an outer polar cell
 VIEWPOINT_M = 5.0  # route distance between viewpoints (the simulated lidar's 2.5 m, halved)
-# visible map cells a polar cell needs to be 1: chosen on the KAIST map against the
-# simulator's render of its routes (docs/benchmarks.md), as lidar_min_points is for voxels
-MIN_CELLS = 2
+# visible map cells a polar cell needs to be 1: of 1-4, the one whose images lie nearest the
+# simulator's render of the same places (mean Scan Context distance) on the KAIST map's
+# kaist01 route, not the Oxford map where agreement is reported (docs/benchmarks.md)
+MIN_CELLS = 1
 
 
 def viewpoints(poses: np.ndarray, spacing_m: float = VIEWPOINT_M) -> np.ndarray:
