@@ -75,17 +75,31 @@ def main() -> None:
     opts["joint-signature"] = loc.LocalizeOptions(method="joint", shortlist="signature")
     k = {m: loc.shortlist_length(o, cfg.evaluation) for m, o in opts.items()}
     truth = (None, db.prepared.poses)
-    loc.place_distances(  # untimed: caches the database's features, as a first run does
-        loc.read_queries(_Subset(seq, keep[:2]), db, truth, opts["joint"], False, False),
-        db, opts["joint"], embedder, out, k["joint"],
-    )  # fmt: skip
+
+    def place_distances(q, method):
+        """(distance to every place, the shift function) of the queries, by `method`."""
+        search = loc.PlaceSearch(db, opts[method], embedder, out, k[method])
+        dist, features = search.distances(q.images)
+        return dist, lambda chosen: search.shifts(features, chosen)
+
+    def refine_poses(q, poses):
+        windows: dict = {}
+        return np.array(
+            [
+                loc.refine_pose(db, windows, p, x)[0]
+                for p, x in zip(q.detections, poses, strict=True)
+            ]
+        )
+
+    # untimed: caches the database's features, as a first run does
+    place_distances(
+        loc.read_queries(_Subset(seq, keep[:2]), db, truth, opts["joint"], False, False), "joint"
+    )
 
     q, t_read = timed(lambda: loc.read_queries(seq_cut, db, truth, opts["joint"], False, False))
     rows, n = {}, len(keep)
     for method in [*opts, *opts]:  # twice, the second round kept: the first warms torch up
-        (dist, shift_to), t_match = timed(
-            lambda m=method: loc.place_distances(q, db, opts[m], embedder, out, k[m])
-        )
+        (dist, shift_to), t_match = timed(lambda m=method: place_distances(q, m))
         chosen = np.argmin(dist, axis=1)
         poses, t_yaw = timed(lambda c=chosen, f=shift_to: loc.poses_at(db, c, f(c)))
         rows[method] = {"match_s": t_match, "yaw_s": t_yaw, "poses": poses, "chosen": chosen}
@@ -94,7 +108,7 @@ def main() -> None:
     )
     q.detections = pts
     j = rows["joint"]
-    (refined, _), t_refine = timed(lambda: loc.refine_poses(q, db, j["chosen"], j["poses"], False))
+    refined, t_refine = timed(lambda: refine_poses(q, j["poses"]))
     place_s = t_read + j["match_s"] + j["yaw_s"]
     sc_s = t_read + rows["scan-context"]["match_s"] + rows["scan-context"]["yaw_s"]
     err_place = pose_errors(j["poses"], q.truth)[0]

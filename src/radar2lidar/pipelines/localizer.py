@@ -2,8 +2,9 @@
 
 It holds what `localize` builds once (the database, the model, every place's features) and
 runs `localize`'s stages on each scan as it arrives: the place and yaw, the sequence filter
-over the last scans (its state is the window of their match distances and steps), metric
-refinement against the map, and the accept decision.
+over the last scans (its state is the window's evidence and the transitions into it), metric
+refinement against the map, and the accept decision. `localize` on the command line is a loop
+over it, after one batched place search of all its scans (`localize_searched`).
 
     from radar2lidar.pipelines.localizer import Localizer
 
@@ -14,6 +15,7 @@ refinement against the map, and the accept decision.
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -67,6 +69,7 @@ class Localizer:
         self.refines = opts.refine and db.occupancy is not None
         self.threshold = ACCEPT[opts.method] if opts.accept is None else opts.accept
         self._windows: dict = {}
+        self.refine_s = 0.0  # seconds spent in metric refinement, for reports
         self._filter = SequenceFilter(db.prepared.poses) if opts.sequence > 1 else None
         # one scan's matrix products are too small to share: BLAS threads left spinning after
         # them slow the network's next forward pass threefold (62 against 22 ms a scan at
@@ -123,17 +126,30 @@ class Localizer:
         odometry); without it, and where the sequence filter or refinement needs them, the
         scan's detections are registered to the previous scan's."""
         with self._blas.limit(limits=1, user_api="blas"):
-            return self._localize(scan, step_m)
+            cfg = self.db.prepared.config
+            image = quantise(radar_scan_context(scan, cfg))[None]
+            dist, features = self.search.distances(image)
+            points = None
+            if self.needs_detections(odometry=step_m is not None):
+                points = detect(
+                    scan, self.mount, self.opts.detector, self.opts.per_azimuth, cfg.max_range
+                )
+            return self.localize_searched(dist, features, points, step_m)
 
-    def _localize(self, scan: RadarScan, step_m: float | None) -> Pose:
-        cfg = self.db.prepared.config
-        image = quantise(radar_scan_context(scan, cfg))[None]
-        dist, features = self.search.distances(image)
-        points = None
-        if self.refines or (self.opts.sequence > 1 and step_m is None):
-            points = detect(
-                scan, self.mount, self.opts.detector, self.opts.per_azimuth, cfg.max_range
-            )
+    def needs_detections(self, odometry: bool) -> bool:
+        """Whether `localize_searched` needs the scan's radar detections."""
+        return self.refines or (self.opts.sequence > 1 and not odometry)
+
+    def localize_searched(
+        self,
+        dist: np.ndarray,
+        features: np.ndarray,
+        points: np.ndarray | None,
+        step_m: float | None = None,
+    ) -> Pose:
+        """The stages after the place search, for one scan searched already: `dist` and
+        `features` are its row of `PlaceSearch.distances` (one scan's slice of a batch, as
+        `localize` on the command line searches its scans), `points` its detections."""
         if step_m is None and points is not None and self._last_points is not None:
             self._motion = register(points_field(self._last_points), points, self._motion).pose
             step_m = float(np.hypot(self._motion[0], self._motion[1]))
@@ -154,6 +170,8 @@ class Localizer:
         score = float(distinctiveness(dist, chosen, self.db.prepared.poses)[0])
         fitness = None
         if self.refines:
+            t = time.perf_counter()
             pose, fitness = refine_pose(self.db, self._windows, points, pose)
+            self.refine_s += time.perf_counter() - t
         x, y, yaw = (float(v) for v in pose)
         return Pose(x, y, yaw, score, score >= self.threshold, int(chosen[0]), fitness)
