@@ -76,7 +76,7 @@ def build_map_database(
     images = np.stack(list(map_scan_contexts(occ, poses, cfg, progress)))
     db = PreparedSequence(
         name=out.stem,
-        source=f"{SOURCE_PREFIX}{map_path}",
+        source=f"{SOURCE_PREFIX}{Path(map_path).resolve()}",  # found from any folder
         timestamps=np.arange(len(poses), dtype=np.int64),
         poses=poses,
         radar_sc=np.zeros_like(images),
