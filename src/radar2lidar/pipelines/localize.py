@@ -318,8 +318,12 @@ def run_localization(
     refine = opts.refine and db.occupancy is not None
     q = timer("read queries", lambda: read_queries(seq, db, truth_from, opts, progress, refine))
     k = shortlist_length(opts, cfg.evaluation)
-    search = PlaceSearch(db, opts, embedder, out, k)  # the database's features, built once
-    dist, features = timer("place", lambda: search.distances(q.images))  # batched: 1.7x faster
+
+    def place() -> tuple[PlaceSearch, np.ndarray, np.ndarray]:
+        search = PlaceSearch(db, opts, embedder, out, k)  # the database's features, built once
+        return search, *search.distances(q.images)  # batched: 1.7x faster a scan
+
+    search, dist, features = timer("place", place)
     single = np.argmin(dist, axis=1)
     stages = [
         _stage("place and yaw", poses_at(db, single, search.shifts(features, single)), q, opts)
@@ -330,7 +334,8 @@ def run_localization(
         if q.detections is None:
             q.detections = read_detections(seq, opts, db.prepared.config.max_range, progress)
         steps, odometry = registered_steps(q.detections), "scan-to-scan registration"
-    # every later stage is the Localizer's, scan by scan, as a robot runs it
+    # every later stage is the Localizer's, scan by scan, as a robot runs it (imported here:
+    # it imports this module)
     from radar2lidar.pipelines.localizer import Localizer
 
     loc = Localizer(db, search, opts, q.seq.radar_mount)
