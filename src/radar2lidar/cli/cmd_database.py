@@ -49,7 +49,7 @@ def database_command(
 
     Without --route, places are sampled every --spacing metres in the map's free space, near
     mapped structure. The file records the map (a database is refused beside another map) and
-    the representation; `localize --database` and the benchmarks take it.
+    the representation; `localize --database` takes it.
 
     [bold]Examples[/]:
 

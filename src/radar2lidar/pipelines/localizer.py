@@ -130,15 +130,11 @@ class Localizer:
             image = quantise(radar_scan_context(scan, cfg))[None]
             dist, features = self.search.distances(image)
             points = None
-            if self.needs_detections(odometry=step_m is not None):
+            if self.refines or (self.opts.sequence > 1 and step_m is None):
                 points = detect(
                     scan, self.mount, self.opts.detector, self.opts.per_azimuth, cfg.max_range
                 )
             return self.localize_searched(dist, features, points, step_m)
-
-    def needs_detections(self, odometry: bool) -> bool:
-        """Whether `localize_searched` needs the scan's radar detections."""
-        return self.refines or (self.opts.sequence > 1 and not odometry)
 
     def localize_searched(
         self,

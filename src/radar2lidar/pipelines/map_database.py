@@ -1,5 +1,5 @@
 """`database`: a file of lidar places built straight from a map, which `localize --database`
-and the benchmarks take like a prepared drive (lidar images only; its radar images are blank).
+takes like a prepared drive (lidar images only; its radar images are blank).
 
 It records the map it came from (its path, and a digest of its cells and frame), so a database
 is refused beside another map, and the representation it was built with, which

@@ -13,12 +13,17 @@ import os
 from pathlib import Path
 
 import numpy as np
+from matplotlib.colors import to_rgb
 
 from radar2lidar.errors import ConfigError
 from radar2lidar.geometry import transform_points
+from radar2lidar.plotting.common import BAD, GOOD, GREY
 from radar2lidar.plotting.localization import map_points
 
-GOOD, BAD = (42, 157, 143), (231, 111, 81)  # as the figures' accepted and rejected
+
+def _rgb(colour: str) -> tuple[int, ...]:
+    """A figure colour as the 8-bit RGB Rerun takes, so both views colour alike."""
+    return tuple(round(255 * c) for c in to_rgb(colour))
 
 
 def _xyz(xy: np.ndarray) -> np.ndarray:
@@ -61,15 +66,15 @@ def write_recording(
         lo, hi = route[:, :2].min(axis=0) - 100, route[:, :2].max(axis=0) + 100
         cells = map_points(db.occupancy, lo, hi)
         rec.log("world/map", rr.Points3D(_xyz(cells), colors=(68, 68, 68), radii=0.1), static=True)
-    rec.log("world/route", rr.LineStrips3D([_xyz(route)], colors=(160, 160, 160)), static=True)
+    rec.log("world/route", rr.LineStrips3D([_xyz(route)], colors=_rgb(GREY)), static=True)
     lidar = db.prepared.lidar_sc
     for i in range(len(poses)):
         rec.set_time("scan", sequence=i)
         rec.set_time("time", timestamp=np.datetime64(int(timestamps[i]), "us"))
-        colour = GOOD if accepted[i] else BAD
+        colour = _rgb(GOOD if accepted[i] else BAD)
         rec.log("world/estimate", rr.Points3D(_xyz(poses[i : i + 1]), colors=colour, radii=1.5))
         world = transform_points(poses[i], detections[i])
-        rec.log("world/detections", rr.Points3D(_xyz(world), colors=BAD, radii=0.3))
+        rec.log("world/detections", rr.Points3D(_xyz(world), colors=_rgb(BAD), radii=0.3))
         if truth is not None:
             rec.log("world/truth", rr.Points3D(_xyz(truth[i : i + 1]), colors=(0, 0, 0), radii=1))
         rec.log("images/radar", rr.Image(radar_images[i]))

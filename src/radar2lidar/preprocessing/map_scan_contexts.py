@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from radar2lidar.config import RepresentationConfig
 from radar2lidar.datasets.occupancy_map import OccupancyMap
+from radar2lidar.geometry import distance_along, inverse, transform_points
 from radar2lidar.preprocessing.polar_images import lidar_cell_counts
 from radar2lidar.preprocessing.submaps import submap_windows
 
@@ -34,9 +35,7 @@ MIN_CELLS = 1
 
 def viewpoints(poses: np.ndarray, spacing_m: float = VIEWPOINT_M) -> np.ndarray:
     """int64 indices of route poses at least `spacing_m` of driving apart (the first kept)."""
-    xy = np.asarray(poses, np.float64)[:, :2]
-    along = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
-    slot = np.floor(along / spacing_m).astype(np.int64)
+    slot = np.floor(distance_along(poses) / spacing_m).astype(np.int64)
     return np.flatnonzero(np.r_[True, slot[1:] != slot[:-1]])
 
 
@@ -101,9 +100,7 @@ def map_scan_contexts(
         seen[compact[start[lo[i]] : start[hi[i]]]] = True
         mine = np.flatnonzero(seen)
         seen[mine] = False
-        xy = cells_xy[mine] - poses[i, :2]
-        c, s = np.cos(poses[i, 2]), np.sin(poses[i, 2])
-        local = np.column_stack([c * xy[:, 0] + s * xy[:, 1], -s * xy[:, 0] + c * xy[:, 1]])
+        local = transform_points(inverse(poses[i]), cells_xy[mine])
         occupied = (lidar_cell_counts(local, cfg) >= MIN_CELLS).astype(np.uint8)
         occupied[: cfg.blank_rings] = 0
         yield occupied
