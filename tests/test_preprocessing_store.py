@@ -7,7 +7,7 @@ import pytest
 from training_util import write_prepared_sessions
 
 from radar2lidar.errors import DatasetError
-from radar2lidar.preprocessing.store import load_prepared
+from radar2lidar.preprocessing.store import load_prepared, prepared_content_digest
 
 
 @pytest.fixture
@@ -51,3 +51,13 @@ def test_object_arrays_are_never_unpickled(prepared, tmp_path):
     bad = _rewrite(prepared, tmp_path / "bad.npz", name=obj)
     with pytest.raises(DatasetError, match="bad.npz"):
         load_prepared(bad)
+
+
+def test_the_content_digest_is_read_without_the_images(prepared, tmp_path):
+    seq = load_prepared(prepared)
+    assert prepared_content_digest(prepared) == seq.content_digest()
+    moved = _rewrite(prepared, tmp_path / "moved.npz", poses=seq.poses + 1.0)
+    assert prepared_content_digest(moved) != seq.content_digest()
+    (tmp_path / "cut.npz").write_bytes(prepared.read_bytes()[:100])
+    with pytest.raises(DatasetError, match="cut.npz"):
+        prepared_content_digest(tmp_path / "cut.npz")

@@ -9,7 +9,6 @@ generalisation test). Beside them runs the shipped sim2real model, trained on no
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Callable, Mapping
 from functools import partial
 from pathlib import Path
@@ -32,7 +31,7 @@ from radar2lidar.pipelines.paper_report import (
     summarise,
 )
 from radar2lidar.pipelines.splits import stretch_split
-from radar2lidar.pipelines.stages import StageTimer, train_methods
+from radar2lidar.pipelines.stages import StageTimer, prepare_all, train_methods
 
 # The authors evaluate seq01's frames 7600-8300 against seq07's 6350-6950 (1-based; their
 # matlab/evaluate_recall@1/scancontext/run.m, after RaLL's split). On the real seq01
@@ -54,20 +53,13 @@ def prepare_pair(
     """Prepare a place's two sessions, whole or (with `max_km`) the database's first
     kilometres and the query's pass along them; prepared files are reused when up to date."""
     from radar2lidar.datasets.factory import open_sequence
-    from radar2lidar.preprocessing.prepare import prepare_sequence
 
-    workers = min(2, os.cpu_count() or 1)
-    openers: list[Any] = [None, None]
+    openers = None
     if max_km is not None:
         seqs = [open_sequence(f) for f in folders]
         spans = cropped_spans([s.poses for s in seqs], max_km, list(folders))
         openers = [partial(open_frame_span, start=a, stop=b) for a, b in spans]
-    db, q = (
-        prepare_sequence(
-            f, out_dir, cfg.representation, workers=workers, progress=progress, opener=o
-        )
-        for f, o in zip(folders, openers, strict=True)
-    )
+    db, q = prepare_all(cfg, folders, out_dir, progress, openers)
     return db, q
 
 
@@ -154,10 +146,10 @@ def _inputs(db: Path, q: Path, runs: Mapping[str, Path | None], cfg: Radar2Lidar
     """What a place's evaluations depend on: the prepared sessions' content, each model's
     newest checkpoint and the evaluation settings."""
     from radar2lidar.model.checkpoint import latest_checkpoint
-    from radar2lidar.preprocessing.store import load_prepared
+    from radar2lidar.preprocessing.store import prepared_content_digest
 
     return {
-        "prepared": {str(f): load_prepared(f).content_digest() for f in (db, q)},
+        "prepared": {str(f): prepared_content_digest(f) for f in (db, q)},
         "models": {k: v and str(latest_checkpoint(v) or v) for k, v in runs.items()},
         "evaluation": cfg.evaluation.model_dump(mode="json"),
     }

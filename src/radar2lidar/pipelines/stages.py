@@ -30,15 +30,22 @@ class StageTimer:
 
 
 def prepare_all(
-    cfg: Radar2LidarConfig, sessions: Sequence[Path], out_dir: Path, progress: bool
+    cfg: Radar2LidarConfig,
+    sessions: Sequence[Path],
+    out_dir: Path,
+    progress: bool,
+    openers: Sequence[Callable[[Path], Any] | None] | None = None,
 ) -> list[Path]:
-    """Prepare every session (a no-op for sessions already prepared with this config)."""
+    """Prepare every session (a no-op for sessions already prepared with this config);
+    `openers` reads a session some other way than whole (for example a stretch of it)."""
     from radar2lidar.preprocessing.prepare import prepare_sequence
 
     workers = min(2, os.cpu_count() or 1)
     return [
-        prepare_sequence(s, out_dir, cfg.representation, workers=workers, progress=progress)
-        for s in sessions
+        prepare_sequence(
+            s, out_dir, cfg.representation, workers=workers, progress=progress, opener=o
+        )
+        for s, o in zip(sessions, openers or [None] * len(sessions), strict=True)
     ]
 
 

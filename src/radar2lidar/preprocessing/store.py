@@ -64,10 +64,7 @@ class PreparedSequence:
 
     def content_digest(self) -> str:
         """Cheap identity (settings, poses, timestamps): what was trained or evaluated on."""
-        h = hashlib.sha256(self.config.digest().encode())
-        h.update(np.ascontiguousarray(self.poses).tobytes())
-        h.update(np.ascontiguousarray(self.timestamps).tobytes())
-        return h.hexdigest()[:16]
+        return _content_digest(self.config, self.poses, self.timestamps)
 
     def radar_images(self) -> np.ndarray:
         """float32 [N, R, S] in [0, 1]."""
@@ -83,6 +80,23 @@ class PreparedSequence:
         if modality == "lidar":
             return self.lidar_images()
         raise ValueError(f"modality must be 'radar' or 'lidar', not {modality!r}")
+
+
+def _content_digest(config: RepresentationConfig, poses: np.ndarray, stamps: np.ndarray) -> str:
+    h = hashlib.sha256(config.digest().encode())
+    h.update(np.ascontiguousarray(poses).tobytes())
+    h.update(np.ascontiguousarray(stamps).tobytes())
+    return h.hexdigest()[:16]
+
+
+def prepared_content_digest(path: str | Path) -> str:
+    """`load_prepared(path).content_digest()` without reading the images."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            config = RepresentationConfig.model_validate(json.loads(str(z["config_json"])))
+            return _content_digest(config, z["poses"], z["timestamps"])
+    except (KeyError, zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError) as e:
+        raise DatasetError(Path(path), f"corrupt or not a prepared file ({e})") from e
 
 
 def save_prepared(path: str | Path, seq: PreparedSequence) -> None:

@@ -330,10 +330,10 @@ class RadarSimulator:
         full[:, :n_echo] = echoes
         rows = (np.arange(n_az) + offs[4]) % n_az
         full[:, n_echo:] = self._noise_codes[rows, n_echo:]
-        for j in np.nonzero(streak)[0]:
-            p = streak[j] * self._streak_profile[n_echo:] * self._speckle[j, n_echo:]
-            p = p + self._noise[j, n_echo:] * 2 * m.noise_amplitude**2
-            full[j, n_echo:] = _codes(p)
+        lit = np.nonzero(streak)[0]
+        p = streak[lit, None] * self._streak_profile[n_echo:] * self._speckle[lit, n_echo:]
+        p = p + self._noise[lit, n_echo:] * 2 * m.noise_amplitude**2
+        full[lit, n_echo:] = _codes(p)
         return full
 
     def _beam_deposit(
@@ -368,21 +368,38 @@ def _deposit(rays, r, p, volume, n_az, k, n_bins, res, fwhm, side, norm, half): 
     step = 2.0 * np.pi / n_az
     c = 4.0 * np.log(2.0) / (fwhm * fwhm)
     side_scale = np.deg2rad(3.0)
+    weights = np.empty(2 * half + 1, np.float64)
+    ray = -1
+    jc = 0
     for h in range(rays.shape[0]):
-        phi = rays[h] * (2.0 * np.pi / (n_az * k))  # CCW angle of the sub-ray
+        if rays[h] != ray:  # a sub-ray's beam pattern, kept for its next hits (rays come sorted)
+            ray = rays[h]
+            phi = ray * (2.0 * np.pi / (n_az * k))  # CCW angle of the sub-ray
+            jc = int(np.floor(-phi / step + 0.5))  # azimuth j (clockwise) points at -2 pi j / n_az
+            d0 = phi + jc * step  # within half an azimuth step of 0 by the choice of jc
+            for o in range(-half, half + 1):
+                d = d0 + o * step
+                if -2 <= o <= 2:
+                    w = max(np.exp(-c * d * d), side * np.exp(-abs(d) / side_scale))
+                else:
+                    w = side * np.exp(-abs(d) / side_scale)
+                weights[o + half] = w * norm
         b = int(r[h] / res)
         if b >= n_bins:
             continue
         ch = 1 if volume[h] else 0
-        jc = int(np.floor(-phi / step + 0.5))  # azimuth j (clockwise) points at -2 pi j / n_az
-        d0 = phi + jc * step  # within half an azimuth step of 0 by the choice of jc
         for o in range(-half, half + 1):
-            d = d0 + o * step
-            if -2 <= o <= 2:
-                w = max(np.exp(-c * d * d), side * np.exp(-abs(d) / side_scale))
-            else:
-                w = side * np.exp(-abs(d) / side_scale)
-            out[ch, (jc + o) % n_az, b] += w * norm * p[h]
+            out[ch, (jc + o) % n_az, b] += weights[o + half] * p[h]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _turned(values, shift):  # pragma: no cover
+    """values[(b + shift) % n] for every b, as a new contiguous array."""
+    n = values.shape[0]
+    out = np.empty(n, values.dtype)
+    out[: n - shift] = values[shift:]
+    out[n - shift :] = values[:shift]
     return out
 
 
@@ -428,16 +445,28 @@ def _compose(
     for n in range(1, 4096):
         lut[n] = np.uint8(np.floor(20.0 * np.log10(n) + CODE_OFFSET))
     for j in numba.prange(n_az):
-        row = np.empty(n_bins, np.float64)
-        blocks = np.zeros(n_blocks, np.float64)
+        # the row with room for the point-spread's overhang either side (discarded), so the
+        # scatter below needs no clipping
+        padded = np.zeros(n_bins + 2 * half, np.float64)
+        row = padded[half : half + n_bins]
+        amp = np.empty(n_bins, np.float64)
+        blocks = np.empty(n_blocks, np.float64)
+        # the pooled rows this azimuth reads, turned by the sweep's offsets: contiguous, so the
+        # last passes below compile to vector code
+        tex = _turned(texture[(j + offs[0]) % pa, :n_bins], offs[1] % n_bins)
+        spk = _turned(speckle[(j + offs[2]) % pa, :n_bins], offs[3] % n_bins)
+        nse = _turned(noise[(j + offs[4]) % pa, :n_bins], offs[5] % n_bins)
         yt = 0.0
         yv = 0.0
-        for b in range(n_bins):
-            x = surface[j, b]
-            yt = a_tail * yt + (1 - a_tail) * x
-            yv = a_veg * yv + (1 - a_veg) * volume[j, b]
-            row[b] = yv + tail_gain * yt
-            blocks[b >> SKIRT_BLOCK_SHIFT] += skirt_weight[b] * (x + volume[j, b])
+        for k in range(n_blocks):
+            block = 0.0  # summed in a register, not through memory
+            for b in range(k << SKIRT_BLOCK_SHIFT, min(n_bins, (k + 1) << SKIRT_BLOCK_SHIFT)):
+                x = surface[j, b]
+                yt = a_tail * yt + (1 - a_tail) * x
+                yv = a_veg * yv + (1 - a_veg) * volume[j, b]
+                row[b] = yv + tail_gain * yt
+                block += skirt_weight[b] * (x + volume[j, b])
+            blocks[k] = block
         if skirt_on:  # the skirt is smooth: a two-sided exponential over blocks of bins
             ahead = 0.0
             for k in range(n_blocks):
@@ -451,38 +480,22 @@ def _compose(
         for b in range(n_bins):
             x = surface[j, b]
             if x > floor:  # deposits too weak to reach one amplitude unit are skipped
-                lo = max(0, b - half)
-                hi = min(n_bins, b + half + 1)
-                for bb in range(lo, hi):
-                    row[bb] += psf[bb - b + half] * x
-        jt = (j + offs[0]) % pa
-        js = (j + offs[2]) % pa
-        jn = (j + offs[4]) % pa
-        ot = offs[1] % n_bins
-        osp = offs[3] % n_bins
-        on = offs[5] % n_bins
+                for t in range(psf.shape[0]):
+                    padded[b + t] += psf[t] * x
+        for k in range(n_blocks):
+            for b in range(k << SKIRT_BLOCK_SHIFT, min(n_bins, (k + 1) << SKIRT_BLOCK_SHIFT)):
+                row[b] += blocks[k]
         azg = az_gain[j]
         st = streak[j]
         for b in range(n_bins):
-            bt = b + ot
-            if bt >= n_bins:
-                bt -= n_bins
-            bs = b + osp
-            if bs >= n_bins:
-                bs -= n_bins
-            bn = b + on
-            if bn >= n_bins:
-                bn -= n_bins
-            p = (
-                (row[b] + blocks[b >> SKIRT_BLOCK_SHIFT]) * gain
-                + texture[jt, bt] * clutter[b] * azg
-                + leak[b]
-                + st * streak_profile[b]
-            )
-            p = p * speckle[js, bs] + noise[jn, bn] * noise_power
-            if p < 16_000_000.0:
-                out[j, b] = lut[int(np.sqrt(p))]
+            p = row[b] * gain + tex[b] * clutter[b] * azg + leak[b] + st * streak_profile[b]
+            p = p * spk[b] + nse[b] * noise_power
+            row[b] = p
+            amp[b] = np.sqrt(p)
+        for b in range(n_bins):
+            if row[b] < 16_000_000.0:
+                out[j, b] = lut[int(amp[b])]
             else:
-                v = np.floor(20.0 * np.log10(np.floor(np.sqrt(p))) + CODE_OFFSET)
+                v = np.floor(20.0 * np.log10(np.floor(amp[b])) + CODE_OFFSET)
                 out[j, b] = 255 if v > 255 else np.uint8(v)
     return out

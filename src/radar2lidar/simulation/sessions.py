@@ -12,7 +12,15 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from radar2lidar.simulation.town import Town, Tree
-from radar2lidar.simulation.world import Material, World, WorldBuilder, circle, rectangle
+from radar2lidar.simulation.world import (
+    Material,
+    World,
+    WorldBuilder,
+    circle,
+    circles,
+    rectangle,
+    rectangles,
+)
 
 
 @dataclass(frozen=True)
@@ -102,18 +110,16 @@ class Actors:
     is_car: np.ndarray  # [A] bool
 
     def world_at(self, t_s: float) -> World:
-        wb = WorldBuilder()
+        """The actors at `t_s`: the cars' boxes, then the people's pentagons."""
         s = (self.offset + self.speed * t_s) % self.length
         pos = self.start + self.direction * s[:, None]
-        for p, d, size, h, car in zip(
-            pos, self.direction, self.size, self.height, self.is_car, strict=True
-        ):
-            if car:
-                wb.polygon(
-                    rectangle(*p, size[0], size[1], np.arctan2(d[1], d[0])), 0.2, h, Material.CAR
-                )
-            else:
-                wb.polygon(circle(*p, size[1] / 2, 5), 0.0, h, Material.PERSON)
+        car, person = self.is_car, ~self.is_car
+        yaw = np.arctan2(self.direction[car, 1], self.direction[car, 0])
+        boxes = rectangles(pos[car, 0], pos[car, 1], self.size[car, 0], self.size[car, 1], yaw)
+        bodies = circles(pos[person, 0], pos[person, 1], self.size[person, 1] / 2, 5)
+        wb = WorldBuilder()
+        wb.polygons(boxes, 0.2, self.height[car], Material.CAR)
+        wb.polygons(bodies, 0.0, self.height[person], Material.PERSON)
         return wb.build()
 
 

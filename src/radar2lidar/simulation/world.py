@@ -57,17 +57,35 @@ def material_table(column: str) -> np.ndarray:
     )
 
 
+def rectangles(cx, cy, length, width, yaw) -> np.ndarray:
+    """Corners [N, 4, 2] of rectangles centred at (cx, cy), each one's length along its yaw."""
+    cx, cy, length, width, yaw = np.broadcast_arrays(
+        *map(np.atleast_1d, (cx, cy, length, width, yaw))
+    )
+    c, s = np.cos(yaw), np.sin(yaw)
+    half = (
+        np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], np.float64)
+        * np.stack([length / 2, width / 2], axis=-1)[:, None, :]
+    )
+    rot_t = np.stack([np.stack([c, s], axis=-1), np.stack([-s, c], axis=-1)], axis=1)
+    return half @ rot_t + np.stack([cx, cy], axis=-1)[:, None, :]
+
+
 def rectangle(cx: float, cy: float, length: float, width: float, yaw: float = 0.0) -> np.ndarray:
     """Corners [4, 2] of a rectangle centred at (cx, cy), its length along `yaw`."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    half = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], np.float64) * [length / 2, width / 2]
-    rot = np.array([[c, -s], [s, c]])
-    return half @ rot.T + [cx, cy]
+    return rectangles(cx, cy, length, width, yaw)[0]
+
+
+def circles(cx, cy, radius, sides: int = 8) -> np.ndarray:
+    """Corners [N, sides, 2] of regular polygons round (cx, cy)."""
+    cx, cy, radius = np.broadcast_arrays(*map(np.atleast_1d, (cx, cy, radius)))
+    a = np.arange(sides) * (2 * np.pi / sides)
+    x = cx[:, None] + radius[:, None] * np.cos(a)
+    return np.stack([x, cy[:, None] + radius[:, None] * np.sin(a)], axis=-1)
 
 
 def circle(cx: float, cy: float, radius: float, sides: int = 8) -> np.ndarray:
-    a = np.arange(sides) * (2 * np.pi / sides)
-    return np.column_stack([cx + radius * np.cos(a), cy + radius * np.sin(a)])
+    return circles(cx, cy, radius, sides)[0]
 
 
 @dataclass
@@ -141,6 +159,18 @@ class WorldBuilder:
         self._b.append(np.roll(corners, -1, axis=0))
         self._attr.append((len(corners), z0, z1, int(material)))
         self._n_obj += 1
+
+    def polygons(
+        self, corners: np.ndarray, z0: np.ndarray, z1: np.ndarray, material: Material
+    ) -> None:
+        """Many polygons [N, k, 2] of one material at once, as `polygon` adds each."""
+        corners = np.asarray(corners, np.float64)
+        z0, z1 = np.broadcast_to(z0, len(corners)), np.broadcast_to(z1, len(corners))
+        self._a.extend(corners)
+        self._b.extend(np.roll(corners, -1, axis=1))
+        k = corners.shape[1]
+        self._attr.extend((k, lo, hi, int(material)) for lo, hi in zip(z0, z1, strict=True))
+        self._n_obj += len(corners)
 
     def segments(
         self,
