@@ -1,6 +1,7 @@
 """The simulator's fast paths against their references: the segment grid against the exhaustive
-cast, the compiled first-surface search against numpy, and a session whose lidar runs in a second
-process against the same session in one."""
+cast, the compiled first-surface search and radar visibility against numpy, the radar's facet
+table against facets computed per hit, actors built at once against actors built one by one, and
+a session whose lidar runs in a second process against the same session in one."""
 
 from __future__ import annotations
 
@@ -12,10 +13,18 @@ import pytest
 import radar2lidar.simulation.world as world_module
 from radar2lidar.config import load_config
 from radar2lidar.simulation.api import simulate
+from radar2lidar.simulation.jobs import town_jobs
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, _first_surfaces, first_surfaces_reference
+from radar2lidar.simulation.radar import (
+    RadarModel,
+    RadarSimulator,
+    _visibility,
+    facet_brightness,
+    visibility_reference,
+)
 from radar2lidar.simulation.raycast import cast
 from radar2lidar.simulation.segment_grid import SegmentGrid
-from radar2lidar.simulation.world import Material, World, WorldBuilder, rectangle
+from radar2lidar.simulation.world import Material, World, WorldBuilder, circle, rectangle
 from tests.map_world_util import hand_made_world
 
 HIT_FIELDS = ("range", "segment", "cos_incidence", "cover")
@@ -126,3 +135,51 @@ def test_lidar_in_a_second_process_writes_the_same_session(tmp_path, monkeypatch
     assert pools == [1]  # the lidar's process
     assert len(list((one / "sensor_data" / "Ouster").iterdir())) > 10
     assert _files(one) == _files(two)
+
+
+def test_compiled_visibility_matches_numpy(indexed_city):
+    sim = RadarSimulator(RadarModel(), seed=0)
+    for xy in ((0.0, 0.0), (37.0, -52.0)):
+        hits = cast(indexed_city, xy, 0.3, 2000, 120.0, max_hits=32, thin=True)
+        args = (
+            hits.valid, np.maximum(hits.segment, 0), hits.range, hits.cover,
+            indexed_city.material, indexed_city.z0, indexed_city.z1,
+            sim._opacity, sim._is_volume, 1.8, np.tan(np.deg2rad(-6.0)), np.tan(np.deg2rad(4.0)),
+        )  # fmt: skip
+        compiled, reference = _visibility(*args), visibility_reference(*args)
+        assert (compiled[1] > 0).sum() > 1000  # many surfaces seen
+        for c, r in zip(compiled, reference, strict=True):
+            np.testing.assert_array_equal(c, r)
+
+
+def test_facets_of_a_scene_match_facets_computed_per_hit(indexed_city):
+    moving = WorldBuilder()
+    moving.polygon(rectangle(3.0, 4.0, 4.5, 1.8, 0.4), 0.2, 1.6, Material.CAR)
+    scene = World.concat([indexed_city, moving.build()])
+    assert scene.base is indexed_city
+    sim = RadarSimulator(RadarModel(), seed=0)
+    hit = np.array([0, 5, len(indexed_city) + 2, 17, len(indexed_city)])
+    expected = facet_brightness(scene.a[hit], scene.b[hit], sim.m.facet_sigma_db)
+    np.testing.assert_array_equal(sim._facets(scene, hit), expected)  # the table is made
+    np.testing.assert_array_equal(sim._facets(scene, hit), expected)  # and reused
+
+
+def test_actors_built_at_once_match_actors_built_one_by_one():
+    cfg = load_config("cpu", None, ["simulation.route_length=300"], environ={}).simulation
+    actors = town_jobs(cfg)[0][0].actors
+    assert actors.is_car.any() and (~actors.is_car).any()
+    for t in (0.0, 7.3):
+        one_by_one = WorldBuilder()
+        s = (actors.offset + actors.speed * t) % actors.length
+        pos = actors.start + actors.direction * s[:, None]
+        for car in (True, False):  # the order world_at promises: cars, then people
+            for i in np.nonzero(actors.is_car == car)[0]:
+                p, d, size, h = pos[i], actors.direction[i], actors.size[i], actors.height[i]
+                if car:
+                    corners = rectangle(*p, size[0], size[1], np.arctan2(d[1], d[0]))
+                    one_by_one.polygon(corners, 0.2, h, Material.CAR)
+                else:
+                    one_by_one.polygon(circle(*p, size[1] / 2, 5), 0.0, h, Material.PERSON)
+        batched, reference = actors.world_at(t), one_by_one.build()
+        for name in ("a", "b", "z0", "z1", "material", "obj"):
+            np.testing.assert_array_equal(getattr(batched, name), getattr(reference, name))

@@ -180,11 +180,13 @@ class RadarSimulator:
         self._clutter = (clutter * ramp).astype(np.float32)
         leak = 10 ** (4.0 - 2.0 * r)  # the antenna's own leakage in the first metres
         self._leak = leak.astype(np.float32)
+        self._facet_table: tuple[World, np.ndarray] | None = None
         self._refl = material_table("radar_reflectivity")
         self._trans = material_table("radar_transmission")
         self._spec = material_table("radar_specular")
         self._spec_gain = material_table("radar_specular_gain")
-        self._vol = material_table("radar_volume")
+        self._opacity = 1 - self._trans  # float32, as the per-surface arithmetic had it
+        self._is_volume = material_table("radar_volume") > 1.0
         self._offsets = np.arange(-5, 6)
         # Range response: a sharp core plus broad shoulders (window leakage), so strong echoes
         # stay bright over tens of centimetres, as the real scans' peaks do.
@@ -194,7 +196,9 @@ class RadarSimulator:
         psf += 10 ** (model.shoulder_db / 10) * np.exp(-0.5 * (x / model.shoulder_bins) ** 2)
         self._psf = (psf / np.exp(-0.5 * (x / model.psf_bins) ** 2).sum()).astype(np.float32)
         self._streak_profile = ((1 + r / 30.0) ** -1.5).astype(np.float32)
-        self._noise_codes = _codes(self._noise * 2 * model.noise_amplitude**2)
+        self._top = np.uint8(min(model.saturation_db, 255))  # the highest code the sensor gives
+        noise_codes = _codes(self._noise * 2 * model.noise_amplitude**2)
+        self._noise_codes = np.minimum(noise_codes, self._top)
         # The range skirt of an echo is its phase noise leaking over the range spectrum. The
         # transmit and receive chirps share that noise, so it cancels for short delays: the
         # skirt grows as range squared (the range-correlation effect), up to skirt_full_range.
@@ -213,11 +217,12 @@ class RadarSimulator:
         profile = self._deposit_with_ghosts(r, p, volume, n_echo)
         az_gain = np.exp(gaussian_filter1d(rng.normal(0, 0.6, m.azimuths), 4, mode="wrap"))
         offs = rng.integers(0, 1 << 30, 6)
-        streak = self._streaks(profile[0] + profile[1])
-        out = self._compose_sweep(profile, az_gain, streak, offs)
+        streak = self._streaks(_peak_echoes(profile[0], profile[1]))
+        out = np.empty((m.azimuths, m.bins), np.uint8)
+        self._compose_sweep(profile, az_gain, streak, offs, out)
         if n_echo < m.bins:
-            out = self._extend_beyond_echoes(out, streak, offs)
-        return np.minimum(out, np.uint8(min(m.saturation_db, 255)))
+            self._extend_beyond_echoes(out, n_echo, streak, offs)
+        return out
 
     def _returns(
         self, world: World, xy: tuple[float, float], yaw: float, height: float, echo_range: float
@@ -228,31 +233,44 @@ class RadarSimulator:
         front of it, so radar sees through vegetation and fences. Empty hits have power 0.
         """
         m = self.m
+        if len(world) == 0:  # the compiled visibility below reads segment 0 of every empty slot
+            raise ValueError("the radar's world has no surfaces")
         n_rays = m.azimuths * m.sub_rays
         hits = cast(world, xy, yaw, n_rays, echo_range, max_hits=m.max_hits, thin=True)
-        valid = hits.valid
         seg = np.maximum(hits.segment, 0)
-        mat = world.material[seg]
-        r = np.where(valid, hits.range, 1.0).astype(np.float64)
-        lo = height + r * np.tan(np.deg2rad(m.elevation_deg[0]))
-        hi = height + r * np.tan(np.deg2rad(m.elevation_deg[1]))
-        overlap = np.minimum(world.z1[seg], hi) - np.maximum(world.z0[seg], lo)
-        vis = np.clip(overlap / (hi - lo), 0, 1) * valid * hits.cover
-        t_one = 1 - vis * (1 - self._trans[mat])
-        t_before = np.cumprod(np.concatenate([np.ones((n_rays, 1)), t_one[:, :-1]], axis=1), axis=1)
+        r, vis, t_before, volume = _visibility(
+            hits.valid, seg, hits.range, hits.cover, world.material, world.z0, world.z1,
+            self._opacity, self._is_volume, height,
+            np.tan(np.deg2rad(m.elevation_deg[0])), np.tan(np.deg2rad(m.elevation_deg[1])),
+        )  # fmt: skip
         # Lambertian roughness plus a specular lobe: flat walls flare face-on, go dark edge-on.
         # Only the surfaces the beam sees are computed (a few of the max_hits slots of a ray).
         on = vis > 0
-        ci, on_mat, hit = hits.cos_incidence[on].astype(np.float64), mat[on], seg[on]
+        hit = seg[on]
+        ci, on_mat = hits.cos_incidence[on].astype(np.float64), world.material[hit]
         inc = (
             self._refl[on_mat] * ci**m.diffuse_exponent
             + self._spec_gain[on_mat] * ci ** (self._spec[on_mat])
         )
-        bright = facet_brightness(world.a[hit], world.b[hit], m.facet_sigma_db)
+        bright = self._facets(world, hit)
         p = np.zeros(seg.shape)
         p[on] = bright * inc * np.sqrt(vis[on]) * t_before[on] ** 2 * r[on] ** (-m.range_exponent)
         p *= self.rng.lognormal(0.0, 0.5, p.shape)  # aspect-dependent RCS fluctuation
-        return r, p, self._vol[mat] > 1.0
+        return r, p, volume
+
+    def _facets(self, world: World, hit: np.ndarray) -> np.ndarray:
+        """facet_brightness of the segments `hit`, looked up in a table of the static world's
+        (made once a session) and computed for the rest (the moving actors)."""
+        base = world.base
+        if self._facet_table is None or self._facet_table[0] is not base:
+            self._facet_table = (base, facet_brightness(base.a, base.b, self.m.facet_sigma_db))
+        table = self._facet_table[1]
+        static = hit < len(base)
+        bright = np.empty(len(hit), np.float32)
+        bright[static] = table[hit[static]]
+        moving = hit[~static]
+        bright[~static] = facet_brightness(world.a[moving], world.b[moving], self.m.facet_sigma_db)
+        return bright
 
     def _deposit_with_ghosts(
         self, r: np.ndarray, p: np.ndarray, volume: np.ndarray, n_echo: int
@@ -273,14 +291,13 @@ class RadarSimulator:
         vv = np.concatenate([volume[sel], np.zeros(int(gsel.sum()), bool)])
         return self._beam_deposit(rays, rr, pp, vv, n_echo)
 
-    def _streaks(self, total: np.ndarray) -> np.ndarray:
+    def _streaks(self, peak: np.ndarray) -> np.ndarray:
         """Streak power per azimuth: a very strong echo overdrives the receiver for its whole
-        azimuth (and its neighbours); rarer random streaks stand in for interference."""
+        azimuth (and its neighbours); rarer random streaks stand in for interference. `peak`:
+        each azimuth's strongest echo before the point-spread."""
         m, rng = self.m, self.rng
         n_az = m.azimuths
-        peak_db = 10 * np.log10(
-            total.max(axis=1) * 10 ** (m.gain_db / 10) * self._psf.max() + 1e-30
-        )
+        peak_db = 10 * np.log10(peak * 10 ** (m.gain_db / 10) * self._psf.max() + 1e-30)
         over = np.clip(peak_db - m.saturation_db + m.streak_margin_db, 0, None)
         streak = np.convolve(
             np.concatenate([over[-2:], over, over[:2]]), [0.3, 0.7, 1, 0.7, 0.3], "valid"
@@ -293,11 +310,17 @@ class RadarSimulator:
         return streak
 
     def _compose_sweep(
-        self, profile: np.ndarray, az_gain: np.ndarray, streak: np.ndarray, offs: np.ndarray
-    ) -> np.ndarray:
-        """uint8 codes of the echo bins: blur, tails, clutter, leakage, streaks and noise."""
+        self,
+        profile: np.ndarray,
+        az_gain: np.ndarray,
+        streak: np.ndarray,
+        offs: np.ndarray,
+        out: np.ndarray,
+    ) -> None:
+        """uint8 codes of the echo bins into out[:, :echo bins]: blur, tails, clutter, leakage,
+        streaks and noise."""
         m = self.m
-        return _compose(
+        _compose(
             profile[0],
             profile[1],
             np.float32(10 ** (m.gain_db / 10)),
@@ -317,24 +340,23 @@ class RadarSimulator:
             np.float32(2 * m.noise_amplitude**2),
             self._skirt_weight,
             np.float32(np.exp(-m.range_resolution / m.skirt_m)),
+            self._top,
+            out,
         )
 
     def _extend_beyond_echoes(
-        self, echoes: np.ndarray, streak: np.ndarray, offs: np.ndarray
-    ) -> np.ndarray:
-        """The full sweep from the echo bins: beyond them, pooled noise codes and any streaks
+        self, full: np.ndarray, n_echo: int, streak: np.ndarray, offs: np.ndarray
+    ) -> None:
+        """The bins of `full` beyond its first `n_echo`: pooled noise codes and any streaks
         (cheap, and it keeps far bins looking like the real sensor's)."""
         m = self.m
-        n_az, n_echo = echoes.shape
-        full = np.empty((n_az, m.bins), np.uint8)
-        full[:, :n_echo] = echoes
+        n_az = full.shape[0]
         rows = (np.arange(n_az) + offs[4]) % n_az
         full[:, n_echo:] = self._noise_codes[rows, n_echo:]
         lit = np.nonzero(streak)[0]
         p = streak[lit, None] * self._streak_profile[n_echo:] * self._speckle[lit, n_echo:]
         p = p + self._noise[lit, n_echo:] * 2 * m.noise_amplitude**2
-        full[lit, n_echo:] = _codes(p)
-        return full
+        full[lit, n_echo:] = np.minimum(_codes(p), self._top)
 
     def _beam_deposit(
         self, rays: np.ndarray, r: np.ndarray, p: np.ndarray, volume: np.ndarray, n_bins: int
@@ -393,6 +415,60 @@ def _deposit(rays, r, p, volume, n_az, k, n_bins, res, fwhm, side, norm, half): 
     return out
 
 
+def visibility_reference(
+    valid, seg, rng, cover, material, z0, z1, opacity, is_volume, height, tan_lo, tan_hi
+):
+    """numpy twin of `_visibility`, the reference it is tested against."""
+    r = np.where(valid, rng, 1.0).astype(np.float64)
+    mat = material[seg]
+    lo, hi = height + r * tan_lo, height + r * tan_hi
+    overlap = np.minimum(z1[seg], hi) - np.maximum(z0[seg], lo)
+    vis = np.clip(overlap / (hi - lo), 0, 1) * valid * cover
+    t_one = 1 - vis * opacity[mat]
+    t_before = np.cumprod(np.concatenate([np.ones((len(r), 1)), t_one[:, :-1]], axis=1), axis=1)
+    return r, vis, t_before, is_volume[mat]
+
+
+@numba.njit(cache=True, nogil=True)
+def _visibility(
+    valid, seg, rng, cover, material, z0, z1, opacity, is_volume, height, tan_lo, tan_hi
+):  # pragma: no cover
+    """Per hit slot [rays, hits]: range (1 where empty), the share of the elevation fan the
+    surface fills, the two-way transmission of the surfaces in front of it, and whether it
+    scatters from its volume."""
+    n_rays, n_hits = seg.shape
+    r = np.empty((n_rays, n_hits), np.float64)
+    vis = np.empty((n_rays, n_hits), np.float64)
+    t_before = np.empty((n_rays, n_hits), np.float64)
+    volume = np.empty((n_rays, n_hits), np.bool_)
+    for k in range(n_rays):
+        t = 1.0
+        for i in range(n_hits):
+            s = seg[k, i]
+            mat = material[s]
+            rr = np.float64(rng[k, i]) if valid[k, i] else 1.0
+            lo = height + rr * tan_lo
+            hi = height + rr * tan_hi
+            overlap = min(np.float64(z1[s]), hi) - max(np.float64(z0[s]), lo)
+            v = min(max(overlap / (hi - lo), 0.0), 1.0)
+            v = v * (1.0 if valid[k, i] else 0.0) * np.float64(cover[k, i])
+            r[k, i], vis[k, i], t_before[k, i], volume[k, i] = rr, v, t, is_volume[mat]
+            t = t * (1 - v * opacity[mat])
+    return r, vis, t_before, volume
+
+
+@numba.njit(cache=True, nogil=True)
+def _peak_echoes(surface, volume):  # pragma: no cover
+    """max over bins of surface + volume, per azimuth (float32, as their sum would be)."""
+    peak = np.zeros(surface.shape[0], np.float32)
+    for j in range(surface.shape[0]):
+        best = surface[j, 0] + volume[j, 0]
+        for b in range(1, surface.shape[1]):
+            best = max(best, surface[j, b] + volume[j, b])
+        peak[j] = best
+    return peak
+
+
 @numba.njit(cache=True, nogil=True)
 def _turned(values, shift):  # pragma: no cover
     """values[(b + shift) % n] for every b, as a new contiguous array."""
@@ -424,9 +500,11 @@ def _compose(
     noise_power,
     skirt_weight,
     a_skirt,
+    top,
+    out,
 ):  # pragma: no cover
-    """Range blur and tails, skirt, clutter, leakage, streaks, speckle, noise and quantisation,
-    fused.
+    """Range blur and tails, skirt, clutter, leakage, streaks, speckle, noise and quantisation
+    (codes at most `top`), fused, into out[:, :bins].
 
     The point-spread is scattered from the few non-empty bins instead of gathered everywhere. The
     skirt (a two-sided exponential over range of the azimuth's echoes) is two recursive passes
@@ -437,13 +515,12 @@ def _compose(
     n_blocks = (n_bins >> SKIRT_BLOCK_SHIFT) + 1
     skirt_on = skirt_weight[-1] > 0
     a_block = a_skirt ** (1 << SKIRT_BLOCK_SHIFT)
-    out = np.empty((n_az, n_bins), np.uint8)
     half = psf.shape[0] // 2
     floor = 2.0 / gain  # after the point-spread (peak ~0.16) this stays below 0.5 power units
     lut = np.empty(4096, np.uint8)  # codes of small integer amplitudes
     lut[0] = 0
     for n in range(1, 4096):
-        lut[n] = np.uint8(np.floor(20.0 * np.log10(n) + CODE_OFFSET))
+        lut[n] = min(np.uint8(np.floor(20.0 * np.log10(n) + CODE_OFFSET)), top)
     for j in numba.prange(n_az):
         # the row with room for the point-spread's overhang either side (discarded), so the
         # scatter below needs no clipping
@@ -497,5 +574,4 @@ def _compose(
                 out[j, b] = lut[int(amp[b])]
             else:
                 v = np.floor(20.0 * np.log10(np.floor(amp[b])) + CODE_OFFSET)
-                out[j, b] = 255 if v > 255 else np.uint8(v)
-    return out
+                out[j, b] = top if v > top else np.uint8(v)

@@ -101,6 +101,8 @@ class World:
     # built on first use; covers the first `_grid.n_segments` segments (the static world of a
     # scene, whose moving actors come after it and are always cast against)
     _grid: SegmentGrid | None = field(default=None, repr=False, compare=False)
+    # the world whose segments lead this one's with their ids (the static world of a scene)
+    _base: World | None = field(default=None, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.a)
@@ -110,6 +112,12 @@ class World:
         if self._grid is None and len(self) >= INDEX_MIN_SEGMENTS:
             self._grid = SegmentGrid.build(self.a, self.b)
         return self._grid
+
+    @property
+    def base(self) -> World:
+        """The world whose segments lead this one's with the same ids (itself, or the first
+        world of a `concat`): per-segment tables of the base serve every scene built on it."""
+        return self._base or self
 
     def near(self, xy: tuple[float, float], radius: float) -> np.ndarray | None:
         """Ascending ids of a superset of the segments within `radius` of `xy`; None: all."""
@@ -133,6 +141,7 @@ class World:
             return World()
         offsets = np.cumsum([0] + [int(w.obj.max()) + 1 for w in worlds[:-1]])
         grid = worlds[0].grid()  # the first world's segments keep their ids, and so its grid
+        base = worlds[0].base
         return World(
             np.concatenate([w.a for w in worlds]),
             np.concatenate([w.b for w in worlds]),
@@ -141,6 +150,7 @@ class World:
             np.concatenate([w.material for w in worlds]),
             np.concatenate([w.obj + o for w, o in zip(worlds, offsets, strict=True)]),
             _grid=grid,
+            _base=base,
         )
 
 
