@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import shutil
-import zipfile
-import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,11 +35,10 @@ from radar2lidar.preprocessing.source import (
     sequence_fingerprint,
     validate_sequence,
 )
-from radar2lidar.preprocessing.store import PreparedSequence, save_prepared
+from radar2lidar.preprocessing.store import UNREADABLE, PreparedSequence, save_prepared
 from radar2lidar.preprocessing.submaps import SubmapAccumulator, SubmapPlan, plan_submaps
 
 CHUNK_FRAMES = 128
-UNREADABLE = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
 Opener = Callable[[Path], Sequence]
 Log = Callable[[str], None]
 

@@ -29,6 +29,8 @@ from radar2lidar.errors import DatasetError
 from radar2lidar.io_utils import savez_atomic
 
 REQUIRED_KEYS = ("timestamps", "poses", "radar_sc", "lidar_sc", "config_json", "config_hash")
+# what reading a damaged or foreign .npz raises
+UNREADABLE = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
 
 
 @dataclass
@@ -89,13 +91,16 @@ def _content_digest(config: RepresentationConfig, poses: np.ndarray, stamps: np.
     return h.hexdigest()[:16]
 
 
+def _stored_config(data) -> RepresentationConfig:
+    return RepresentationConfig.model_validate(json.loads(str(data["config_json"])))
+
+
 def prepared_content_digest(path: str | Path) -> str:
     """`load_prepared(path).content_digest()` without reading the images."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            config = RepresentationConfig.model_validate(json.loads(str(z["config_json"])))
-            return _content_digest(config, z["poses"], z["timestamps"])
-    except (KeyError, zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError) as e:
+            return _content_digest(_stored_config(z), z["poses"], z["timestamps"])
+    except UNREADABLE as e:
         raise DatasetError(Path(path), f"corrupt or not a prepared file ({e})") from e
 
 
@@ -127,10 +132,10 @@ def load_prepared(path: str | Path) -> PreparedSequence:
             if missing:
                 raise DatasetError(path, f"not a prepared sequence: missing {missing}")
             data = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError) as e:
+    except UNREADABLE as e:
         raise DatasetError(path, f"corrupt or truncated prepared file ({e})") from e
     try:
-        config = RepresentationConfig.model_validate(json.loads(str(data["config_json"])))
+        config = _stored_config(data)
     except (ValueError, TypeError) as e:  # pydantic's ValidationError is a ValueError
         raise DatasetError(path, f"unreadable representation config ({e})") from e
     if data["timestamps"].ndim != 1:

@@ -416,10 +416,10 @@ def _deposit(rays, r, p, volume, n_az, k, n_bins, res, fwhm, side, norm, half): 
 
 
 def visibility_reference(
-    valid, seg, rng, cover, material, z0, z1, opacity, is_volume, height, tan_lo, tan_hi
+    valid, seg, ranges, cover, material, z0, z1, opacity, is_volume, height, tan_lo, tan_hi
 ):
     """numpy twin of `_visibility`, the reference it is tested against."""
-    r = np.where(valid, rng, 1.0).astype(np.float64)
+    r = np.where(valid, ranges, 1.0).astype(np.float64)
     mat = material[seg]
     lo, hi = height + r * tan_lo, height + r * tan_hi
     overlap = np.minimum(z1[seg], hi) - np.maximum(z0[seg], lo)
@@ -431,7 +431,7 @@ def visibility_reference(
 
 @numba.njit(cache=True, nogil=True)
 def _visibility(
-    valid, seg, rng, cover, material, z0, z1, opacity, is_volume, height, tan_lo, tan_hi
+    valid, seg, ranges, cover, material, z0, z1, opacity, is_volume, height, tan_lo, tan_hi
 ):  # pragma: no cover
     """Per hit slot [rays, hits]: range (1 where empty), the share of the elevation fan the
     surface fills, the two-way transmission of the surfaces in front of it, and whether it
@@ -446,7 +446,7 @@ def _visibility(
         for i in range(n_hits):
             s = seg[k, i]
             mat = material[s]
-            rr = np.float64(rng[k, i]) if valid[k, i] else 1.0
+            rr = np.float64(ranges[k, i]) if valid[k, i] else 1.0
             lo = height + rr * tan_lo
             hi = height + rr * tan_hi
             overlap = min(np.float64(z1[s]), hi) - max(np.float64(z0[s]), lo)
