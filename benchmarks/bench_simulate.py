@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 import radar2lidar.simulation.api as api
+import radar2lidar.simulation.session_run as session_run
 import radar2lidar.simulation.writers as writers
 from radar2lidar.config import load_config
 
@@ -58,7 +59,8 @@ def compare_radar_models(cfg, sweeps: int) -> None:
     from dataclasses import replace
 
     from radar2lidar.simulation.jobs import town_jobs
-    from radar2lidar.simulation.radar import RADAR_CALIBRATIONS, RadarSimulator, calibrated
+    from radar2lidar.simulation.radar import RadarSimulator
+    from radar2lidar.simulation.radar_model import RADAR_CALIBRATIONS, calibrated
     from radar2lidar.simulation.world import World
     from radar2lidar.simulation.writers import WRITERS
 
@@ -107,8 +109,8 @@ def bench_map(args: argparse.Namespace) -> None:
     lines = args.poses.read_text().splitlines()
     poses.write_text("\n".join(lines[: args.first] if args.first else lines) + "\n")
     stages = {
-        "radar sweep": (api.RadarSimulator, "sweep"),
-        "lidar scan": (api, "simulate_lidar"),
+        "radar sweep": (session_run.RadarSimulator, "sweep"),
+        "lidar scan": (session_run, "simulate_lidar"),
         "cast (both sensors)": (raycast, "_cast"),
         "radar: facet brightness": (radar, "facet_brightness"),
         "radar: beam deposit": (radar, "_deposit"),
@@ -208,8 +210,8 @@ def main() -> None:
         return
 
     radar_t, lidar_t, radar_w, lidar_w = Timer(), Timer(), Timer(), Timer()
-    api.RadarSimulator.sweep = radar_t.wrap(api.RadarSimulator.sweep)
-    api.simulate_lidar = lidar_t.wrap(api.simulate_lidar)
+    session_run.RadarSimulator.sweep = radar_t.wrap(session_run.RadarSimulator.sweep)
+    session_run.simulate_lidar = lidar_t.wrap(session_run.simulate_lidar)
     sizes: list[int] = []
     for cls in writers.WRITERS.values():
         cls.write_radar = radar_w.wrap(cls.write_radar)

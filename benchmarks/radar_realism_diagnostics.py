@@ -30,7 +30,7 @@ from radar2lidar.datasets.oxford import OxfordSequence
 from radar2lidar.pipelines.descriptors import load_sessions
 from radar2lidar.pipelines.real_radar import twin_images
 from radar2lidar.simulation.jobs import world_of_map
-from radar2lidar.simulation.radar import OXFORD_RADAR_MODEL, RADAR_CALIBRATIONS, calibrated
+from radar2lidar.simulation.radar_model import OXFORD_RADAR_MODEL, RADAR_CALIBRATIONS, calibrated
 from radar2lidar.simulation.realism import cross_modal_measure, real_oxford_scans, sweeps_at_poses
 
 FAR = (40.0, 80.0)  # metres: where the original model's far field was receiver noise only

@@ -5,6 +5,8 @@ a session whose lidar runs in a second process against the same session in one."
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,15 +15,16 @@ import pytest
 import radar2lidar.simulation.world as world_module
 from radar2lidar.config import load_config
 from radar2lidar.simulation.api import simulate
+from radar2lidar.simulation.gaussian import gaussian_filter1d
 from radar2lidar.simulation.jobs import town_jobs
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, _first_surfaces, first_surfaces_reference
 from radar2lidar.simulation.radar import (
-    RadarModel,
     RadarSimulator,
     _visibility,
     facet_brightness,
     visibility_reference,
 )
+from radar2lidar.simulation.radar_model import RadarModel
 from radar2lidar.simulation.raycast import cast
 from radar2lidar.simulation.segment_grid import SegmentGrid
 from radar2lidar.simulation.world import Material, World, WorldBuilder, circle, rectangle
@@ -120,12 +123,13 @@ def _files(root: Path) -> dict[str, bytes]:
 
 
 def test_lidar_in_a_second_process_writes_the_same_session(tmp_path, monkeypatch):
-    import radar2lidar.simulation.api as api
+    import radar2lidar.simulation.session_run as session_run
 
-    monkeypatch.setattr(api, "LIDAR_APART_MIN_FRAMES", 0)  # a short drive, split all the same
+    # a short drive, split all the same
+    monkeypatch.setattr(session_run, "LIDAR_APART_MIN_FRAMES", 0)
     pools: list[int] = []
-    spawn = api.spawn_pool
-    monkeypatch.setattr(api, "spawn_pool", lambda n: pools.append(n) or spawn(n))
+    spawn = session_run.spawn_pool
+    monkeypatch.setattr(session_run, "spawn_pool", lambda n: pools.append(n) or spawn(n))
     map_yaml, route = hand_made_world(tmp_path)
     cfg = load_config("cpu", overrides=["simulation.world=map"]).simulation
     kwargs = {"map_yaml": map_yaml, "pose_files": [route], "progress": False}
@@ -183,3 +187,28 @@ def test_actors_built_at_once_match_actors_built_one_by_one():
         batched, reference = actors.world_at(t), one_by_one.build()
         for name in ("a", "b", "z0", "z1", "material", "obj"):
             np.testing.assert_array_equal(getattr(batched, name), getattr(reference, name))
+
+
+@pytest.mark.parametrize("mode", ["reflect", "nearest", "wrap"])
+def test_gaussian_smoothing_equals_scipy_to_the_bit(mode):
+    """Short lines (shorter than the kernel), long ones, both axes, the simulator's sigmas."""
+    from scipy.ndimage import gaussian_filter1d as scipy_gaussian
+
+    rng = np.random.default_rng(3)
+    for n, sigma in [(1, 2.0), (5, 4.0), (17, 37.5), (400, 4.0), (1000, 60 / 0.8), (3360, 2.0)]:
+        for shape, axis in [((n,), -1), ((n, 2), 0), ((3, n), 1)]:
+            x = rng.normal(0.0, 50.0, shape)
+            want = scipy_gaussian(x, sigma, axis=axis, mode=mode)
+            assert np.array_equal(gaussian_filter1d(x, sigma, axis=axis, mode=mode), want)
+
+
+def test_the_simulate_main_process_imports_no_kernels():
+    """numba and scipy take about a second to import; the process that only builds the jobs
+    and spreads them over workers imports neither."""
+    code = (
+        "import sys, radar2lidar.simulation.api\n"
+        "print(sorted({'numba', 'scipy', 'torch'} & set(sys.modules)))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"

@@ -145,10 +145,10 @@ def test_deterministic_for_a_seed(tmp_path):
 
 
 def test_interrupted_session_leaves_nothing_complete(tmp_path, monkeypatch):
-    import radar2lidar.simulation.api as api
+    import radar2lidar.simulation.session_run as session_run
 
     calls = {"n": 0}
-    real = api.simulate_lidar
+    real = session_run.simulate_lidar
 
     def failing(*args, **kwargs):
         calls["n"] += 1
@@ -156,7 +156,7 @@ def test_interrupted_session_leaves_nothing_complete(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(api, "simulate_lidar", failing)
+    monkeypatch.setattr(session_run, "simulate_lidar", failing)
     with pytest.raises(KeyboardInterrupt):
         # in this process (so the patch applies), not with the lidar in a second one
         simulate(tiny_cfg("mulran", sessions=1), tmp_path, progress=False, workers=1)

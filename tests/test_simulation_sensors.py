@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, simulate_lidar
-from radar2lidar.simulation.radar import OXFORD_RADAR_MODEL, RadarSimulator, calibrated
+from radar2lidar.simulation.radar import RadarSimulator
+from radar2lidar.simulation.radar_model import OXFORD_RADAR_MODEL, calibrated
 from radar2lidar.simulation.raycast import cast
 from radar2lidar.simulation.world import Material, WorldBuilder, rectangle
 
@@ -140,7 +141,7 @@ def test_weather_degrades_lidar_only():
 def test_radar_randomisation_draws_inside_its_ranges_and_keeps_defaults_inside():
     from dataclasses import asdict
 
-    from radar2lidar.simulation.radar import RANDOMISED_RANGES, RadarModel, randomised
+    from radar2lidar.simulation.radar_model import RANDOMISED_RANGES, RadarModel, randomised
 
     base = calibrated(RadarModel(), "calibrated")
     for key, (lo, hi) in RANDOMISED_RANGES.items():

@@ -256,7 +256,7 @@ def _compare_cross_modal(
     from radar2lidar.pipelines.real_radar import compare_cross_modal, place_and_render
     from radar2lidar.pipelines.report import rich_table
     from radar2lidar.pipelines.stages import StageTimer
-    from radar2lidar.simulation.radar import RADAR_CALIBRATIONS
+    from radar2lidar.simulation.radar_model import RADAR_CALIBRATIONS
 
     scene = place_and_render(
         real_dir, map_yaml, route, out, cfg, StageTimer(3, console.print), progress=progress

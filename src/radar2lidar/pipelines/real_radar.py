@@ -217,7 +217,11 @@ def compare_cross_modal(
     from radar2lidar.datasets.occupancy_map import load_occupancy_map
     from radar2lidar.plotting.realism import cross_modal_figure
     from radar2lidar.simulation.jobs import world_of_map
-    from radar2lidar.simulation.radar import OXFORD_RADAR_MODEL, RADAR_CALIBRATIONS, calibrated
+    from radar2lidar.simulation.radar_model import (
+        OXFORD_RADAR_MODEL,
+        RADAR_CALIBRATIONS,
+        calibrated,
+    )
     from radar2lidar.simulation.realism import cross_modal_measure, sweeps_at_poses
 
     db, q = load_sessions(db_path, q_path)

@@ -12,12 +12,8 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from radar2lidar.errors import DatasetError
-from radar2lidar.simulation.radar import (
-    OXFORD_RADAR_MODEL,
-    RadarModel,
-    RadarSimulator,
-    calibrated,
-)
+from radar2lidar.simulation.radar import RadarSimulator
+from radar2lidar.simulation.radar_model import OXFORD_RADAR_MODEL, RadarModel, calibrated
 from radar2lidar.simulation.world import World
 from radar2lidar.simulation.writers import OxfordWriter
 

@@ -35,7 +35,7 @@ from radar2lidar.datasets.base import Mount
 from radar2lidar.datasets.fileio import planar_mount
 from radar2lidar.datasets.geodetic import from_enu
 from radar2lidar.errors import MissingExtraError
-from radar2lidar.simulation.radar import MULRAN_RADAR_MODEL, RadarModel
+from radar2lidar.simulation.radar_model import MULRAN_RADAR_MODEL, RadarModel
 
 RADAR_TOPIC, LIDAR_TOPIC, TF_TOPIC = "/radar/polar", "/lidar/points", "/tf_static"
 ODOM_TOPIC, GPS_TOPIC = "/odom", "/gps/fix"

@@ -10,9 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 from radar2lidar.geometry import interpolate_poses, wrap_angle
+from radar2lidar.simulation.gaussian import gaussian_filter1d
 
 SIM_EPOCH_US = 1_600_000_000_000_000  # 2020-09-13: keeps timestamps realistic (16 digits)
 DAY_US = 86_400_000_000

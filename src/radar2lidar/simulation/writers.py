@@ -21,7 +21,7 @@ from radar2lidar.datasets import conventions as cv
 from radar2lidar.datasets.base import Mount
 from radar2lidar.datasets.fileio import planar_mount
 from radar2lidar.geometry import compose, interpolate_poses, relative
-from radar2lidar.simulation.radar import (
+from radar2lidar.simulation.radar_model import (
     BOREAS_RADAR_MODEL,
     MULRAN_RADAR_MODEL,
     OXFORD_RADAR_MODEL,
