@@ -171,3 +171,19 @@ def test_a_replaced_folder_is_never_half_deleted_under_its_name(tmp_path, monkey
     assert sorted(p.name for p in final.iterdir()) == ["new.txt"]
     assert seen and all(name.startswith(".session.") for name in seen)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["session"]
+
+
+def _register_exit_marker(path: str) -> int:
+    import atexit
+
+    atexit.register(Path(path).write_text, "ran")
+    return os.getpid()
+
+
+def test_pool_workers_end_at_once_after_their_own_exit_handlers(tmp_path):
+    """Workers skip their interpreter's teardown, but what their tasks registered still runs."""
+    markers = [tmp_path / f"{k}.txt" for k in range(2)]
+    with io_utils.spawn_pool(2) as pool:
+        pids = list(pool.map(_register_exit_marker, map(str, markers)))
+    assert all(pid != os.getpid() for pid in pids)
+    assert [m.read_text() for m in markers] == ["ran", "ran"]

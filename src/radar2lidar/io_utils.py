@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import csv
 import functools
@@ -12,6 +13,7 @@ import json
 import os
 import shutil
 import signal
+import sys
 import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -211,8 +213,20 @@ def atomic_directory(final: str | Path) -> Iterator[Path]:
             os.replace(tmp, final)
 
 
-def die_with_parent(parent: int) -> None:
-    """Process-pool initializer: the worker is killed when the process that started it dies.
+def _end_at_once() -> None:
+    """A pool worker's last exit handler: its results are sent and its files closed, and tearing
+    down an interpreter that loaded numba takes a third of a second, which the pool's shutdown
+    would wait for."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(0)
+
+
+def pool_worker_setup(parent: int) -> None:
+    """Process-pool initializer: the worker is killed when the process that started it dies,
+    and it ends without tearing its interpreter down (`_end_at_once`, which runs after the exit
+    handlers of everything the worker imports later).
 
     Otherwise the workers of a SIGKILLed run go on writing into an output whose lock died with
     their parent, racing the run that resumes it (Linux; elsewhere a no-op past the check).
@@ -223,18 +237,19 @@ def die_with_parent(parent: int) -> None:
         ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     if os.getppid() != parent:  # the parent died before the prctl
         os._exit(1)
+    atexit.register(_end_at_once)
 
 
 def spawn_pool(workers: int):
     """A process pool of `workers` spawned workers (fork is unsafe once torch, numba or BLAS
-    threads exist) that die with a SIGKILLed parent."""
+    threads exist) that die with a SIGKILLed parent and end at once when the pool shuts down."""
     import concurrent.futures as cf
     import multiprocessing as mp
 
     return cf.ProcessPoolExecutor(
         max_workers=workers,
         mp_context=mp.get_context("spawn"),
-        initializer=die_with_parent,
+        initializer=pool_worker_setup,
         initargs=(os.getpid(),),
     )
 
