@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from concurrent.futures import Executor
 from pathlib import Path
 
 from tqdm import tqdm
@@ -82,6 +84,57 @@ def _simulate_into(
     return summary
 
 
+def _import_sensors() -> None:
+    """A pool worker's first task: the compiled sensors, imported while the jobs are built."""
+    import radar2lidar.simulation.session_run  # noqa: F401
+
+
+@contextlib.contextmanager
+def _early_pool(sessions: int, cores: int, ray: RayTarget | None) -> Iterator[Executor | None]:
+    """The sessions' process pool, started before the jobs are built, so that its workers start
+    and import the sensors (about a second) while this process makes the world. None where the
+    sessions run in this process or on Ray."""
+    n = min(sessions, cores)
+    if ray is not None or n < 2:
+        yield None
+        return
+    with spawn_pool(n) as pool:
+        for _ in range(n):  # each submission starts a worker while none is idle
+            pool.submit(_import_sensors)
+        yield pool
+
+
+def _records(cfg_json: dict, jobs: list[SessionJob]) -> list[dict]:
+    """What each session is made from, as its session.json keeps it, to tell a finished session
+    from a stale one."""
+    # Session k does not depend on how many follow it, so asking for more sessions keeps these;
+    # `towns` is read by `pretrain` only, and an unrandomised original radar in a grid town is
+    # the world of before these settings existed, so none of them makes older sessions look stale.
+    as_before = {"radar_randomise": False, "radar_model": "original", "town_kind": "grid"}
+    settings = {
+        k: v
+        for k, v in cfg_json.items()
+        if k not in ("sessions", "towns") and not (k in as_before and as_before[k] == v)
+    }
+    return [
+        _as_json({"config": settings, "spec": job.spec.describe(), **job.inputs}) for job in jobs
+    ]
+
+
+def _run_sessions(
+    args: list[tuple], cores: int, ray: RayTarget | None, pool: Executor | None, progress: bool
+) -> list[dict]:
+    """`_simulate_into(*a)` for each of `args`: on Ray, in this process, or one process per
+    session (a session runs on about one core: its numba kernels and writer thread use 1.25;
+    sessions are independent, seeded by their own spec)."""
+    if ray is not None and args:
+        with ray_session(*ray) as session:
+            return run_tasks(session, _simulate_into, args, bars=progress)
+    if pool is None or min(len(args), cores) == 1:
+        return [_simulate_into(*a) for a in args]
+    return list(pool.map(_simulate_into, *zip(*args, strict=True)))
+
+
 @locks_output
 def simulate(
     cfg: SimulationConfig,
@@ -116,62 +169,38 @@ def simulate(
         "utm_origin": writer_cls.utm_origin,
         "base_height": writer_cls.base_height,
     }
-    if map_yaml is not None or cfg.world == "map":
-        if map_yaml is None:
-            raise DatasetError(out, "world 'map' needs a map.yaml (--map)")
-        jobs, description["world"] = map_jobs(cfg, map_yaml, pose_files)
-    else:
-        jobs, description["world"] = town_jobs(cfg)
-    # Session k does not depend on how many follow it, so asking for more sessions keeps these;
-    # `towns` is read by `pretrain` only, and an unrandomised original radar in a grid town is
-    # the world of before these settings existed, so none of them makes older sessions look stale.
-    as_before = {"radar_randomise": False, "radar_model": "original", "town_kind": "grid"}
-    settings = {
-        k: v
-        for k, v in description["config"].items()
-        if k not in ("sessions", "towns") and not (k in as_before and as_before[k] == v)
-    }
-    finals = [out / f"session_{job.spec.index:02d}" for job in jobs]
-    records = [
-        _as_json({"config": settings, "spec": job.spec.describe(), **job.inputs}) for job in jobs
-    ]
-    summaries = [_finished_session(f, r) for f, r in zip(finals, records, strict=True)]
-    todo = [k for k, summary in enumerate(summaries) if summary is None]
-    if progress:
-        for k in set(range(len(jobs))) - set(todo):
-            tqdm.write(f"{finals[k].name}: already simulated with these settings, kept")
+    is_map = map_yaml is not None or cfg.world == "map"
+    if is_map and map_yaml is None:
+        raise DatasetError(out, "world 'map' needs a map.yaml (--map)")
     cores = workers or os.cpu_count() or 1
-    workers = max(1, min(len(todo), cores))
-    # A core that no session would use runs a session's lidar beside its radar. Sessions that
-    # fill the cores all along (as many as the workers, or a multiple) run their kernels on
-    # their share of threads: 15 % less wall on the demo's town. A session left to run alone
-    # at the end keeps every thread.
-    apart = ray is None and cores >= 2 * len(todo)
-    even = workers > 1 and len(todo) % workers == 0
-    threads = max(1, cores // workers) if even else None
-    if ray is not None:
-        threads = 1  # a task has one CPU
-    args = [
-        (finals[k], cfg, jobs[k], records[k], progress, (2 if apart else 1) * pos, apart, threads)
-        for pos, k in enumerate(todo)
-    ]
-    if ray is not None and todo:
-        with ray_session(*ray) as session:
-            done = run_tasks(session, _simulate_into, args, bars=progress)
-    elif workers == 1:
-        done = [_simulate_into(*a) for a in args]
-    else:
-        # one process per session: a session runs on about one core (its numba kernels and
-        # writer thread use 1.25), and sessions are independent, seeded by their own spec
-        with spawn_pool(workers) as pool:
-            done = list(pool.map(_simulate_into, *zip(*args, strict=True)))
-    for k, summary in zip(todo, done, strict=True):
-        summaries[k] = summary
-    sessions = [
+    with _early_pool(len(pose_files) if is_map else cfg.sessions, cores, ray) as pool:
+        jobs, description["world"] = (
+            map_jobs(cfg, map_yaml, pose_files) if is_map else town_jobs(cfg)
+        )
+        finals = [out / f"session_{job.spec.index:02d}" for job in jobs]
+        records = _records(description["config"], jobs)
+        summaries = [_finished_session(f, r) for f, r in zip(finals, records, strict=True)]
+        todo = [k for k, summary in enumerate(summaries) if summary is None]
+        if progress:
+            for k in set(range(len(jobs))) - set(todo):
+                tqdm.write(f"{finals[k].name}: already simulated with these settings, kept")
+        # A core that no session would use runs a session's lidar beside its radar. Sessions
+        # that fill the cores all along (as many as the workers, or a multiple) run their kernels
+        # on their share of threads: 15 % less wall on the demo's town. A session left to run
+        # alone at the end keeps every thread; a Ray task has one CPU.
+        apart = ray is None and cores >= 2 * len(todo)
+        n_workers = max(1, min(len(todo), cores))
+        even = n_workers > 1 and len(todo) % n_workers == 0
+        threads = 1 if ray is not None else max(1, cores // n_workers) if even else None
+        args = [
+            (finals[k], cfg, jobs[k], records[k], progress, (1 + apart) * pos, apart, threads)
+            for pos, k in enumerate(todo)
+        ]
+        for k, summary in zip(todo, _run_sessions(args, cores, ray, pool, progress), strict=True):
+            summaries[k] = summary
+    description["sessions"] = [
         {"path": f.name, "spec": job.spec.describe(), **summary}
         for f, job, summary in zip(finals, jobs, summaries, strict=True)
     ]
-    paths = finals
-    description["sessions"] = sessions
     write_json_atomic(out / "world.json", description)
-    return paths
+    return finals
