@@ -154,8 +154,8 @@ def simulate(
     run resumes with the missing sessions. Sessions run in parallel processes, `workers` at
     once (None: one per core), or as Ray tasks given `ray` (cluster address, local CPUs; see
     `cluster.ray_target`), each writing its own folder; the output depends on neither. With at
-    least two cores per session, a session of LIDAR_APART_MIN_FRAMES lidar scans or more runs
-    its lidar in a process beside its radar.
+    least two cores per session, a session of `session_run.LIDAR_APART_MIN_FRAMES` lidar scans
+    or more runs its lidar in a process beside its radar.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
