@@ -118,7 +118,9 @@ def simulate_lidar(
     refl = material_table("lidar_reflectivity")[world.material[seg_obj]]
     inc = np.where(is_ground, np.abs(np.sin(elev))[None, :], cos_obj)
     base = np.where(is_ground, 0.12, refl)
-    intensity = base * (0.35 + 0.65 * inc) * rng.lognormal(0, 0.15, r.shape)
+    # numpy's lognormal is exp of its normal, drawn one by one; the same draws, exponentiated
+    # in one vector pass
+    intensity = base * (0.35 + 0.65 * inc) * np.exp(rng.normal(0, 0.15, r.shape))
     keep = np.isfinite(slant) & (slant < model.max_range) & (slant > model.min_range)
     keep &= rng.random(r.shape) > model.dropout
     if np.isfinite(wx["visibility"]):  # Beer-Lambert two-way extinction, plus droplet echoes
@@ -137,7 +139,12 @@ def simulate_lidar(
     )
     sin_b = np.broadcast_to(np.sin(elev)[None, :], r.shape)[keep]
     rh = slant * np.broadcast_to(cos_b, r.shape)[keep]
-    a = np.broadcast_to(az[:, None], r.shape)[keep]
-    zz = np.where(is_ground, ground_z, slant * sin_b)
-    pts = np.stack([rh * np.cos(a), rh * np.sin(a), zz, np.clip(intensity, 0, 1) * 255], axis=-1)
-    return pts.astype(np.float32)
+    # cos and sin per column, then spread to its points: the same values as per point
+    cos_a = np.broadcast_to(np.cos(az)[:, None], r.shape)[keep]
+    sin_a = np.broadcast_to(np.sin(az)[:, None], r.shape)[keep]
+    pts = np.empty((len(rh), 4), np.float32)  # each column cast to float32 as it is written
+    pts[:, 0] = rh * cos_a
+    pts[:, 1] = rh * sin_a
+    pts[:, 2] = np.where(is_ground, ground_z, slant * sin_b)
+    pts[:, 3] = np.clip(intensity, 0, 1) * 255
+    return pts
