@@ -84,17 +84,22 @@ def _simulate_into(
     return summary
 
 
+def _session_folder(out: Path, index: int) -> Path:
+    return out / f"session_{index:02d}"
+
+
 def _import_sensors() -> None:
     """A pool worker's first task: the compiled sensors, imported while the jobs are built."""
     import radar2lidar.simulation.session_run  # noqa: F401
 
 
 @contextlib.contextmanager
-def _early_pool(sessions: int, cores: int, ray: RayTarget | None) -> Iterator[Executor | None]:
+def _early_pool(unrecorded: int, cores: int, ray: RayTarget | None) -> Iterator[Executor | None]:
     """The sessions' process pool, started before the jobs are built, so that its workers start
-    and import the sensors (about a second) while this process makes the world. None where the
-    sessions run in this process or on Ray."""
-    n = min(sessions, cores)
+    and import the sensors (about a second) while this process makes the world. Sized by the
+    sessions without a record yet, so a resumed run starts none; None where at most one session
+    is to run, or the sessions run on Ray."""
+    n = min(unrecorded, cores)
     if ray is not None or n < 2:
         yield None
         return
@@ -130,9 +135,13 @@ def _run_sessions(
     if ray is not None and args:
         with ray_session(*ray) as session:
             return run_tasks(session, _simulate_into, args, bars=progress)
-    if pool is None or min(len(args), cores) == 1:
+    workers = min(len(args), cores)
+    if workers <= 1:
         return [_simulate_into(*a) for a in args]
-    return list(pool.map(_simulate_into, *zip(*args, strict=True)))
+    if pool is not None:
+        return list(pool.map(_simulate_into, *zip(*args, strict=True)))
+    with spawn_pool(workers) as late:  # sessions whose records were stale
+        return list(late.map(_simulate_into, *zip(*args, strict=True)))
 
 
 @locks_output
@@ -173,11 +182,15 @@ def simulate(
     if is_map and map_yaml is None:
         raise DatasetError(out, "world 'map' needs a map.yaml (--map)")
     cores = workers or os.cpu_count() or 1
-    with _early_pool(len(pose_files) if is_map else cfg.sessions, cores, ray) as pool:
+    expected = len(pose_files) if is_map else cfg.sessions
+    unrecorded = sum(
+        not (_session_folder(out, k) / "session.json").is_file() for k in range(expected)
+    )
+    with _early_pool(unrecorded, cores, ray) as pool:
         jobs, description["world"] = (
             map_jobs(cfg, map_yaml, pose_files) if is_map else town_jobs(cfg)
         )
-        finals = [out / f"session_{job.spec.index:02d}" for job in jobs]
+        finals = [_session_folder(out, job.spec.index) for job in jobs]
         records = _records(description["config"], jobs)
         summaries = [_finished_session(f, r) for f, r in zip(finals, records, strict=True)]
         todo = [k for k, summary in enumerate(summaries) if summary is None]
