@@ -26,11 +26,11 @@ import numpy as np
 
 from radar2lidar.baselines.scan_context import sc_distance_matrix
 from radar2lidar.config import load_config
-from radar2lidar.datasets.occupancy_map import load_occupancy_map, load_pose_file
+from radar2lidar.datasets.occupancy_map import load_pose_file
 from radar2lidar.pipelines import localize_database as dbs
+from radar2lidar.pipelines.geometry_places import places_from_map
 from radar2lidar.pipelines.map_database import build_map_database
 from radar2lidar.pipelines.stages import StageTimer
-from radar2lidar.preprocessing.map_scan_contexts import map_scan_contexts
 from radar2lidar.preprocessing.store import load_prepared
 
 
@@ -61,14 +61,12 @@ def agreement(args, cfg) -> dict:
     bench = args.bench
     rendered_path = bench / "prepared" / "session_00_map_frame.npz"
     rendered = load_prepared(rendered_path)
-    occ = load_occupancy_map(args.map)
-    direct = np.stack(list(map_scan_contexts(occ, rendered.poses, rendered.config)))
+    direct_db = places_from_map(rendered, args.map)
+    direct = direct_db.lidar_sc
     both = (direct.astype(bool) & rendered.lidar_sc.astype(bool)).sum()
     sc = [float(sc_distance_matrix(direct[i : i + 1], rendered.lidar_sc[i : i + 1])[0, 0])
           for i in range(len(direct))]  # fmt: skip
     direct_path = args.out / "direct_at_rendered_places.npz"
-    direct_db = rendered.select(np.arange(len(rendered)), "direct")
-    direct_db.lidar_sc = direct
     from radar2lidar.preprocessing.store import save_prepared
 
     save_prepared(direct_path, direct_db)

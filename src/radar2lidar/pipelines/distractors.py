@@ -6,7 +6,8 @@ seeds no model trained on) and from other real road layouts: a pose file of a ro
 occupancy map (its `map.yaml` beside it), re-driven with the simulated lidar, so that they are
 rendered like the benchmark's own database. Each source is simulated and prepared once into the
 cache folder and reused. Draws are nested: the first N of a fixed shuffle of every source's
-frames, so a larger N only adds places.
+frames, so a larger N only adds places. For databases of 100,000 places the same sources can be
+built from their geometry instead (`geometry_places`, `render="geometry"`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -28,6 +30,7 @@ DEFAULT_TOWN_SEEDS = (7001, 7002, 7003, 7004, 7005)
 DEFAULT_ROUTES = ("kaist/poses_kaist01.txt", "kaist/poses_kaist02.txt", "kaist/poses_kaist03.txt")
 FAR_AWAY_M = 1e8  # each source's places are moved this far apart (and from every query)
 SHUFFLE_SEED = 0
+Render = Literal["simulated", "geometry"]  # how a source's places are rendered
 
 
 @dataclass(frozen=True)
@@ -104,12 +107,17 @@ def check_capacity(sources: Sequence[DistractorSource], n: int, cfg: Radar2Lidar
 
 def build_source(
     source: DistractorSource, cache: Path, cfg: Radar2LidarConfig, timer: StageTimer,
-    progress: bool,
+    progress: bool, render: Render = "simulated",
 ) -> list[Path]:  # fmt: skip
-    """Simulate and prepare one source into `cache/<label>` (kept and reused on re-runs)."""
+    """Simulate and prepare one source into `cache/<label>`, or build it from its geometry
+    (`geometry_places`); kept and reused on re-runs."""
     from radar2lidar.pipelines.map_drives import drive_pair
     from radar2lidar.simulation.api import simulate
 
+    if render == "geometry":
+        from radar2lidar.pipelines.geometry_places import build_from_geometry
+
+        return [timer(f"build {source.label}", lambda: build_from_geometry(source, cache, cfg))]
     folder = cache / source.label
     if source.route is not None:
         return drive_pair(
@@ -131,12 +139,13 @@ def distractor_pool(
     cfg: Radar2LidarConfig,
     timer: StageTimer,
     progress: bool = True,
+    render: Render = "simulated",
 ) -> PreparedSequence:
     """Every frame of every source, each source moved `FAR_AWAY_M` from the others, in the
     fixed shuffled order that nested draws take their first N from."""
     parts = []
     for k, source in enumerate(sources):
-        for path in build_source(source, Path(cache), cfg, timer, progress):
+        for path in build_source(source, Path(cache), cfg, timer, progress, render):
             seq = load_prepared(path)
             poses = seq.poses.copy()
             poses[:, :2] += FAR_AWAY_M * (k + 1) - seq.poses[:, :2].min(axis=0)

@@ -8,6 +8,8 @@ a share of the rest vegetation, the others buildings.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from scipy import ndimage
 
@@ -80,3 +82,27 @@ def map_world(
         material[comp],
         comp.astype(np.int32),
     )
+
+
+def world_occupancy(world: World, resolution: float = 0.25, margin_m: float = 1.0) -> OccupancyMap:
+    """The occupancy map a lidar survey of `world` gives: every cell a surface crosses (people
+    left out, as a map is built without them), so places can be built straight from a world's
+    geometry (`map_scan_contexts`) without simulating a drive."""
+    keep = world.material != Material.PERSON
+    a, b = world.a[keep], world.b[keep]
+    lo = np.minimum(a.min(axis=0), b.min(axis=0)) - margin_m
+    hi = np.maximum(a.max(axis=0), b.max(axis=0)) + margin_m
+    # half-cell steps along each segment, so no crossed cell is skipped
+    steps = np.ceil(np.linalg.norm(b - a, axis=1) / (resolution / 2)).astype(np.int64) + 1
+    seg = np.repeat(np.arange(len(a)), steps)
+    first = np.repeat(np.cumsum(steps) - steps, steps)
+    t = (np.arange(len(seg)) - first) / np.maximum(steps[seg] - 1, 1)
+    points = a[seg] + t[:, None] * (b[seg] - a[seg])
+    width, height = np.ceil((hi - lo) / resolution).astype(np.int64)
+    col, row = np.floor((points - lo) / resolution).astype(np.int64).T
+    occupied = np.zeros((height, width), bool)
+    occupied[row, col] = True
+    pixel_from_world = np.array(
+        [[1 / resolution, 0.0, -lo[0] / resolution], [0.0, 1 / resolution, -lo[1] / resolution]]
+    )
+    return OccupancyMap(occupied, pixel_from_world, resolution, Path("<world>"))

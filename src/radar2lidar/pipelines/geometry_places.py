@@ -1,0 +1,78 @@
+"""Wrong places built straight from the worlds' geometry, for databases of 100,000 places.
+
+Simulating and preparing a drive costs about 0.2 s a place on 2 cores, so 100,000 wrong places
+would take hours. This builds the same sources (procedural towns, routes through occupancy maps)
+the way `radar2lidar database` builds a map's places: each town session's static world is
+rasterised to the map a lidar survey of it would give (`world_occupancy`), a route's map is
+read, and every place is the map's scan context at its pose (`map_scan_contexts`), a few ms
+each. These images are a different render from the simulator's, so a database of them belongs
+beside true places built the same way (from their own map), not beside a simulated database.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from radar2lidar.config import Radar2LidarConfig
+from radar2lidar.datasets.occupancy_map import OccupancyMap, load_occupancy_map, load_pose_file
+from radar2lidar.pipelines.distractors import DistractorSource
+from radar2lidar.preprocessing.map_scan_contexts import map_scan_contexts
+from radar2lidar.preprocessing.store import PreparedSequence, load_prepared, save_prepared
+
+SOURCE_PREFIX = "geometry "  # PreparedSequence.source of places built this way
+
+
+def _worlds(
+    source: DistractorSource, cfg: Radar2LidarConfig
+) -> Iterator[tuple[OccupancyMap, np.ndarray]]:
+    """(map, poses) of each session or route the source gives: a town session's radar frames,
+    a route's poses at the stride."""
+    sim = cfg.simulation
+    if source.route is not None:
+        yield load_occupancy_map(source.map_yaml), load_pose_file(source.route)[:: sim.stride]
+        return
+    from radar2lidar.simulation.jobs import town_jobs
+    from radar2lidar.simulation.map_world import world_occupancy
+
+    jobs, _ = town_jobs(sim.model_copy(update={"seed": source.seed, "world": "town"}))
+    for job in jobs:
+        yield world_occupancy(job.world), job.drive.sample(sim.radar_rate_hz)[1]
+
+
+def build_from_geometry(source: DistractorSource, cache: Path, cfg: Radar2LidarConfig) -> Path:
+    """The source's places as a prepared file `cache/<label>_geometry.npz` (lidar images only;
+    kept and reused while the representation is the same)."""
+    path = Path(cache) / f"{source.label}_geometry.npz"
+    if path.is_file() and load_prepared(path).config == cfg.representation:
+        return path
+    poses, images = [], []
+    for occ, drive in _worlds(source, cfg):
+        drive = drive[: cfg.simulation.max_frames or len(drive)]  # as `DistractorSource.frames`
+        poses.append(drive)
+        images.append(np.stack(list(map_scan_contexts(occ, drive, cfg.representation))))
+    lidar = np.concatenate(images)
+    save_prepared(
+        path,
+        PreparedSequence(
+            name=path.stem,
+            source=f"{SOURCE_PREFIX}{source.label}",
+            timestamps=np.arange(len(lidar), dtype=np.int64),
+            poses=np.concatenate(poses),
+            radar_sc=np.zeros_like(lidar),
+            lidar_sc=lidar,
+            config=cfg.representation,
+        ),
+    )
+    return path
+
+
+def places_from_map(seq: PreparedSequence, map_yaml: Path) -> PreparedSequence:
+    """`seq`'s places (poses in the map's frame) with lidar images built from `map_yaml`, the
+    render of the places above: the true places of a database that holds them."""
+    occ = load_occupancy_map(map_yaml)
+    images = np.stack(list(map_scan_contexts(occ, seq.poses, seq.config)))
+    return dataclasses.replace(seq, name=f"{seq.name}_from_map", lidar_sc=images)
