@@ -31,6 +31,7 @@ from radar2lidar.pipelines.real_radar import HEADLINE_M, REPORTED_M
 from radar2lidar.pipelines.real_radar_scale import evenly_spaced, run_scale_study, scale_report
 from radar2lidar.pipelines.stages import StageTimer
 from radar2lidar.preprocessing.store import load_prepared
+from radar2lidar.vocabulary import SCAN_CONTEXT_METHODS
 
 
 def main() -> None:
@@ -44,6 +45,9 @@ def main() -> None:
     ap.add_argument("--simulated-queries", type=int, default=100)
     ap.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped model")
     ap.add_argument("--out", type=Path, default=None, help="write the study as JSON here")
+    ap.add_argument(
+        "--models-only", action="store_true", help="leave Scan Context out (no model in it)"
+    )
     args = ap.parse_args()
     cfg = load_config("cpu", None, ["simulation.stride=2", "simulation.town_kind=mixed"])
     counts = [int(n) for n in args.distractors.split(",")]
@@ -73,6 +77,7 @@ def main() -> None:
         cfg.evaluation,
         distances=REPORTED_M,
         rank_distance={"real": HEADLINE_M, "simulated": cfg.evaluation.distance_threshold},
+        skip=SCAN_CONTEXT_METHODS if args.models_only else (),
         log=print,
     )
     scale["sources"] = [f"towns 8001-{8000 + args.towns}", *(r.stem for r in routes)]

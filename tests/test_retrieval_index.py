@@ -12,7 +12,13 @@ from scipy.spatial.distance import cdist
 from typer.testing import CliRunner
 
 from radar2lidar.errors import DatasetError
-from radar2lidar.evaluation.ann import FLAT_MAX_PLACES, IndexPlan, ann_search, plan_index
+from radar2lidar.evaluation.ann import (
+    FLAT_MAX_PLACES,
+    IndexPlan,
+    ann_search,
+    exact_rerank,
+    plan_index,
+)
 from radar2lidar.inference.embedder import save_signatures
 from radar2lidar.inference.signature_index import open_bank_index, signature_vectors
 from radar2lidar.simulation.signature_bank import SyntheticBank, write_synthetic_bank
@@ -187,3 +193,25 @@ def test_knn_chooses_its_index_by_database_size(synthetic, monkeypatch):
     _, want = ann_search(vectors, build_index(vectors, plan), plan, queries, 5)
     assert np.array_equal(big_i, want)  # the plan's re-ranked shortlist, as ann gives it
     assert not np.array_equal(big_i, exact_i)  # not exact search: the plan was followed
+
+
+def test_the_exact_re_rank_of_a_long_shortlist_works_in_blocks_that_fit_its_budget():
+    """Ranking every place (the scale study's full ranking) gathers S rows a query: in blocks
+    of queries under the budget, with the answers of one block for all."""
+    rng = np.random.default_rng(0)
+    vectors = rng.normal(size=(500, 16)).astype(np.float32)
+    queries = rng.normal(size=(20, 16)).astype(np.float32)
+    cand = np.stack([rng.permutation(500)[:300] for _ in range(20)])
+    cand[:, -5:] = -1  # padding, as an index returns it
+    whole = exact_rerank(vectors, queries, cand, 50, block_bytes=2**40)
+    tracemalloc.start()
+    blocks = exact_rerank(vectors, queries, cand, 50, block_bytes=300 * 16 * 4)  # 1 query
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    np.testing.assert_array_equal(blocks[1], whole[1])
+    np.testing.assert_allclose(blocks[0], whole[0], rtol=1e-5)
+    assert peak < 5 * 300 * 16 * 4  # a few copies of one query's rows, not twenty
+    truth = cdist(queries, vectors).astype(np.float32)
+    best = np.take_along_axis(truth, np.where(cand >= 0, cand, 0), axis=1)
+    best = np.sort(np.where(cand >= 0, best, np.inf), axis=1)[:, :50]
+    np.testing.assert_allclose(whole[0], best, rtol=1e-4)

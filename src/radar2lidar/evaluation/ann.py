@@ -120,13 +120,23 @@ def set_search_params(index, plan: IndexPlan) -> None:
         space.set_index_parameter(index, "efSearch", max(plan.ef_search, plan.shortlist))
 
 
+RERANK_BLOCK_BYTES = 256 * 2**20  # candidate rows gathered at once by `exact_rerank`
+
+
 def exact_rerank(
-    vectors: np.ndarray, queries: np.ndarray, candidates: np.ndarray, k: int, chunk: int = 64
+    vectors: np.ndarray,
+    queries: np.ndarray,
+    candidates: np.ndarray,
+    k: int,
+    block_bytes: int = RERANK_BLOCK_BYTES,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The k nearest of each query's `candidates` ([Q, S] rows of `vectors`, -1 = none) by exact
-    Euclidean distance, read row by row from `vectors`: (distances [Q, k], indices [Q, k])."""
+    Euclidean distance, read row by row from `vectors`: (distances [Q, k], indices [Q, k]).
+    Queries go in blocks whose gathered rows fit `block_bytes`: a full ranking of 100,000
+    places gathers 400 MB of rows a query."""
     q_n, s = candidates.shape
     k = min(k, s)
+    chunk = max(1, min(64, block_bytes // max(1, s * vectors.shape[1] * vectors.itemsize)))
     dist = np.full((q_n, k), np.inf, np.float32)
     idx = np.full((q_n, k), -1, np.int64)
     for lo in range(0, q_n, chunk):

@@ -49,14 +49,14 @@ def database_megabytes(bank: DescriptorBank, method: str) -> float:
     return sum(p.nbytes for p in parts) / 1e6
 
 
-def _methods(bank: DescriptorBank) -> list[str]:
-    return [m for m in METHODS if bank.can_run(m, "R2L")]
+def _methods(bank: DescriptorBank, skip: Sequence[str] = ()) -> list[str]:
+    return [m for m in METHODS if bank.can_run(m, "R2L") and m not in skip]
 
 
-def _warm(bank: DescriptorBank, queries: Sequence[str]) -> None:
+def _warm(bank: DescriptorBank, queries: Sequence[str], skip: Sequence[str]) -> None:
     """Every descriptor the methods search, before any timing (Joint's signatures come with
     the embeddings its re-rankings search: one forward pass)."""
-    for method in _methods(bank):
+    for method in _methods(bank, skip):
         for session, modality in [("database", "lidar"), *((q, "radar") for q in queries)]:
             bank.get(method, session, modality)
 
@@ -72,18 +72,20 @@ def run_scale_study(
     distances: tuple[float, ...],
     rank_distance: Mapping[str, float],
     twins: PreparedSequence | None = None,
+    skip: Sequence[str] = (),
     log: Callable[[str], None] = lambda s: None,
 ) -> dict[str, Any]:
     """{query set: {N: {method: metrics + ms per query + database MB}}} for each N of `counts`,
     R2L. `rank_distance` is each query set's true-place radius (10 m for GPS-placed real scans,
     the evaluation's threshold for simulated radar, whose poses are exact). With the real scans'
-    `twins`, Joint's transfer measure is taken at each N too, under "transfer"."""
+    `twins`, Joint's transfer measure is taken at each N too, under "transfer". The methods in
+    `skip` are left out (Scan Context, say, when only the models differ from an earlier run)."""
     counts = sorted(set(counts))
     grown = with_distractors(database, pool, counts[-1])
     embedders = load_embedders(runs, database.radar_sc.shape[1:])
     extra = {} if twins is None else {"twin": twins}
     full = DescriptorBank({"database": grown, **queries, **extra}, embedders, log)
-    _warm(full, list(queries))
+    _warm(full, list(queries), skip)
     timing = cfg.model_copy(update={"tasks": ("R2L",)})
     result: dict[str, Any] = {name: {} for name in queries}
     result["distances"] = list(distances)
@@ -95,7 +97,7 @@ def run_scale_study(
         ranked = timing.model_copy(update={"max_n": len(db_poses)})
         for name, q in queries.items():
             per_method = {}
-            for method in _methods(bank):
+            for method in _methods(bank, skip):
                 log(f"{n} wrong places, {QUERY_SETS.get(name, name)}: {METHODS[method]}")
                 t0 = time.perf_counter()  # the search as a robot runs it: a short ranking
                 run_tasks(bank, timing, query_session=name, methods=(method,), with_pr=False)
