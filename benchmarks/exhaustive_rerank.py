@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from radar2lidar.config import EvaluationConfig, load_config
-from radar2lidar.evaluation.ann import ann_search, build_index, plan_index, set_search_params
+from radar2lidar.evaluation.ann import ann_search, build_index, plan_index
 from radar2lidar.evaluation.exhaustive_rerank import (
     COARSE_COMPONENTS,
     COARSE_FREQUENCIES,
@@ -150,8 +150,6 @@ def main() -> None:
     single = list(range(len(real)))
     plan = plan_index(*big_sig.shape)  # as `evaluate` chooses it, built once outside timing
     index = build_index(big_sig, plan)  # None: exact search
-    if index is not None:
-        set_search_params(index, plan)
     print(f"part 2: {len(real)} real scans, {args.speed_places:,} places, coarse cut {cut}, "
           f"{components} components, {k} candidates, signature index {plan.kind}")  # fmt: skip
 

@@ -192,7 +192,8 @@ def test_knn_chooses_its_index_by_database_size(synthetic, monkeypatch):
     plan = plan_index(len(vectors), vectors.shape[1])
     _, want = ann_search(vectors, build_index(vectors, plan), plan, queries, 5)
     assert np.array_equal(big_i, want)  # the plan's re-ranked shortlist, as ann gives it
-    assert not np.array_equal(big_i, exact_i)  # not exact search: the plan was followed
+    # with the plan's probes: FAISS's default of one IVF cell lost most nearest places
+    assert np.mean(big_i[:, 0] == exact_i[:, 0]) >= 0.9
 
 
 def test_the_exact_re_rank_of_a_long_shortlist_works_in_blocks_that_fit_its_budget():

@@ -86,8 +86,9 @@ def plan_index(n: int, dim: int, **overrides) -> IndexPlan:
 
 
 def build_index(vectors: np.ndarray, plan: IndexPlan, log: Callable[[str], None] | None = None):
-    """A trained FAISS index of `vectors` ([N, D] float32, typically a memmap) for `plan`,
-    or None for "flat". Trained on a random sample and filled in chunks: never a full copy."""
+    """A trained FAISS index of `vectors` ([N, D] float32, typically a memmap) for `plan`, with
+    the plan's search settings, or None for "flat". Trained on a random sample and filled in
+    chunks: never a full copy."""
     import faiss
 
     if plan.kind == "flat":
@@ -106,6 +107,7 @@ def build_index(vectors: np.ndarray, plan: IndexPlan, log: Callable[[str], None]
     index.train(np.ascontiguousarray(vectors[sample], dtype=np.float32))
     for start in range(0, n, ADD_CHUNK):
         index.add(np.ascontiguousarray(vectors[start : start + ADD_CHUNK], dtype=np.float32))
+    set_search_params(index, plan)  # FAISS's default probes 1 IVF cell of the plan's hundreds
     return index
 
 
