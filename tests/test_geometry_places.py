@@ -49,6 +49,9 @@ def test_a_towns_places_come_from_its_geometry_once(tmp_path: Path):
     stamp = path.stat().st_mtime_ns
     assert build_from_geometry(source, tmp_path, cfg) == path
     assert path.stat().st_mtime_ns == stamp  # reused
+    campus = load_config("cpu", None, [*SMALL, "simulation.town_kind=campus"])
+    build_from_geometry(source, tmp_path, campus)  # the same seed and grid, another town
+    assert not np.array_equal(load_prepared(path).poses, seq.poses)
     wider = load_config("cpu", None, [*SMALL, "representation.max_range=60"])
     build_from_geometry(source, tmp_path, wider)
     assert load_prepared(path).config == wider.representation  # rebuilt for another grid

@@ -12,6 +12,7 @@ beside true places built the same way (from their own map), not beside a simulat
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -43,11 +44,23 @@ def _worlds(
         yield world_occupancy(job.world), job.drive.sample(sim.radar_rate_hz)[1]
 
 
+def _settings_digest(source: DistractorSource, cfg: Radar2LidarConfig) -> str:
+    """What the source's places depend on: the simulation settings (the town, its drives), the
+    representation and, for a route, its poses and its map's cells."""
+    parts = [cfg.simulation.model_dump_json(), cfg.representation.digest(), source.label]
+    if source.route is not None:
+        from radar2lidar.pipelines.map_database import map_digest
+
+        parts += [source.route.read_text(), map_digest(load_occupancy_map(source.map_yaml))]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
+
+
 def build_from_geometry(source: DistractorSource, cache: Path, cfg: Radar2LidarConfig) -> Path:
     """The source's places as a prepared file `cache/<label>_geometry.npz` (lidar images only;
-    kept and reused while the representation is the same)."""
+    kept and reused while the settings it was built with hold)."""
     path = Path(cache) / f"{source.label}_geometry.npz"
-    if path.is_file() and load_prepared(path).config == cfg.representation:
+    digest = _settings_digest(source, cfg)
+    if path.is_file() and load_prepared(path).source_digest == digest:
         return path
     poses, images = [], []
     for occ, drive in _worlds(source, cfg):
@@ -65,6 +78,7 @@ def build_from_geometry(source: DistractorSource, cache: Path, cfg: Radar2LidarC
             radar_sc=np.zeros_like(lidar),
             lidar_sc=lidar,
             config=cfg.representation,
+            source_digest=digest,
         ),
     )
     return path
