@@ -100,6 +100,12 @@ def _database(*args: str):
     return CliRunner().invoke(app, ["database", *args, "--no-progress"])
 
 
+def _said(res) -> str:
+    """The command's output unwrapped: rich folds lines at 80 columns, wherever a temporary
+    folder's length puts the break."""
+    return res.output.replace("\n", "")
+
+
 def test_a_database_from_the_map_serves_localize_and_names_its_map(world, tmp_path: Path):
     db = tmp_path / "places.npz"
     res = _database("--map", str(world["map"]), "--route", str(world["route"]), "--out", str(db))
@@ -132,22 +138,22 @@ def test_a_database_is_refused_beside_another_map(world, tmp_path: Path):
          "--out", str(tmp_path / "loc"), "--method", "scan-context", "--no-progress"],
     )  # fmt: skip
     assert res.exit_code != 0
-    assert str(db) in res.output and "was built from" in res.output
+    assert str(db) in _said(res) and "was built from" in _said(res)
 
 
 def test_without_a_route_places_are_sampled_and_said_to_be(world, tmp_path: Path):
     db = tmp_path / "sampled.npz"
     res = _database("--map", str(world["map"]), "--out", str(db), "--spacing", "10")
     assert res.exit_code == 0, res.output
-    assert "sampled every 10 m" in res.output
+    assert "sampled every 10 m" in _said(res)
     poses = load_prepared(db).poses
     assert 5 < len(poses) < 150  # a 100 m map every 10 m, less what lies on or far off walls
 
 
 def test_bad_input_is_one_line_naming_it(world, tmp_path: Path):
     res = _database("--map", str(world["map"]), "--out", str(tmp_path / "db.txt"))
-    assert res.exit_code != 0 and "db.txt" in res.output
+    assert res.exit_code != 0 and "db.txt" in _said(res)
     bad_route = tmp_path / "route.txt"
     bad_route.write_text("1 2\n")
     res = _database("--map", str(world["map"]), "--route", str(bad_route), "--out", "x.npz")
-    assert res.exit_code != 0 and "route.txt" in res.output and "line 1" in res.output
+    assert res.exit_code != 0 and "route.txt" in _said(res) and "line 1" in _said(res)
