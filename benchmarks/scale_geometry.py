@@ -55,7 +55,6 @@ def main() -> None:
     sources = [DistractorSource(seed=8001 + k) for k in range(args.towns)]
     sources += [DistractorSource(route=r) for r in routes]
     check_capacity(sources, max(counts), cfg)
-    args.cache.mkdir(parents=True, exist_ok=True)
     timer = StageTimer(len(sources), lambda _: None)
     pool = distractor_pool(sources, args.cache, cfg, timer, False, render="geometry")
     print(f"{len(pool)} wrong places built in {sum(timer.timings.values()):.1f} s")

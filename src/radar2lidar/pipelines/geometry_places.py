@@ -28,13 +28,13 @@ SOURCE_PREFIX = "geometry "  # PreparedSequence.source of places built this way
 
 
 def _worlds(
-    source: DistractorSource, cfg: Radar2LidarConfig
+    source: DistractorSource, cfg: Radar2LidarConfig, route_map: OccupancyMap | None
 ) -> Iterator[tuple[OccupancyMap, np.ndarray]]:
     """(map, poses) of each session or route the source gives: a town session's radar frames,
-    a route's poses at the stride."""
+    a route's poses at the stride (in `route_map`, its map)."""
     sim = cfg.simulation
-    if source.route is not None:
-        yield load_occupancy_map(source.map_yaml), load_pose_file(source.route)[:: sim.stride]
+    if route_map is not None:
+        yield route_map, load_pose_file(source.route)[:: sim.stride]
         return
     from radar2lidar.simulation.jobs import town_jobs
     from radar2lidar.simulation.map_world import world_occupancy
@@ -44,14 +44,16 @@ def _worlds(
         yield world_occupancy(job.world), job.drive.sample(sim.radar_rate_hz)[1]
 
 
-def _settings_digest(source: DistractorSource, cfg: Radar2LidarConfig) -> str:
+def _settings_digest(
+    source: DistractorSource, cfg: Radar2LidarConfig, route_map: OccupancyMap | None
+) -> str:
     """What the source's places depend on: the simulation settings (the town, its drives), the
     representation and, for a route, its poses and its map's cells."""
     parts = [cfg.simulation.model_dump_json(), cfg.representation.digest(), source.label]
-    if source.route is not None:
+    if route_map is not None:
         from radar2lidar.pipelines.map_database import map_digest
 
-        parts += [source.route.read_text(), map_digest(load_occupancy_map(source.map_yaml))]
+        parts += [source.route.read_text(), map_digest(route_map)]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
 
@@ -59,11 +61,12 @@ def build_from_geometry(source: DistractorSource, cache: Path, cfg: Radar2LidarC
     """The source's places as a prepared file `cache/<label>_geometry.npz` (lidar images only;
     kept and reused while the settings it was built with hold)."""
     path = Path(cache) / f"{source.label}_geometry.npz"
-    digest = _settings_digest(source, cfg)
+    route_map = None if source.route is None else load_occupancy_map(source.map_yaml)
+    digest = _settings_digest(source, cfg, route_map)
     if path.is_file() and load_prepared(path).source_digest == digest:
         return path
     poses, images = [], []
-    for occ, drive in _worlds(source, cfg):
+    for occ, drive in _worlds(source, cfg, route_map):
         drive = drive[: cfg.simulation.max_frames or len(drive)]  # as `DistractorSource.frames`
         poses.append(drive)
         images.append(np.stack(list(map_scan_contexts(occ, drive, cfg.representation))))
