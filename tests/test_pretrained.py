@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -85,10 +86,12 @@ def test_cli_embed_and_evaluate_use_the_shipped_model(tmp_path):
 
 
 def test_pretrain_recipe_end_to_end_and_resumes(tmp_path):
-    """`radar2lidar pretrain`, shrunk: two towns, each its own world, exported and resumable."""
+    """`radar2lidar pretrain`, shrunk: two towns, each its own world, exported and resumable,
+    its lidar images in both renders."""
     tiny = ["simulation.towns=2", "simulation.sessions=2", "simulation.route_length=150",
             "model.base_channels=4", "training.epochs=1", "training.batch_size=4",
-            "training.triplets_per_epoch=8", "training.num_threads=1"]  # fmt: skip
+            "training.triplets_per_epoch=8", "training.num_threads=1",
+            "training.map_render_share=0.5"]  # fmt: skip
     args = ["pretrain", "--out", str(tmp_path), "--quiet"]
     for o in tiny:
         args += ["--set", o]
@@ -100,6 +103,24 @@ def test_pretrain_recipe_end_to_end_and_resumes(tmp_path):
     assert load_embedder(exported).method == "joint"
     sources = json.loads((tmp_path / "run" / "run.json").read_text())["sources"]
     assert [s["world"] for s in sources] == [0, 0, 1, 1]
+    assert len({s["map_render_content"] for s in sources}) == 4
+    _assert_renders_show_their_places(tmp_path / "prepared", tmp_path / "map_renders")
     cfg = load_config(PRETRAINED, overrides=tiny, environ={})
     again = run_pretraining(tmp_path, cfg, progress=False, log=lambda s: None)
     assert again["sha256"] == card["sha256"]  # resumed: nothing retrained
+
+
+def _assert_renders_show_their_places(prepared: Path, renders: Path) -> None:
+    """Each map render overlaps its own frame's simulated submap more than other frames'."""
+    from radar2lidar.preprocessing.store import load_prepared
+
+    for path in sorted(prepared.glob("town_*/session_*.npz")):
+        submaps = load_prepared(path).lidar_sc.astype(bool)
+        render = load_prepared(renders / path.relative_to(prepared)).lidar_sc.astype(bool)
+        assert render.any(axis=(1, 2)).all(), path
+
+        def overlap(a, b):
+            return ((a & b).sum((1, 2)) / np.maximum((a | b).sum((1, 2)), 1)).mean()
+
+        shifted = np.roll(submaps, len(submaps) // 2, axis=0)
+        assert overlap(render, submaps) > 1.5 * overlap(render, shifted), path

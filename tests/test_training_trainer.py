@@ -167,3 +167,58 @@ def test_worlds_keep_separate_places_apart(data):
     assert not bool(pos[0, 1])
     with pytest.raises(ConfigError, match="worlds"):
         load_training_data(data, cpu, worlds=[0])
+
+
+@pytest.fixture(scope="module")
+def renders(data, tmp_path_factory) -> list[Path]:
+    """Each training sequence with other lidar images: its frames in a second render."""
+    import dataclasses
+
+    from radar2lidar.preprocessing.store import load_prepared, save_prepared
+
+    out = tmp_path_factory.mktemp("renders")
+    paths = []
+    for k, p in enumerate(data):
+        seq = load_prepared(p)
+        save_prepared(out / p.name, dataclasses.replace(
+            seq, lidar_sc=1 - seq.lidar_sc, source_digest=f"render {k}"))  # fmt: skip
+        paths.append(out / p.name)
+    return paths
+
+
+def test_map_renders_replace_the_lidar_images_picked(data, renders):
+    """A picked frame's lidar image is its render, the others their submaps, however a batch
+    is split over ranks; a render must hold its sequence's frames."""
+    from radar2lidar.errors import DatasetError
+    from radar2lidar.training.trainer import load_training_data
+
+    cpu = torch.device("cpu")
+    mixed = load_training_data(data, cpu, map_renders=renders)
+    idx, pick = np.array([0, 5, 41, 7]), np.array([True, False, True, False])
+    images = mixed.batch(idx, "lidar", map_render=pick)
+    for image, i, p in zip(images, idx, pick, strict=True):
+        source = mixed.lidar_map_render if p else mixed.lidar
+        assert torch.equal(image, source[i].float())
+    assert not torch.equal(images[0], mixed.lidar[0].float())
+    rows = np.array([1, 2])
+    assert torch.equal(mixed.batch(idx, "lidar", rows=rows, map_render=pick), images[rows])
+    assert [s["map_render_content"] for s in mixed.sources] == ["render 0", "render 1"]
+    with pytest.raises(DatasetError, match="does not hold the frames"):
+        load_training_data(data, cpu, map_renders=renders[::-1])
+    with pytest.raises(ConfigError, match="map renders"):
+        load_training_data(data, cpu, map_renders=renders[:1])
+
+
+def test_map_render_share_trains_on_both_renders(data, renders, tmp_path):
+    """Share 0 trains exactly as without renders; a share > 0 changes the run, needs the
+    renders, and a resume must see the same renders."""
+    plain = _weights(train(tiny_config(), data, tmp_path / "plain", progress=False))
+    zero = train(tiny_config(), data, tmp_path / "zero", progress=False, map_renders=renders)
+    assert all(torch.equal(plain[k], w) for k, w in _weights(zero).items())
+    half = tiny_config("joint", "training.map_render_share=0.5")
+    run = train(half, data, tmp_path / "half", progress=False, map_renders=renders)
+    assert not all(torch.equal(plain[k], w) for k, w in _weights(run).items())
+    with pytest.raises(ConfigError, match="map renders"):
+        train(half, data, tmp_path / "none", progress=False)
+    with pytest.raises(ConfigError, match="different training data"):
+        train(half, data, run, resume=True, progress=False, map_renders=data)

@@ -143,6 +143,14 @@ class TrainingConfig(Section):
     bn_recalibration_batches: int = Field(
         16, ge=0, description="batches re-estimating BatchNorm statistics after each epoch"
     )
+    map_render_share: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="share of lidar training images drawn as the map render of their world "
+        "(what `database` builds from a lidar map) instead of the simulated submap; "
+        "`pretrain` builds the renders",
+    )
 
 
 class EvaluationConfig(Section):

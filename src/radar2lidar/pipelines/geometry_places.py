@@ -13,13 +13,15 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-from collections.abc import Iterator
+import json
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from radar2lidar.config import Radar2LidarConfig
 from radar2lidar.datasets.occupancy_map import OccupancyMap, load_occupancy_map, load_pose_file
+from radar2lidar.errors import DatasetError
 from radar2lidar.pipelines.distractors import DistractorSource
 from radar2lidar.preprocessing.map_scan_contexts import map_scan_contexts
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared, save_prepared
@@ -93,3 +95,37 @@ def places_from_map(seq: PreparedSequence, map_yaml: Path) -> PreparedSequence:
     occ = load_occupancy_map(map_yaml)
     images = np.stack(list(map_scan_contexts(occ, seq.poses, seq.config)))
     return dataclasses.replace(seq, name=f"{seq.name}_from_map", lidar_sc=images)
+
+
+def map_renders(
+    cfg: Radar2LidarConfig, town: Path, prepared: Sequence[Path], out: Path
+) -> list[Path]:
+    """The prepared sessions of the simulated town in `town` (its simulation folder, made with
+    `cfg.simulation`), their lidar images rebuilt in the map's render: `out/<session>.npz`, for
+    training on both renders (`training.map_render_share`). Kept while their inputs hold."""
+    from radar2lidar.simulation.jobs import town_jobs
+    from radar2lidar.simulation.map_world import world_occupancy
+
+    jobs, _ = town_jobs(cfg.simulation.model_copy(update={"world": "town"}))
+    if len(jobs) != len(prepared):
+        have = f"{len(prepared)} prepared sessions"
+        raise DatasetError(town, f"{have}, but its settings make {len(jobs)}")
+    offset = json.loads((Path(town) / "world.json").read_text())["reader_offset_xy"]
+    paths = []
+    for job, path in zip(jobs, prepared, strict=True):
+        seq, render = load_prepared(path), Path(out) / Path(path).name
+        parts = [cfg.simulation.model_dump_json(), seq.content_digest()]
+        digest = hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
+        if not (render.is_file() and load_prepared(render).source_digest == digest):
+            poses = seq.poses - np.array([offset[0], offset[1], 0.0])  # the world's frame
+            occ = world_occupancy(job.world)
+            images = np.stack(list(map_scan_contexts(occ, poses, seq.config)))
+            replaced = {"radar_sc": np.zeros_like(images), "lidar_sc": images}
+            save_prepared(
+                render,
+                dataclasses.replace(
+                    seq, source=f"map render of {path}", source_digest=digest, **replaced
+                ),
+            )
+        paths.append(render)
+    return paths

@@ -63,7 +63,8 @@ def run_pretraining(
     out.mkdir(parents=True, exist_ok=True)
     cfg.save(out / "config.yaml")
     sim = cfg.simulation
-    timer = StageTimer(3, log)
+    mixed = cfg.training.map_render_share > 0
+    timer = StageTimer(4 if mixed else 3, log)
     towns = town_dirs(out / "simulation", sim.towns)
     sessions = timer(
         f"simulate {sim.towns} towns x {sim.sessions} sessions",
@@ -83,9 +84,20 @@ def run_pretraining(
     )
     paths = [p for town in prepared for p in town]
     worlds = [k for k, town in enumerate(prepared) for _ in town]
+    renders = None
+    if mixed:
+        renders = timer("map renders", lambda: _map_renders(cfg, out, prepared))
     run = timer(
         "train joint",
-        lambda: train(cfg, paths, out / "run", resume=True, progress=progress, worlds=worlds),
+        lambda: train(
+            cfg,
+            paths,
+            out / "run",
+            resume=True,
+            progress=progress,
+            worlds=worlds,
+            map_renders=renders,
+        ),
     )
     card = {
         "preset": cfg.preset,
@@ -96,6 +108,29 @@ def run_pretraining(
     }
     write_json_atomic(out / "timings.json", timer.timings)
     return export_for_inference(run, out / cfg.preset, card)
+
+
+def _map_renders(cfg: Radar2LidarConfig, out: Path, prepared: list[list[Path]]) -> list[Path]:
+    """Every town's prepared sessions in the map's render, in the order of `prepared`."""
+    from radar2lidar.pipelines.geometry_places import map_renders
+
+    sim = cfg.simulation
+    towns = zip(
+        town_dirs(out / "simulation", sim.towns),
+        town_dirs(out / "map_renders", sim.towns),
+        prepared,
+        strict=True,
+    )
+    return [
+        path
+        for k, (town, renders, sessions) in enumerate(towns)
+        for path in map_renders(
+            cfg.model_copy(update={"simulation": sim.model_copy(update={"seed": sim.seed + k})}),
+            town,
+            sessions,
+            renders,
+        )
+    ]
 
 
 def _frames(path: Path) -> int:

@@ -47,6 +47,7 @@ from radar2lidar.training.sampling import TupleSampler
 from radar2lidar.training.sync_batchnorm import synchronise_batchnorm
 
 RUN_INFO = "run.json"
+MAP_RENDER = "map_render"  # a tuple key: [n, 4] bool, which roles' lidar images are map renders
 WORLD_APART = 1e7  # metres between the frames of different worlds: never positives
 
 
@@ -58,6 +59,7 @@ class TrainingData:
     lidar: torch.Tensor  # uint8 [N, R, S], 0/1
     poses: list[np.ndarray]
     sources: list[dict[str, Any]]
+    lidar_map_render: torch.Tensor | None = None  # uint8 [N, R, S]: `lidar`'s frames, map render
 
     @cached_property
     def xy(self) -> torch.Tensor:
@@ -70,17 +72,23 @@ class TrainingData:
         modality: str,
         augment: tuple[RadarAugmentConfig, torch.Generator] | None = None,
         rows: np.ndarray | None = None,
+        map_render: np.ndarray | None = None,
     ) -> torch.Tensor:
         """Float images of frames `idx`, or of its `rows` only (a distributed rank's share).
 
         `augment` (settings, generator) draws radar artefacts, for all of `idx` before `rows`
         are taken, so that an image's artefacts do not depend on how the batch is split.
+        `map_render` (bool, one per `idx`) picks the lidar images taken from the map render.
         """
         if rows is not None and augment is None:
+            map_render = None if map_render is None else map_render[rows]
             idx, rows = idx[rows], None
         i = torch.as_tensor(idx, device=self.radar.device)
         if modality == "lidar":
-            return self.lidar[i].float()
+            if map_render is None or self.lidar_map_render is None:
+                return self.lidar[i].float()
+            pick = torch.as_tensor(map_render, device=i.device)[:, None, None]
+            return torch.where(pick, self.lidar_map_render[i], self.lidar[i]).float()
         radar = self.radar[i].float().div_(255.0)
         if augment is None:
             return radar
@@ -104,13 +112,17 @@ def _in_world(poses: np.ndarray, world: int) -> np.ndarray:
 
 
 def load_training_data(
-    paths: Sequence[Path], device: torch.device, worlds: Sequence[int] | None = None
+    paths: Sequence[Path],
+    device: torch.device,
+    worlds: Sequence[int] | None = None,
+    map_renders: Sequence[Path] | None = None,
 ) -> TrainingData:
     """Load prepared sequences; they must share one representation config.
 
     `worlds` gives each sequence the place it was recorded in (default: all in one). Sequences
     of different worlds, such as separate simulated towns, are set WORLD_APART metres apart,
-    so their frames are only ever negatives of each other.
+    so their frames are only ever negatives of each other. `map_renders`, one per sequence,
+    hold the same frames' lidar images in the map's render (`geometry_places.map_renders`).
     """
     if not paths:
         raise ConfigError("no training data: pass at least one prepared .npz with --train")
@@ -122,6 +134,9 @@ def load_training_data(
     for p, s in zip(paths, seqs, strict=True):
         if s.config.digest() != ref:
             raise DatasetError(p, f"prepared with other representation settings than {paths[0]}")
+    renders, render_digests = None, [None] * len(seqs)
+    if map_renders is not None:
+        renders, render_digests = _map_renders(seqs, paths, map_renders)
     return TrainingData(
         radar=torch.from_numpy(np.concatenate([s.radar_sc for s in seqs])).to(device),
         lidar=torch.from_numpy(np.concatenate([s.lidar_sc for s in seqs])).to(device),
@@ -133,10 +148,29 @@ def load_training_data(
                 "config_hash": s.config.digest(),
                 "content": s.content_digest(),
                 "world": w,
+                "map_render_content": d,
             }
-            for p, s, w in zip(paths, seqs, worlds, strict=True)
+            for p, s, w, d in zip(paths, seqs, worlds, render_digests, strict=True)
         ],
+        lidar_map_render=None if renders is None else torch.from_numpy(renders).to(device),
     )
+
+
+def _map_renders(
+    seqs: list, paths: Sequence[Path], renders: Sequence[Path]
+) -> tuple[np.ndarray, list[str]]:
+    """The map renders' lidar images, checked to hold the sequences' frames in order, and
+    the digest of what each was rendered from."""
+    if len(renders) != len(seqs):
+        raise ConfigError(f"{len(renders)} map renders given for {len(seqs)} training sequences")
+    images, digests = [], []
+    for path, seq, render_path in zip(paths, seqs, renders, strict=True):
+        render = load_prepared(render_path)
+        if len(render) != len(seq) or not np.array_equal(render.timestamps, seq.timestamps):
+            raise DatasetError(render_path, f"does not hold the frames of {path}")
+        images.append(render.lidar_sc)
+        digests.append(render.source_digest)  # the settings and session it was rendered from
+    return np.concatenate(images), digests
 
 
 def tuple_loss(
@@ -161,9 +195,11 @@ def tuple_loss(
     roles = ("anchor", "positive", "negative") + (() if tc.method == "joint" else ("other",))
     batch = len(t["anchor"])
     idx = np.concatenate([t[r] for r in roles])
+    render = t[MAP_RENDER][:, : len(roles)].T.reshape(-1) if MAP_RENDER in t else None
     own = None if ranks is None else distributed.shard_rows(batch, len(roles), ranks)
     if tc.method == "joint":
-        radar, lidar = data.batch(idx, "radar", augment, own), data.batch(idx, "lidar", rows=own)
+        radar = data.batch(idx, "radar", augment, own)
+        lidar = data.batch(idx, "lidar", rows=own, map_render=render)
         with autocast(radar.device, tc.precision):
             sig_r, sig_l = net(radar, lidar)
         if tc.mining == "batch-hard":
@@ -184,7 +220,7 @@ def tuple_loss(
             loss = loss + cfg.model.transform_loss_weight * transformation_loss(sig_r, sig_l)
         return loss
     modality = "radar" if tc.method == "disco-radar" else "lidar"
-    images = data.batch(idx, modality, augment if modality == "radar" else None, own)
+    images = data.batch(idx, modality, augment if modality == "radar" else None, own, render)
     with autocast(images.device, tc.precision):
         sig_r, sig_l = net(**{modality: images})
         a, p, n, o = (sig_r if modality == "radar" else sig_l).chunk(4)
@@ -238,8 +274,11 @@ def _check_resumable(out: Path, cfg: Radar2LidarConfig, sources: list[dict[str, 
     info_path = out / RUN_INFO
     if info_path.is_file():
         old_sources = json.loads(info_path.read_text()).get("sources", [])
-        key = [(s.get("content"), s.get("world", 0)) for s in old_sources]
-        if key != [(s["content"], s["world"]) for s in sources]:
+
+        def key(ss: list[dict[str, Any]]) -> list[tuple]:
+            return [(s.get("content"), s.get("world", 0), s.get("map_render_content")) for s in ss]
+
+        if key(old_sources) != key(sources):
             raise ConfigError(f"{info_path}: cannot resume on different training data")
 
 
@@ -251,14 +290,22 @@ def train(
     resume: bool = False,
     progress: bool = True,
     worlds: Sequence[int] | None = None,
+    map_renders: Sequence[Path] | None = None,
 ) -> Path:
     """Train into run directory `out` (checkpoints, config.yaml, metrics.csv, loss_curve.png).
 
-    `worlds`: the place each training sequence was recorded in (see `load_training_data`).
+    `worlds` and `map_renders`: the place each training sequence was recorded in, and its
+    frames in the map's render (see `load_training_data`); `training.map_render_share` > 0
+    needs the renders.
     Started by torchrun, every process trains its share of each batch (`training.distributed`)
     and only rank 0 writes `out`, holding its lock.
     """
-    args = (cfg, [Path(p) for p in train_paths], Path(out), resume, progress, worlds)
+    if cfg.training.map_render_share > 0 and map_renders is None:
+        raise ConfigError(
+            "training.map_render_share > 0 needs the map renders of the training worlds: "
+            "`radar2lidar pretrain` builds them, `train` cannot"
+        )
+    args = (cfg, [Path(p) for p in train_paths], Path(out), resume, progress, worlds, map_renders)
     with distributed.process_group() as ranks:
         if ranks is not None and not ranks.main:
             return _train(*args, ranks)
@@ -273,6 +320,7 @@ def _train(
     resume: bool,
     progress: bool,
     worlds: Sequence[int] | None,
+    map_renders: Sequence[Path] | None,
     ranks: Ranks | None,
 ) -> Path:
     tc = cfg.training
@@ -280,7 +328,7 @@ def _train(
     if ranks is not None:
         distributed.check_batch(tc.batch_size, ranks)
     device = setup(tc.seed, tc.num_threads, None if ranks is None else ranks.device)
-    data = load_training_data(train_paths, device, worlds)
+    data = load_training_data(train_paths, device, worlds, map_renders)
     sampler = TupleSampler(data.poses, tc)
     net = PlaceNetwork(cfg.model, tc.method).to(device)
     if ranks is not None:
@@ -312,6 +360,9 @@ def _train(
     steps = max(1, tc.triplets_per_epoch // batch)
     for epoch in range(start, tc.epochs):
         tuples = sampler.sample(steps * batch, np.random.default_rng([tc.seed, epoch]))
+        if data.lidar_map_render is not None:  # its own stream: share 0 draws nothing
+            draw = np.random.default_rng([tc.seed, epoch, 1]).random((steps * batch, 4))
+            tuples[MAP_RENDER] = draw < tc.map_render_share
         model.train()
         bar = tqdm(
             range(steps), desc=f"epoch {epoch + 1}/{tc.epochs}", disable=not (progress and main)
