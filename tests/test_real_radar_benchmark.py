@@ -115,11 +115,16 @@ def test_benchmark_real_places_every_query_where_the_simulator_put_it(tmp_path: 
             ranks = np.array(transfer[f"{kind}_real_rank_of_twin_top1"])
             assert ranks.min() >= 1 and ranks.max() <= places, kind
 
-    # a re-run reuses the database and the models
+    # a re-run reuses the database and the models; its scale study builds every place from
+    # the worlds' geometry
     weights = sorted((out / "runs").glob("*/checkpoints/*/model.safetensors"))
     stamps = [w.stat().st_mtime_ns for w in weights]
-    again = CliRunner().invoke(app, args)
+    again = CliRunner().invoke(app, [*args, "--distractor-render", "geometry"])
     assert again.exit_code == 0, again.output
+    geometry = json.loads((out / "scale.json").read_text())
+    assert (scale["render"], geometry["render"]) == ("simulated", "geometry")
+    assert (out / "distractors" / "town_7001_geometry.npz").is_file()
+    assert set(geometry["real"]) == {"0", "30"} and set(geometry["real"]["30"]) == set(grown)
     timings = json.loads((out / "real_radar.json").read_text())["timings_s"]
     assert timings[f"simulate {out.name}"] < 1.0
     assert {k for k in timings if k.startswith("train")} == {f"train {m}" for m in trained}

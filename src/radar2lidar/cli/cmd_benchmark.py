@@ -27,6 +27,7 @@ from radar2lidar.cli.common import (
     reflow,
     training_runs,
 )
+from radar2lidar.pipelines.distractors import Render
 
 OutOption = Annotated[Path, typer.Option("--out", help="Output directory.")]
 MaxKmOption = Annotated[
@@ -279,6 +280,15 @@ def real_command(
             help="Folder the wrong places are built into once (default: OUT/distractors)."
         ),
     ] = None,
+    distractor_render: Annotated[
+        Render,
+        typer.Option(
+            help="How the scale study's places are built: simulated and prepared like the "
+            "database, or every place (the true ones too) as the map's scan context at its "
+            "pose, from its world's geometry: the render `radar2lidar database` gives, a few "
+            "ms a place, for 100,000."
+        ),
+    ] = "simulated",
     simulated_queries: Annotated[
         int, typer.Option(help="Simulated radar queries of the scale study (evenly spaced).", min=1)
     ] = 200,
@@ -311,6 +321,9 @@ def real_command(
         radar2lidar benchmark real --out real_bench
 
         radar2lidar benchmark real --out real_bench --distractors 0,1000,10000
+
+        radar2lidar benchmark real --out real_bench --distractors 0,100000 \\
+            --distractor-render geometry
     """
     from radar2lidar.inference.pretrained import joint_run
     from radar2lidar.pipelines.distractors import default_sources, parse_source
@@ -343,6 +356,7 @@ def real_command(
         distractors=counts,
         distractor_sources=sources if counts else (),
         distractor_cache=distractor_cache,
+        distractor_render=distractor_render,
         simulated_queries=simulated_queries,
         log=console.print,
     )

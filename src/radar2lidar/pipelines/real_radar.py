@@ -39,8 +39,14 @@ from radar2lidar.evaluation.transfer import bank_transfer
 from radar2lidar.geometry import transform_points
 from radar2lidar.io_utils import locks_output, write_json_atomic, write_text_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders, load_sessions
-from radar2lidar.pipelines.distractors import DistractorSource, check_capacity, distractor_pool
+from radar2lidar.pipelines.distractors import (
+    DistractorSource,
+    Render,
+    check_capacity,
+    distractor_pool,
+)
 from radar2lidar.pipelines.evaluate import run_tasks
+from radar2lidar.pipelines.geometry_places import places_from_map
 from radar2lidar.pipelines.map_drives import drive_pair, in_map_frame, route_prefix
 from radar2lidar.pipelines.real_radar_scale import evenly_spaced, run_scale_study, scale_report
 from radar2lidar.pipelines.report import markdown_table
@@ -290,6 +296,7 @@ def run_real_benchmark(
     distractors: Sequence[int] = (),
     distractor_sources: Sequence[DistractorSource] = (),
     distractor_cache: Path | None = None,
+    distractor_render: Render = "simulated",
     simulated_queries: int = 200,
     progress: bool = True,
     log: Callable[[str], None] = print,
@@ -307,14 +314,17 @@ def run_real_benchmark(
     database grown by that many places of `distractor_sources` (built once into
     `distractor_cache`, default OUT/distractors), queried by the real scans and by at most
     `simulated_queries` frames of the first training route's simulated radar; written as
-    OUT/scale.json, a table in results.md and a figure.
+    OUT/scale.json, a table in results.md and a figure. With `distractor_render="geometry"`
+    every place of that study, the true ones too, is built from its world's geometry
+    (`geometry_places`): the render `radar2lidar database` gives, and fast enough for 100,000.
     """
     given = {k: v for k, v in (runs or {}).items() if v is not None}
     missing = [m for m in TRAINING_METHODS if m not in given]
     if distractors:  # before any work: a request the sources cannot meet fails at once
         check_capacity(distractor_sources, max(distractors), cfg)
     # place, simulate, prepare, train, evaluate; then each source's two stages and the study
-    stages = 4 + bool(missing) + (2 * len(distractor_sources) + 1 if distractors else 0)
+    per_source = 1 if distractor_render == "geometry" else 2
+    stages = 4 + bool(missing) + (per_source * len(distractor_sources) + 1 if distractors else 0)
     timer = StageTimer(stages, log)
     scene = place_and_render(
         queries_dir, map_yaml, route, out, cfg, timer,
@@ -364,8 +374,12 @@ def run_real_benchmark(
         from radar2lidar.plotting.real_radar import plot_recall_against_places
 
         pool = distractor_pool(
-            distractor_sources, distractor_cache or out / "distractors", cfg, timer, progress
-        )
+            distractor_sources, distractor_cache or out / "distractors", cfg, timer, progress,
+            render=distractor_render,
+        )  # fmt: skip
+        database = load_prepared(db_path)
+        if distractor_render == "geometry":
+            database = places_from_map(database, map_yaml)
         queries = {"real": load_prepared(q_path)}
         if len(scene.drives_prepared) > 1:
             simulated = in_map_frame(scene.drives_prepared[1], out / "simulation")
@@ -373,7 +387,7 @@ def run_real_benchmark(
         scale = timer(
             "scale study",
             lambda: run_scale_study(
-                load_prepared(db_path), queries, pool, distractors, all_runs, cfg.evaluation,
+                database, queries, pool, distractors, all_runs, cfg.evaluation,
                 distances=REPORTED_M,
                 rank_distance={"real": HEADLINE_M, "simulated": cfg.evaluation.distance_threshold},
                 twins=load_prepared(twin_path),
@@ -381,6 +395,7 @@ def run_real_benchmark(
             ),
         )  # fmt: skip
         scale["sources"] = [s.label for s in distractor_sources]
+        scale["render"] = distractor_render
         scale["figure"] = plot_recall_against_places(out / "recall_against_places.png", scale).name
         write_json_atomic(out / "scale.json", scale)
         result["scale"] = scale
