@@ -11,6 +11,7 @@ import pytest
 from scipy.spatial.distance import cdist
 from typer.testing import CliRunner
 
+from radar2lidar.config import EvaluationConfig
 from radar2lidar.errors import DatasetError
 from radar2lidar.evaluation.ann import (
     FLAT_MAX_PLACES,
@@ -194,6 +195,31 @@ def test_knn_chooses_its_index_by_database_size(synthetic, monkeypatch):
     assert np.array_equal(big_i, want)  # the plan's re-ranked shortlist, as ann gives it
     # with the plan's probes: FAISS's default of one IVF cell lost most nearest places
     assert np.mean(big_i[:, 0] == exact_i[:, 0]) >= 0.9
+
+
+def test_knn_builds_the_automatic_index_once_per_database(synthetic, monkeypatch):
+    """A second search of the same array reuses its index; a slice, a copy, or rows rewritten
+    in place get their own, so no search reads a stale index."""
+    import radar2lidar.evaluation.ann as ann
+    from radar2lidar.evaluation.knn import knn, warm_index
+
+    _, _, queries, _ = synthetic
+    vectors = np.asarray(signature_vectors(synthetic[1]), np.float32)
+    built, build_index = [], ann.build_index
+    monkeypatch.setattr(ann, "FLAT_MAX_PLACES", 100)
+    monkeypatch.setattr(ann, "build_index", lambda v, plan: built.append(len(v)) or
+                        build_index(v, plan))  # fmt: skip
+    warm_index(vectors, EvaluationConfig())
+    first = knn(vectors, queries, 5)
+    assert np.array_equal(knn(vectors, queries, 5)[1], first[1]) and built == [len(vectors)]
+    head = vectors[:-10]
+    knn(head, queries, 5)
+    copy = vectors.copy()
+    assert np.array_equal(knn(copy, queries, 5)[1], first[1])
+    assert built == [len(vectors), len(head), len(vectors)]
+    copy[:] = copy[::-1]  # the same memory, other places
+    _, moved = knn(copy, queries, 5)
+    assert len(built) == 4 and np.mean(moved[:, 0] == len(vectors) - 1 - first[1][:, 0]) > 0.9
 
 
 def test_the_exact_re_rank_of_a_long_shortlist_works_in_blocks_that_fit_its_budget():

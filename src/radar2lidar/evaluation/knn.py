@@ -8,9 +8,12 @@ against an independent implementation and used where FAISS is unavailable.
 from __future__ import annotations
 
 import math
+import weakref
 from typing import Literal
 
 import numpy as np
+
+from radar2lidar.fingerprint import array_digest
 
 Backend = Literal["faiss", "kdtree", "numpy"]
 IndexKind = Literal["auto", "flat", "ivf", "hnsw"]
@@ -100,11 +103,11 @@ def knn(
         raise ValueError("the database is empty")
     k = max(1, min(int(k), len(db)))
     if backend == "faiss" and index == "auto":
-        from radar2lidar.evaluation.ann import ann_search, build_index, plan_index
+        from radar2lidar.evaluation.ann import ann_search, plan_index
 
         plan = plan_index(len(db), db.shape[1])
         if plan.kind != "flat":
-            return ann_search(db, build_index(db, plan), plan, q, k)
+            return ann_search(db, auto_index(db, plan), plan, q, k)
         index = "flat"
     if backend == "faiss":
         faiss_index = build_faiss_index(db, index, **index_options)
@@ -119,6 +122,44 @@ def knn(
     if backend == "numpy":
         return _knn_numpy(db, q, k)
     raise ValueError(f"unknown backend {backend!r}")
+
+
+_last_auto_index: list = []  # [(key, weakref to the array's memory, index)]: one entry
+
+
+def auto_index(db: np.ndarray, plan):
+    """The index of `knn`'s automatic path over `db`, kept for the next call on the same array.
+
+    `evaluate` searches one database once per task and method, and IVF-PQ takes seconds to build
+    at 100,000 places. The key is the array's memory (its owner while that lives, address,
+    shape and strides), the plan, and a digest of 64 of its rows against arrays rewritten in
+    place. Hashing all of it would cost more than a search.
+    """
+    from radar2lidar.evaluation.ann import build_index
+
+    owner = db
+    while isinstance(owner.base, np.ndarray):
+        owner = owner.base
+    address = db.__array_interface__["data"][0]
+    sample = db[:: max(1, len(db) // 64)]
+    key = (id(owner), address, db.shape, db.strides, plan, array_digest(sample))
+    if _last_auto_index and _last_auto_index[0][0] == key and _last_auto_index[0][1]() is owner:
+        return _last_auto_index[0][2]
+    index = build_index(db, plan)
+    _last_auto_index[:] = [(key, weakref.ref(owner), index)]
+    return index
+
+
+def warm_index(database: np.ndarray, cfg) -> None:
+    """Build the index `knn_from_config` would search `database` with, before any timing: a
+    map's index is built offline, not per query."""
+    if cfg.backend == "faiss" and cfg.index == "auto":
+        from radar2lidar.evaluation.ann import plan_index
+
+        db = _as_f32(database, "database")
+        plan = plan_index(len(db), db.shape[1])
+        if plan.kind != "flat":
+            auto_index(db, plan)
 
 
 def knn_from_config(database: np.ndarray, queries: np.ndarray, k: int, cfg) -> tuple:

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from radar2lidar.config import EvaluationConfig
+from radar2lidar.evaluation.knn import warm_index
 from radar2lidar.evaluation.scale import scale_metrics
 from radar2lidar.evaluation.transfer import bank_transfer
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders
@@ -93,6 +94,8 @@ def run_scale_study(
         bank = full.head("database", len(database) + n)
         if bank.can_run("joint_exhaustive", "R2L"):  # built with the database, not per query
             bank.coarse_index("joint_exhaustive", "database", "lidar")
+        if bank.can_run("joint", "R2L"):  # the same for the signatures' index
+            warm_index(bank.get("joint", "database", "lidar"), timing)
         db_poses = bank.sessions["database"].poses
         ranked = timing.model_copy(update={"max_n": len(db_poses)})
         for name, q in queries.items():
