@@ -115,22 +115,13 @@ def _map_renders(cfg: Radar2LidarConfig, out: Path, prepared: list[list[Path]]) 
     from radar2lidar.pipelines.geometry_places import map_renders
 
     sim = cfg.simulation
-    towns = zip(
-        town_dirs(out / "simulation", sim.towns),
-        town_dirs(out / "map_renders", sim.towns),
-        prepared,
-        strict=True,
-    )
-    return [
-        path
-        for k, (town, renders, sessions) in enumerate(towns)
-        for path in map_renders(
-            cfg.model_copy(update={"simulation": sim.model_copy(update={"seed": sim.seed + k})}),
-            town,
-            sessions,
-            renders,
-        )
-    ]
+    simulated = town_dirs(out / "simulation", sim.towns)
+    rendered = town_dirs(out / "map_renders", sim.towns)
+    paths = []
+    for k, sessions in enumerate(prepared):
+        town = cfg.model_copy(update={"simulation": sim.model_copy(update={"seed": sim.seed + k})})
+        paths += map_renders(town, simulated[k], sessions, rendered[k])
+    return paths
 
 
 def _frames(path: Path) -> int:
