@@ -100,6 +100,7 @@ def test_pretrain_recipe_end_to_end_and_resumes(tmp_path):
     exported = tmp_path / PRETRAINED
     card = model_card(exported)
     assert "2 simulated towns" in card["trained_on"] and card["sha256"][:16] in r.output
+    assert card["command"].endswith(f"--config {tmp_path / 'config.yaml'}")  # not the preset
     assert load_embedder(exported).method == "joint"
     sources = json.loads((tmp_path / "run" / "run.json").read_text())["sources"]
     assert [s["world"] for s in sources] == [0, 0, 1, 1]

@@ -101,13 +101,23 @@ def run_pretraining(
     )
     card = {
         "preset": cfg.preset,
-        "command": f"radar2lidar pretrain --preset {cfg.preset} --out {out}",
+        "command": _command(cfg, out),
         "trained_on": f"{sim.towns} simulated towns (seeds {sim.seed}-{sim.seed + sim.towns - 1})"
         f" x {sim.sessions} sessions, {sum(_frames(p) for p in paths)} frames; nothing real",
         "timings_s": timer.timings,
     }
     write_json_atomic(out / "timings.json", timer.timings)
     return export_for_inference(run, out / cfg.preset, card)
+
+
+def _command(cfg: Radar2LidarConfig, out: Path) -> str:
+    """The command that reproduces the run: the preset, and the saved config where it differs."""
+    from radar2lidar.config import load_config
+
+    command = f"radar2lidar pretrain --preset {cfg.preset} --out {out}"
+    if cfg != load_config(cfg.preset, environ={}):
+        command += f" --config {out / 'config.yaml'}"
+    return command
 
 
 def _map_renders(cfg: Radar2LidarConfig, out: Path, prepared: list[list[Path]]) -> list[Path]:
