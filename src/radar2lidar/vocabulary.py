@@ -6,6 +6,8 @@ reads them from here, so adding a method means adding it here and teaching one m
 
 from __future__ import annotations
 
+from typing import Literal
+
 MODALITIES = ("radar", "lidar")
 
 # task -> (query modality, database modality); R2L (radar queries against the lidar-submap
@@ -59,3 +61,8 @@ def check_modality(modality: str) -> str:
     if modality not in MODALITIES:
         raise ValueError(f"modality must be 'radar' or 'lidar', not {modality!r}")
     return modality
+
+
+# how the places of a scale study are built: simulated and prepared like a drive, or straight
+# from the worlds' geometry as a map's scan contexts (`pipelines.geometry_places`)
+Render = Literal["simulated", "geometry"]

@@ -27,7 +27,7 @@ from radar2lidar.cli.common import (
     reflow,
     training_runs,
 )
-from radar2lidar.pipelines.distractors import Render
+from radar2lidar.vocabulary import Render
 
 OutOption = Annotated[Path, typer.Option("--out", help="Output directory.")]
 MaxKmOption = Annotated[

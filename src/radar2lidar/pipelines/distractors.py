@@ -15,7 +15,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 
@@ -23,6 +22,7 @@ from radar2lidar.config import Radar2LidarConfig
 from radar2lidar.errors import ConfigError, DatasetError
 from radar2lidar.pipelines.stages import StageTimer, prepare_all
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
+from radar2lidar.vocabulary import Render
 
 # seeds no command, recipe or measurement of the project had used when these were chosen
 # (demo 0, pretrain 100-103, issue 22's measurements 9001-9002), and the real KAIST routes
@@ -30,7 +30,6 @@ DEFAULT_TOWN_SEEDS = (7001, 7002, 7003, 7004, 7005)
 DEFAULT_ROUTES = ("kaist/poses_kaist01.txt", "kaist/poses_kaist02.txt", "kaist/poses_kaist03.txt")
 FAR_AWAY_M = 1e8  # each source's places are moved this far apart (and from every query)
 SHUFFLE_SEED = 0
-Render = Literal["simulated", "geometry"]  # how a source's places are rendered
 
 
 @dataclass(frozen=True)

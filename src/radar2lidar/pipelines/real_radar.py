@@ -39,12 +39,7 @@ from radar2lidar.evaluation.transfer import bank_transfer
 from radar2lidar.geometry import transform_points
 from radar2lidar.io_utils import locks_output, write_json_atomic, write_text_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders, load_sessions
-from radar2lidar.pipelines.distractors import (
-    DistractorSource,
-    Render,
-    check_capacity,
-    distractor_pool,
-)
+from radar2lidar.pipelines.distractors import DistractorSource, check_capacity, distractor_pool
 from radar2lidar.pipelines.evaluate import run_tasks
 from radar2lidar.pipelines.geometry_places import places_from_map
 from radar2lidar.pipelines.map_drives import drive_pair, in_map_frame, route_prefix
@@ -53,7 +48,7 @@ from radar2lidar.pipelines.report import markdown_table
 from radar2lidar.pipelines.stages import StageTimer, make_logger, train_methods
 from radar2lidar.preprocessing.polar_images import quantise, radar_scan_context
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared, save_prepared
-from radar2lidar.vocabulary import METHODS, TRAINING_METHODS
+from radar2lidar.vocabulary import METHODS, TRAINING_METHODS, Render
 
 HEADLINE_M = 10.0
 REPORTED_M = (3.0, 5.0, 10.0)
