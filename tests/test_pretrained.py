@@ -104,7 +104,7 @@ def test_pretrain_recipe_end_to_end_and_resumes(tmp_path):
     assert load_embedder(exported).method == "joint"
     sources = json.loads((tmp_path / "run" / "run.json").read_text())["sources"]
     assert [s["world"] for s in sources] == [0, 0, 1, 1]
-    assert len({s["map_render_content"] for s in sources}) == 4
+    assert len({s["map_render_digest"] for s in sources}) == 4
     _assert_renders_show_their_places(tmp_path / "prepared", tmp_path / "map_renders")
     cfg = load_config(PRETRAINED, overrides=tiny, environ={})
     again = run_pretraining(tmp_path, cfg, progress=False, log=lambda s: None)

@@ -202,7 +202,7 @@ def test_map_renders_replace_the_lidar_images_picked(data, renders):
     assert not torch.equal(images[0], mixed.lidar[0].float())
     rows = np.array([1, 2])
     assert torch.equal(mixed.batch(idx, "lidar", rows=rows, map_render=pick), images[rows])
-    assert [s["map_render_content"] for s in mixed.sources] == ["render 0", "render 1"]
+    assert [s["map_render_digest"] for s in mixed.sources] == ["render 0", "render 1"]
     with pytest.raises(DatasetError, match="does not hold the frames"):
         load_training_data(data, cpu, map_renders=renders[::-1])
     with pytest.raises(ConfigError, match="map renders"):

@@ -56,6 +56,10 @@ def _settings_digest(
         from radar2lidar.pipelines.map_database import map_digest
 
         parts += [source.route.read_text(), map_digest(route_map)]
+    return _digest(parts)
+
+
+def _digest(parts: list[str]) -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
 
@@ -114,8 +118,7 @@ def map_renders(
     paths = []
     for job, path in zip(jobs, prepared, strict=True):
         seq, render = load_prepared(path), Path(out) / Path(path).name
-        parts = [cfg.simulation.model_dump_json(), seq.content_digest()]
-        digest = hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
+        digest = _digest([cfg.simulation.model_dump_json(), seq.content_digest()])
         if not (render.is_file() and load_prepared(render).source_digest == digest):
             poses = seq.poses - np.array([offset[0], offset[1], 0.0])  # the world's frame
             occ = world_occupancy(job.world)

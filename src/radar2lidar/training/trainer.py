@@ -148,7 +148,7 @@ def load_training_data(
                 "config_hash": s.config.digest(),
                 "content": s.content_digest(),
                 "world": w,
-                "map_render_content": d,
+                "map_render_digest": d,
             }
             for p, s, w, d in zip(paths, seqs, worlds, render_digests, strict=True)
         ],
@@ -276,7 +276,7 @@ def _check_resumable(out: Path, cfg: Radar2LidarConfig, sources: list[dict[str, 
         old_sources = json.loads(info_path.read_text()).get("sources", [])
 
         def key(ss: list[dict[str, Any]]) -> list[tuple]:
-            return [(s.get("content"), s.get("world", 0), s.get("map_render_content")) for s in ss]
+            return [(s.get("content"), s.get("world", 0), s.get("map_render_digest")) for s in ss]
 
         if key(old_sources) != key(sources):
             raise ConfigError(f"{info_path}: cannot resume on different training data")
