@@ -45,6 +45,7 @@ from radar2lidar.evaluation.transfer import correlation_distances
 from radar2lidar.inference.pretrained import joint_run
 from radar2lidar.pipelines.descriptors import load_embedders
 from radar2lidar.pipelines.distractors import default_sources, distractor_pool, with_distractors
+from radar2lidar.pipelines.map_drives import in_map_frame
 from radar2lidar.pipelines.real_radar_scale import evenly_spaced
 from radar2lidar.pipelines.stages import StageTimer
 from radar2lidar.preprocessing.store import load_prepared
@@ -117,7 +118,10 @@ def main() -> None:
         load_prepared(args.bench / "prepared/session_00_map_frame.npz"), pool, args.distractors
     )
     sim = evenly_spaced(
-        load_prepared(args.bench / "prepared/session_01_map_frame.npz"), args.simulated_queries
+        load_prepared(
+            in_map_frame(args.bench / "prepared/session_01.npz", args.bench / "simulation")
+        ),
+        args.simulated_queries,
     )
     real = load_prepared(args.bench / "real_queries.npz")
     emb = load_embedders({"joint": joint_run(args.checkpoint)})["joint"]

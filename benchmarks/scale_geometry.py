@@ -27,6 +27,7 @@ from radar2lidar.pipelines.distractors import (
     distractor_pool,
 )
 from radar2lidar.pipelines.geometry_places import places_from_map
+from radar2lidar.pipelines.map_drives import in_map_frame
 from radar2lidar.pipelines.real_radar import HEADLINE_M, REPORTED_M
 from radar2lidar.pipelines.real_radar_scale import evenly_spaced, run_scale_study, scale_report
 from radar2lidar.pipelines.stages import StageTimer
@@ -62,7 +63,10 @@ def main() -> None:
     database = places_from_map(
         load_prepared(args.bench / "prepared" / "session_00_map_frame.npz"), args.map
     )
-    simulated = load_prepared(args.bench / "prepared" / "session_01_map_frame.npz")
+    # the re-drive's simulated radar, in the map's frame (written by this call if need be)
+    simulated = load_prepared(
+        in_map_frame(args.bench / "prepared" / "session_01.npz", args.bench / "simulation")
+    )
     queries = {
         "real": load_prepared(args.bench / "real_queries.npz"),
         "simulated": evenly_spaced(simulated, args.simulated_queries),
