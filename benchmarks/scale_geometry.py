@@ -63,7 +63,7 @@ def main() -> None:
     database = places_from_map(
         load_prepared(args.bench / "prepared" / "session_00_map_frame.npz"), args.map
     )
-    # the re-drive's simulated radar, in the map's frame (written by this call if need be)
+    # the re-drive's simulated radar in the map's frame (in_map_frame writes it beside session_01)
     simulated = load_prepared(
         in_map_frame(args.bench / "prepared" / "session_01.npz", args.bench / "simulation")
     )
