@@ -39,7 +39,7 @@ from radar2lidar.evaluation.exhaustive_rerank import (
     exhaustive_rerank,
 )
 from radar2lidar.evaluation.metrics import recall_at_n
-from radar2lidar.evaluation.rerank import rerank
+from radar2lidar.evaluation.rerank import ScanContextTerm, rerank
 from radar2lidar.evaluation.retrieval import Retrieval, retrieve_scan_context
 from radar2lidar.evaluation.transfer import correlation_distances
 from radar2lidar.inference.pretrained import joint_run
@@ -93,7 +93,7 @@ def timed(label: str, fn, queries: int, single: list) -> float:
     for i in single:
         fn(slice(i, i + 1))
     one = 1000 * (time.perf_counter() - t0) / len(single)
-    print(f"{label:34s} {batched:9.1f} ms / query batched, {one:9.1f} one at a time")
+    print(f"{label:50s} {batched:9.1f} ms / query batched, {one:9.1f} one at a time")
     return one
 
 
@@ -109,8 +109,15 @@ def main() -> None:
     ap.add_argument("--simulated-queries", type=int, default=200)
     ap.add_argument("--speed-places", type=int, default=100_000)
     ap.add_argument("--speed-only", action="store_true", help="part 2 with the code's settings")
+    ap.add_argument(
+        "--scan-context-weight", type=float, default=None,
+        help="also time both re-rankings with Scan Context's term at this weight (default: "
+        "evaluation.rerank_scan_context_weight, when it is set)",
+    )  # fmt: skip
     args = ap.parse_args()
     cfg = load_config("cpu", None, ["simulation.stride=2"])
+    weight = args.scan_context_weight
+    weight = cfg.evaluation.rerank_scan_context_weight if weight is None else weight
     pool = distractor_pool(
         default_sources(args.maps), args.bench / "distractors", cfg, StageTimer(0, print), False
     )
@@ -161,18 +168,27 @@ def main() -> None:
         dist, idx = ann_search(big_sig, index, plan, q_sig[s], k)
         return Retrieval(idx, dist)
 
-    def reranked(s):
-        return rerank(signature(s, ev.rerank_candidates), q_emb[s], big_emb, ev.rerank_candidates)
+    def term(s, w):
+        return ScanContextTerm(real.radar_sc[s], big_sc, w) if w > 0 else None
 
-    def exhaustive(s):
-        return exhaustive_rerank(q_emb[s], big_emb, ev.max_n, candidates=k, index=index_big)
+    def reranked(s, w=0.0):
+        first = signature(s, ev.rerank_candidates)
+        return rerank(first, q_emb[s], big_emb, ev.rerank_candidates, term(s, w))
+
+    def exhaustive(s, w=0.0):
+        return exhaustive_rerank(
+            q_emb[s], big_emb, ev.max_n, candidates=k, index=index_big, scan_context=term(s, w)
+        )
 
     def scan_context(s):
         return retrieve_scan_context(real.radar_sc[s], big_sc, ev, with_pr=False, exhaustive=True)
 
-    for label, fn in (("Joint (signature)", signature), ("Joint + re-rank", reranked),
-                      ("Joint + exhaustive re-rank", exhaustive),
-                      ("Scan Context (exhaustive)", scan_context)):  # fmt: skip
+    methods = [("Joint (signature)", signature), ("Joint + re-rank", reranked),
+               ("Joint + exhaustive re-rank", exhaustive)]  # fmt: skip
+    if weight > 0:
+        methods += [(f"{name}, Scan Context w {weight:g}", functools.partial(fn, w=weight))
+                    for name, fn in methods[1:]]  # fmt: skip
+    for label, fn in [*methods, ("Scan Context (exhaustive)", scan_context)]:
         timed(label, fn, len(real), single)
     mb = {"embeddings": big_emb.nbytes, "coarse index": index_big.nbytes, "scan contexts":
           big_sc.nbytes, "signatures": big_sig.nbytes}  # fmt: skip

@@ -31,8 +31,34 @@ from radar2lidar.pipelines.map_drives import in_map_frame
 from radar2lidar.pipelines.real_radar import HEADLINE_M, REPORTED_M
 from radar2lidar.pipelines.real_radar_scale import evenly_spaced, run_scale_study, scale_report
 from radar2lidar.pipelines.stages import StageTimer
-from radar2lidar.preprocessing.store import load_prepared
+from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
 from radar2lidar.vocabulary import SCAN_CONTEXT_METHODS
+
+TOWN_SEED = 8001  # the study's first town: seeds from here on no model or measurement had used
+
+
+def study_places(
+    bench: Path, map_yaml: Path, maps: Path, cache: Path, towns: int, count: int
+) -> tuple[PreparedSequence, PreparedSequence, PreparedSequence, list[str], dict[str, float]]:
+    """(the map-built true places, the re-drive's simulated radar in the map's frame, the pool
+    of at least `count` wrong places, the pool's sources, its build seconds per source)."""
+    cfg = load_config("cpu", None, ["simulation.stride=2", "simulation.town_kind=mixed"])
+    routes = [maps / r for r in DEFAULT_ROUTES if (maps / r).is_file()]
+    sources = [DistractorSource(seed=TOWN_SEED + k) for k in range(towns)]
+    sources += [DistractorSource(route=r) for r in routes]
+    check_capacity(sources, count, cfg)
+    timer = StageTimer(len(sources), lambda _: None)
+    pool = distractor_pool(sources, cache, cfg, timer, False, render="geometry")
+    print(f"{len(pool)} wrong places built in {sum(timer.timings.values()):.1f} s")
+    database = places_from_map(
+        load_prepared(bench / "prepared" / "session_00_map_frame.npz"), map_yaml
+    )
+    # the re-drive's simulated radar in the map's frame (in_map_frame writes it beside session_01)
+    simulated = load_prepared(
+        in_map_frame(bench / "prepared" / "session_01.npz", bench / "simulation")
+    )
+    labels = [f"towns {TOWN_SEED}-{TOWN_SEED + towns - 1}", *(r.stem for r in routes)]
+    return database, simulated, pool, labels, timer.timings
 
 
 def main() -> None:
@@ -42,31 +68,26 @@ def main() -> None:
     ap.add_argument("--maps", type=Path, default=Path("../shared/real/maps"))
     ap.add_argument("--cache", type=Path, required=True, help="the wrong places' folder")
     ap.add_argument("--distractors", default="0,1000,10000,100000")
-    ap.add_argument("--towns", type=int, default=80, help="towns of seeds 8001, 8002, ...")
+    ap.add_argument("--towns", type=int, default=80, help=f"towns of seeds {TOWN_SEED}, ...")
     ap.add_argument("--simulated-queries", type=int, default=100)
     ap.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped model")
     ap.add_argument("--out", type=Path, default=None, help="write the study as JSON here")
     ap.add_argument(
         "--models-only", action="store_true", help="leave Scan Context out (no model in it)"
     )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an evaluation override, e.g. evaluation.rerank_scan_context_weight=0.5",
+    )
     args = ap.parse_args()
-    cfg = load_config("cpu", None, ["simulation.stride=2", "simulation.town_kind=mixed"])
     counts = [int(n) for n in args.distractors.split(",")]
-    routes = [args.maps / r for r in DEFAULT_ROUTES if (args.maps / r).is_file()]
-    sources = [DistractorSource(seed=8001 + k) for k in range(args.towns)]
-    sources += [DistractorSource(route=r) for r in routes]
-    check_capacity(sources, max(counts), cfg)
-    timer = StageTimer(len(sources), lambda _: None)
-    pool = distractor_pool(sources, args.cache, cfg, timer, False, render="geometry")
-    print(f"{len(pool)} wrong places built in {sum(timer.timings.values()):.1f} s")
-
-    database = places_from_map(
-        load_prepared(args.bench / "prepared" / "session_00_map_frame.npz"), args.map
+    database, simulated, pool, labels, build_s = study_places(
+        args.bench, args.map, args.maps, args.cache, args.towns, max(counts)
     )
-    # the re-drive's simulated radar in the map's frame (in_map_frame writes it beside session_01)
-    simulated = load_prepared(
-        in_map_frame(args.bench / "prepared" / "session_01.npz", args.bench / "simulation")
-    )
+    evaluation = load_config("cpu", None, args.set).evaluation
     queries = {
         "real": load_prepared(args.bench / "real_queries.npz"),
         "simulated": evenly_spaced(simulated, args.simulated_queries),
@@ -77,14 +98,15 @@ def main() -> None:
         pool,
         counts,
         {"joint": joint_run(args.checkpoint)},
-        cfg.evaluation,
+        evaluation,
         distances=REPORTED_M,
-        rank_distance={"real": HEADLINE_M, "simulated": cfg.evaluation.distance_threshold},
+        rank_distance={"real": HEADLINE_M, "simulated": evaluation.distance_threshold},
         skip=SCAN_CONTEXT_METHODS if args.models_only else (),
         log=print,
     )
-    scale["sources"] = [f"towns 8001-{8000 + args.towns}", *(r.stem for r in routes)]
-    scale["build_s"] = timer.timings
+    scale["sources"] = labels
+    scale["build_s"] = build_s
+    scale["evaluation"] = evaluation.model_dump(mode="json")
     print("\n".join(scale_report(scale)))
     if args.out is not None:
         write_json_atomic(args.out, scale)

@@ -338,3 +338,32 @@ def test_long_sessions_stream_loop_closure(pair, two_laps, tmp_path):
     assert la["detector"]["max_f1"] > 0.6
     assert lb["detector"]["max_f1"] == pytest.approx(la["detector"]["max_f1"])
     assert lb["pairs"]["max_f1"] == pytest.approx(la["pairs"]["max_f1"])
+
+
+def test_scan_context_weight_reorders_the_same_shortlist_by_the_summed_distance(pair):
+    """With evaluation.rerank_scan_context_weight set, each re-ranking keeps its shortlist and
+    orders it by the embeddings' distance plus the weight times Scan Context's, R2L."""
+    from radar2lidar.baselines.scan_context import sc_distance_candidates
+    from radar2lidar.evaluation.rerank import shift_search
+    from radar2lidar.pipelines.descriptors import DescriptorBank
+    from radar2lidar.pipelines.evaluate import run_tasks
+
+    db, q = load_sessions(*pair)
+    bank = DescriptorBank({"database": db, "query": q}, {"joint": FakeEmbedder("joint")})
+    plain_cfg = EvaluationConfig(tasks=("R2L",), rerank_candidates=20, exhaustive_candidates=20)
+    fused_cfg = plain_cfg.model_copy(update={"rerank_scan_context_weight": 3.0})
+    plain = run_tasks(bank, plain_cfg, with_pr=False, methods=RERANK_METHODS)
+    fused = run_tasks(bank, fused_cfg, with_pr=False, methods=RERANK_METHODS)
+    moved = 0
+    for method in RERANK_METHODS:
+        head, fused_head = (
+            plain[method]["R2L"].ranking[:, :20],
+            fused[method]["R2L"].ranking[:, :20],
+        )
+        np.testing.assert_array_equal(np.sort(head, 1), np.sort(fused_head, 1))
+        emb, _ = shift_search(q.radar_sc, db.lidar_sc, head)
+        sc, _ = sc_distance_candidates(q.radar_sc, db.lidar_sc, head)
+        expected = np.take_along_axis(head, np.argmin(emb + 3.0 * sc, axis=1)[:, None], 1)[:, 0]
+        np.testing.assert_array_equal(fused_head[:, 0], expected)
+        moved += int(np.sum(fused_head[:, 0] != head[:, 0]))
+    assert moved > 0  # the weight changed some top-1: the test can tell the two apart

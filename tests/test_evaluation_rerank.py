@@ -1,13 +1,22 @@
 """Re-ranking by learned-embedding shift search: exact against a naive loop, recovers rotated
-copies, and its yaw estimate has the sign of the real polar grid."""
+copies, its yaw estimate has the sign of the real polar grid, and Scan Context's weighted term
+adds exactly its distance and can overturn the embeddings' order."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from radar2lidar.baselines.scan_context import sc_distance_matrix
 from radar2lidar.config import EvaluationConfig, RepresentationConfig
-from radar2lidar.evaluation.rerank import rerank, shift_search, shift_to_yaw
+from radar2lidar.evaluation.exhaustive_rerank import exhaustive_rerank
+from radar2lidar.evaluation.rerank import (
+    ScanContextTerm,
+    rerank,
+    rerank_distances,
+    shift_search,
+    shift_to_yaw,
+)
 from radar2lidar.evaluation.retrieval import Retrieval
 from radar2lidar.evaluation.scoring import task_metrics
 from radar2lidar.geometry import transform_points
@@ -93,3 +102,37 @@ def test_yaw_errors_are_scored_on_correct_matches_only():
     m = task_metrics(r, q_poses, db_poses, EvaluationConfig())
     assert m["yaw_error_deg"]["queries"] == 1
     assert m["yaw_error_deg"]["median"] == pytest.approx(np.degrees(0.05))
+
+
+def test_scan_context_term_adds_exactly_its_weighted_distance():
+    rng = np.random.default_rng(3)
+    q_emb, db_emb = rng.normal(size=(4, 6, 24)), rng.normal(size=(30, 6, 24))
+    q_sc = (rng.random((4, 6, 24)) < 0.3).astype(np.uint8) * 200
+    db_sc = (rng.random((30, 6, 24)) < 0.3).astype(np.uint8)
+    cand = rng.integers(0, 30, size=(4, 7))  # repeats across queries too
+    emb, shift = shift_search(q_emb, db_emb, cand)
+    sc = np.take_along_axis(sc_distance_matrix(q_sc, db_sc), cand, 1)
+    dist, fused_shift = rerank_distances(q_emb, db_emb, cand, ScanContextTerm(q_sc, db_sc, 0.5))
+    np.testing.assert_allclose(dist, emb + 0.5 * sc, atol=1e-6)
+    np.testing.assert_array_equal(fused_shift, shift)  # the yaw stays the embeddings'
+    plain, _ = rerank_distances(q_emb, db_emb, cand, ScanContextTerm(q_sc, db_sc, 0.0))
+    np.testing.assert_array_equal(plain, emb)
+
+
+def test_scan_context_term_overturns_a_misleading_embedding_in_both_rerankings():
+    """Frame 0 is the query's place by its polar image; frame 1 is a near copy of the query's
+    embedding with an unrelated image. Embeddings alone put frame 1 first; with Scan Context
+    weighted in, both re-rankings put frame 0 first."""
+    rng = np.random.default_rng(4)
+    q_emb = rng.normal(size=(1, 6, 24))
+    db_emb = np.concatenate([rng.normal(size=(1, 6, 24)), q_emb + 0.3, rng.normal(size=(8, 6, 24))])
+    q_sc = (rng.random((1, 6, 24)) < 0.4).astype(np.uint8)
+    db_sc = (rng.random((10, 6, 24)) < 0.4).astype(np.uint8)
+    db_sc[0] = np.roll(q_sc[0], 3, axis=1)
+    first = Retrieval(np.arange(10)[None], np.zeros((1, 10)))
+    term = ScanContextTerm(q_sc, db_sc, 2.0)
+    assert rerank(first, q_emb, db_emb, candidates=10).ranking[0, 0] == 1
+    assert rerank(first, q_emb, db_emb, candidates=10, scan_context=term).ranking[0, 0] == 0
+    assert exhaustive_rerank(q_emb, db_emb, 10, candidates=10).ranking[0, 0] == 1
+    fused = exhaustive_rerank(q_emb, db_emb, 10, candidates=10, scan_context=term)
+    assert fused.ranking[0, 0] == 0 and sorted(fused.ranking[0]) == list(range(10))

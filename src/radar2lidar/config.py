@@ -175,6 +175,12 @@ class EvaluationConfig(Section):
         description="Joint + exhaustive re-rank: its coarse stage's best, shift-searched in full "
         "(chosen on simulation: benchmarks/exhaustive_rerank.py)",
     )
+    rerank_scan_context_weight: float = Field(
+        0.0,
+        ge=0,
+        description="both re-rankings order their candidates by the embeddings' distance plus "
+        "this times Scan Context's (0: embeddings only; benchmarks/rerank_scan_context.py)",
+    )
     recall_distances: tuple[float, ...] = Field(
         (1.0, 3.0, 5.0, 10.0), description="metres: recall@1 is also reported at each of these"
     )

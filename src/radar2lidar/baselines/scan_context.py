@@ -162,14 +162,16 @@ def sc_distance_candidates(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Distance and best shift of each query to its candidates [Q, C] -> ([Q, C], [Q, C]).
 
-    Each scan's spectrum is computed once, however many queries list it as a candidate.
+    Only candidates' spectra are computed, each once however many queries list it, so a
+    shortlist costs the same in a database of any size.
     """
     query, database = _check(query, "query"), _check(database, "database")
     candidates = np.asarray(candidates, np.int64).reshape(len(query), -1)
     dev, sectors = pick_device(device), query.shape[2]
+    listed, rows = np.unique(candidates, return_inverse=True)
     fq, mq = _spectra(query, dev)
-    fd, md = _spectra(database, dev)
-    cand = torch.as_tensor(candidates, device=dev)
+    fd, md = _spectra(database[listed], dev)
+    cand = torch.as_tensor(rows.reshape(candidates.shape), device=dev)
     per_query = candidates.shape[1] * fd.shape[1] * fd.shape[2] * 8 * 2
     chunk = int(max(1, budget_bytes // max(per_query, 1)))
     dist_out = np.empty(candidates.shape, np.float32)

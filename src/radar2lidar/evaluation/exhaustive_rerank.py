@@ -21,7 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from radar2lidar.evaluation.rerank import shift_search, shift_to_yaw, unit_images
+from radar2lidar.evaluation.rerank import (
+    ScanContextTerm,
+    rerank_distances,
+    shift_to_yaw,
+    unit_images,
+)
 from radar2lidar.evaluation.retrieval import Retrieval
 
 COARSE_FREQUENCIES = 8  # chosen on simulated radar by a rule: benchmarks/exhaustive_rerank.py
@@ -110,11 +115,13 @@ def exhaustive_rerank(
     *,
     candidates: int,
     index: CoarseIndex | None = None,
+    scan_context: ScanContextTerm | None = None,
 ) -> Retrieval:
     """Every query [Q, R, S] against every database embedding [M, R, S]: the `candidates` best
     by the coarse stage, re-ordered by the full shift search, then the rest in coarse order, up
     to `ranking_length` (or `candidates`, if longer). `index` (from `coarse_index`) saves
-    rebuilding the database's. The re-ranked pairs are what PR scores."""
+    rebuilding the database's; `scan_context` joins the full search's distance (see
+    `rerank.rerank_distances`). The re-ranked pairs are what PR scores."""
     if index is None:
         index = coarse_index(db_embeddings)
     scores = index.scores(query_embeddings)
@@ -126,7 +133,7 @@ def exhaustive_rerank(
     else:
         part = np.broadcast_to(np.arange(m), scores.shape)
     order = np.take_along_axis(part, np.argsort(-np.take_along_axis(scores, part, 1), 1), 1)
-    dist, shift = shift_search(query_embeddings, db_embeddings, order[:, :k])
+    dist, shift = rerank_distances(query_embeddings, db_embeddings, order[:, :k], scan_context)
     best = np.argsort(dist, axis=1, kind="stable")
     head = np.take_along_axis(order[:, :k], best, 1)
     head_dist = np.take_along_axis(dist, best, 1).astype(np.float32)

@@ -3,10 +3,13 @@
 The FFT-magnitude signature is rotation invariant because it throws away where things are, and
 with that much of what tells places apart. The 40 x 120 embeddings keep it: re-ranking a short
 candidate list by their circular cross-correlation over every sector shift is Scan Context's
-shift search on learned features. The best shift is also a yaw estimate.
+shift search on learned features. The best shift is also a yaw estimate. A weighted Scan
+Context distance of the same pairs can join the embeddings' (`ScanContextTerm`).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -46,6 +49,39 @@ def shift_search(
     return dist, shift
 
 
+@dataclass(frozen=True)
+class ScanContextTerm:
+    """Scan Context's distance between the queries' and the candidates' polar images, weighted,
+    added to the embeddings' distance by a re-ranking (`evaluation.rerank_scan_context_weight`).
+    Among many wrong places Scan Context keeps places the embeddings lose (issue 22), and on a
+    shortlist it costs little."""
+
+    query: np.ndarray  # [Q, R, S] the queries' polar images (the re-ranked queries, in order)
+    database: np.ndarray  # [M, R, S] the database's
+    weight: float
+
+    def distances(self, candidates: np.ndarray) -> np.ndarray:
+        """float64 [Q, K]: the weighted Scan Context distance of each query to its candidates."""
+        from radar2lidar.baselines.scan_context import sc_distance_candidates  # lazy: torch
+
+        dist, _ = sc_distance_candidates(self.query, self.database, candidates)
+        return self.weight * dist.astype(np.float64)
+
+
+def rerank_distances(
+    query_embeddings: np.ndarray,
+    db_embeddings: np.ndarray,
+    candidates: np.ndarray,
+    scan_context: ScanContextTerm | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """What a re-ranking orders its candidates [Q, K] by: the embeddings' shift-search distance,
+    plus `scan_context`'s when given, and the embeddings' best shift (the yaw), both [Q, K]."""
+    dist, shift = shift_search(query_embeddings, db_embeddings, candidates)
+    if scan_context is not None and scan_context.weight > 0:
+        dist = dist + scan_context.distances(candidates)
+    return dist, shift
+
+
 def shift_to_yaw(shift: np.ndarray, sectors: int) -> np.ndarray:
     """Query yaw minus candidate yaw (radians, in [-pi, pi)) from the best sector shift.
 
@@ -56,13 +92,18 @@ def shift_to_yaw(shift: np.ndarray, sectors: int) -> np.ndarray:
 
 
 def rerank(
-    first: Retrieval, query_embeddings: np.ndarray, db_embeddings: np.ndarray, candidates: int
+    first: Retrieval,
+    query_embeddings: np.ndarray,
+    db_embeddings: np.ndarray,
+    candidates: int,
+    scan_context: ScanContextTerm | None = None,
 ) -> Retrieval:
-    """The first `candidates` frames of `first` re-ordered by embedding shift search; the rest
-    of its ranking keeps its order behind them. The re-ranked pairs are what PR scores."""
+    """The first `candidates` frames of `first` re-ordered by embedding shift search (and
+    `scan_context`, see `rerank_distances`); the rest of its ranking keeps its order behind
+    them. The re-ranked pairs are what PR scores."""
     k = min(candidates, first.ranking.shape[1])
     cand = first.ranking[:, :k]
-    dist, shift = shift_search(query_embeddings, db_embeddings, cand)
+    dist, shift = rerank_distances(query_embeddings, db_embeddings, cand, scan_context)
     order = np.argsort(dist, axis=1, kind="stable")
     ranked = np.take_along_axis(cand, order, 1)
     ranked_dist = np.take_along_axis(dist, order, 1).astype(np.float32)

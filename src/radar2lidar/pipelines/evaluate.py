@@ -22,7 +22,7 @@ from radar2lidar.evaluation.loop_closure import (
     loop_closure,
     loop_closure_streamed,
 )
-from radar2lidar.evaluation.rerank import rerank
+from radar2lidar.evaluation.rerank import ScanContextTerm, rerank
 from radar2lidar.evaluation.retrieval import (
     Retrieval,
     fits_in_memory,
@@ -74,29 +74,51 @@ def run_tasks(
         if method in SCAN_CONTEXT_METHODS:
             exhaustive = method == "scan_context_exhaustive"
             r = retrieve_scan_context(q, db, cfg, with_pr=with_pr, exhaustive=exhaustive)
-        elif method == "joint_rerank":
-            # a shortlist as long as the re-ranking needs, beyond the reported ranking
-            k = max(ranking_length(len(db), cfg), cfg.rerank_candidates)
-            shortlist = cfg.model_copy(update={"max_n": k})
-            first = retrieve_descriptors(q, db, shortlist, with_pr=False)
-            r = rerank(
-                first,
-                bank.embeddings(method, query_session, q_mod),
-                bank.embeddings(method, db_session, db_mod),
-                cfg.rerank_candidates,
-            )
-        elif method == "joint_exhaustive":
-            r = exhaustive_rerank(
-                bank.embeddings(method, query_session, q_mod),
-                bank.embeddings(method, db_session, db_mod),
-                ranking_length(len(db), cfg),
-                candidates=cfg.exhaustive_candidates,
-                index=bank.coarse_index(method, db_session, db_mod),
-            )
+        elif method in RERANK_METHODS:
+            r = _rerank(bank, cfg, method, (query_session, db_session), task)
         else:
             r = retrieve_descriptors(q, db, cfg, with_pr=with_pr)
         out.setdefault(method, {})[task] = r
     return out
+
+
+def _rerank(
+    bank: DescriptorBank, cfg: EvaluationConfig, method: str, sessions: tuple[str, str], task: str
+) -> Retrieval:
+    """A re-ranking method on (query session, database session), with Scan Context's term when
+    its weight is set."""
+    (q_session, db_session), (q_mod, db_mod) = sessions, TASKS[task]
+    q_emb = bank.embeddings(method, q_session, q_mod)
+    db_emb = bank.embeddings(method, db_session, db_mod)
+    term = None
+    if cfg.rerank_scan_context_weight > 0:
+        term = ScanContextTerm(
+            bank.get("scan_context_exhaustive", q_session, q_mod),
+            bank.get("scan_context_exhaustive", db_session, db_mod),
+            cfg.rerank_scan_context_weight,
+        )
+    db_size = len(db_emb)
+    if method == "joint_exhaustive":
+        index = bank.coarse_index(method, db_session, db_mod)
+        return exhaustive_rerank(
+            q_emb,
+            db_emb,
+            ranking_length(db_size, cfg),
+            candidates=cfg.exhaustive_candidates,
+            index=index,
+            scan_context=term,
+        )
+    # a shortlist as long as the re-ranking needs, beyond the reported ranking
+    shortlist = cfg.model_copy(
+        update={"max_n": max(ranking_length(db_size, cfg), cfg.rerank_candidates)}
+    )
+    first = retrieve_descriptors(
+        bank.get(method, q_session, q_mod),
+        bank.get(method, db_session, db_mod),
+        shortlist,
+        with_pr=False,
+    )
+    return rerank(first, q_emb, db_emb, cfg.rerank_candidates, term)
 
 
 def _self_similarity_rows(method: str, q: np.ndarray, db: np.ndarray, chunk: int = 512):
