@@ -176,10 +176,11 @@ class EvaluationConfig(Section):
         "(chosen on simulation: benchmarks/exhaustive_rerank.py)",
     )
     rerank_scan_context_weight: float = Field(
-        0.0,
+        0.25,
         ge=0,
         description="both re-rankings order their candidates by the embeddings' distance plus "
-        "this times Scan Context's (0: embeddings only; benchmarks/rerank_scan_context.py)",
+        "this times Scan Context's (0: embeddings only; chosen on simulation: "
+        "benchmarks/rerank_scan_context.py)",
     )
     recall_distances: tuple[float, ...] = Field(
         (1.0, 3.0, 5.0, 10.0), description="metres: recall@1 is also reported at each of these"

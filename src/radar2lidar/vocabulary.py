@@ -27,7 +27,8 @@ METHODS: dict[str, str] = {
     "scan_context_exhaustive": "Scan Context (exhaustive)",
     "disco": "DiSCO",
     "joint": "Joint",
-    "joint_rerank": "Joint + re-rank",  # signature top-k re-ranked by embedding shift search
+    # signature top-k re-ranked by embedding shift search (plus weighted Scan Context distance)
+    "joint_rerank": "Joint + re-rank",
     # every frame by the embeddings' low-frequency correlation, its best k shift-searched in full
     "joint_exhaustive": "Joint + exhaustive re-rank",
 }

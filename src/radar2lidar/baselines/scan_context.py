@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 import torch
 from scipy.spatial import cKDTree
 
@@ -34,7 +35,7 @@ def ring_key(sc: np.ndarray) -> np.ndarray:
 def _spectra(sc: np.ndarray, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     """rfft along sectors of unit-norm columns [N, R, K] and of the non-zero column mask [N, K]."""
     x = torch.as_tensor(np.asarray(sc, np.float32), device=device)
-    norm = x.norm(dim=1, keepdim=True)  # [N, 1, S]
+    norm = x.square().sum(dim=1, keepdim=True).sqrt()  # [N, 1, S]; x.norm(dim=1) is 6x slower
     mask = (norm > 0).to(x.dtype)
     unit = x / norm.clamp_min(1e-12) * mask
     return torch.fft.rfft(unit, dim=-1), torch.fft.rfft(mask[:, 0], dim=-1)
@@ -152,57 +153,54 @@ class ScanContextRetrieval:
         return self.candidates[:, 0]
 
 
+def _spectra_numpy(sc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`_spectra` in numpy and float32 scipy FFTs, for the candidates' path."""
+    x = np.asarray(sc, np.float32)
+    norm = np.sqrt(np.einsum("nrs,nrs->ns", x, x))[:, None, :]  # zero columns stay zero
+    unit = x / np.maximum(norm, 1e-12)
+    return scipy.fft.rfft(unit, axis=-1), scipy.fft.rfft((norm[:, 0] > 0).astype(np.float32))
+
+
 def sc_distance_candidates(
-    query: np.ndarray,
-    database: np.ndarray,
-    candidates: np.ndarray,
-    *,
-    device: str | torch.device | None = None,
-    budget_bytes: float = 256e6,
+    query: np.ndarray, database: np.ndarray, candidates: np.ndarray, *, budget_bytes: float = 256e6
 ) -> tuple[np.ndarray, np.ndarray]:
     """Distance and best shift of each query to its candidates [Q, C] -> ([Q, C], [Q, C]).
 
     Only candidates' spectra are computed, each once however many queries list it, so a
-    shortlist costs the same in a database of any size.
+    shortlist costs the same in a database of any size. numpy, not torch: a shortlist is a few
+    small arrays, where torch's thread pool and numpy's BLAS threads, which the re-rankings
+    around it use, fight over the cores: Joint + exhaustive re-rank at 30,000 places took
+    24-60 ms a query with this in torch, 9-10 ms in numpy, 6 ms without it.
     """
     query, database = _check(query, "query"), _check(database, "database")
     candidates = np.asarray(candidates, np.int64).reshape(len(query), -1)
-    dev, sectors = pick_device(device), query.shape[2]
+    sectors = query.shape[2]
     listed, rows = np.unique(candidates, return_inverse=True)
-    fq, mq = _spectra(query, dev)
-    fd, md = _spectra(database[listed], dev)
-    cand = torch.as_tensor(rows.reshape(candidates.shape), device=dev)
+    rows = rows.reshape(candidates.shape)
+    fq, mq = _spectra_numpy(query)
+    fd, md = _spectra_numpy(database[listed])
     per_query = candidates.shape[1] * fd.shape[1] * fd.shape[2] * 8 * 2
     chunk = int(max(1, budget_bytes // max(per_query, 1)))
-    dist_out = np.empty(candidates.shape, np.float32)
-    shift_out = np.empty(candidates.shape, np.int64)
+    dist = np.empty(candidates.shape, np.float32)
+    shift = np.empty(candidates.shape, np.int64)
     for s in range(0, len(query), chunk):
-        c = cand[s : s + chunk]
-        corr_f = torch.einsum("nrk,ncrk->nck", fq[s : s + chunk].conj(), fd[c])
-        count_f = mq[s : s + chunk].conj()[:, None, :] * md[c]
-        dist, shift = _best_over_shifts(
-            torch.fft.irfft(corr_f, n=sectors, dim=-1), torch.fft.irfft(count_f, n=sectors, dim=-1)
-        )
-        dist_out[s : s + len(c)], shift_out[s : s + len(c)] = (
-            dist.cpu().numpy(),
-            shift.cpu().numpy(),
-        )
-    return dist_out, shift_out
+        c = rows[s : s + chunk]
+        corr = scipy.fft.irfft((fq[s : s + chunk, None].conj() * fd[c]).sum(axis=2), n=sectors)
+        count = scipy.fft.irfft(mq[s : s + chunk, None].conj() * md[c], n=sectors)
+        sim = corr / np.maximum(count, 0.5)  # as `_best_over_shifts`
+        dist[s : s + len(c)], shift[s : s + len(c)] = 1.0 - sim.max(axis=-1), sim.argmax(axis=-1)
+    return dist, shift
 
 
 def scan_context_retrieve(
-    query: np.ndarray,
-    database: np.ndarray,
-    candidate_fraction: float = 0.01,
-    *,
-    device: str | torch.device | None = None,
+    query: np.ndarray, database: np.ndarray, candidate_fraction: float = 0.01
 ) -> ScanContextRetrieval:
     """Two-stage retrieval: ring-key KD-tree candidates, re-ranked by Scan Context distance."""
     query, database = _check(query, "query"), _check(database, "database")
     c = candidate_count(len(database), candidate_fraction)
     _, cand = cKDTree(ring_key(database)).query(ring_key(query), k=c)
     cand = np.asarray(cand, np.int64).reshape(len(query), c)
-    dist, shift = sc_distance_candidates(query, database, cand, device=device)
+    dist, shift = sc_distance_candidates(query, database, cand)
     order = np.argsort(dist, axis=1, kind="stable")
     take = lambda a: np.take_along_axis(a, order, axis=1)  # noqa: E731
     return ScanContextRetrieval(take(cand), take(dist), take(shift))

@@ -58,7 +58,8 @@ def evaluate_command(
     re-rank" (every frame scored by a coarse embedding correlation, its
     evaluation.exhaustive_candidates best shift-searched in full: what holds among many wrong
     places) with --checkpoint, or with the shipped pretrained model when none is given (and it
-    fits the sessions' polar grid).
+    fits the sessions' polar grid). Both re-rankings add evaluation.rerank_scan_context_weight
+    times the candidates' Scan Context distance to the embeddings' (0 turns it off).
 
     Writes OUT/metrics.json (recall@1 under both denominators and at 1, 3, 5 and 10 m,
     recall@1..25, recall@1 %, the true place's median rank, PR max F1 and AUC, the re-rank's

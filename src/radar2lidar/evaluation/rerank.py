@@ -62,7 +62,7 @@ class ScanContextTerm:
 
     def distances(self, candidates: np.ndarray) -> np.ndarray:
         """float64 [Q, K]: the weighted Scan Context distance of each query to its candidates."""
-        from radar2lidar.baselines.scan_context import sc_distance_candidates  # lazy: torch
+        from radar2lidar.baselines.scan_context import sc_distance_candidates  # lazy: imports torch
 
         dist, _ = sc_distance_candidates(self.query, self.database, candidates)
         return self.weight * dist.astype(np.float64)

@@ -78,7 +78,7 @@ def retrieve_scan_context(
     `exhaustive`, every database frame at every shift; all pairs for recall@N and PR."""
     if exhaustive:
         return _retrieve_scan_context_exhaustive(query, database, cfg, with_pr, device)
-    sc = scan_context_retrieve(query, database, cfg.sc_candidate_fraction, device=device)
+    sc = scan_context_retrieve(query, database, cfg.sc_candidate_fraction)
     if not with_pr:
         return Retrieval(sc.candidates, sc.distances)
     k = ranking_length(len(database), cfg)
