@@ -21,7 +21,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from scale_geometry import study_places
+from scale_geometry import add_study_arguments, study_places
 
 from radar2lidar.config import load_config
 from radar2lidar.evaluation.metrics import recall_by_distance
@@ -94,11 +94,7 @@ def choose(cases: dict[str, dict[str, dict[str, float]]]) -> tuple[float, dict[s
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--bench", type=Path, required=True, help="a `benchmark real` folder")
-    ap.add_argument("--map", type=Path, default=Path("../shared/real/maps/oxford/map.yaml"))
-    ap.add_argument("--maps", type=Path, default=Path("../shared/real/maps"))
-    ap.add_argument("--cache", type=Path, required=True, help="the map-built wrong places")
-    ap.add_argument("--towns", type=int, default=80)
+    add_study_arguments(ap)
     ap.add_argument("--simulator-cache", type=Path, required=True, help="`benchmark real`'s")
     ap.add_argument("--demo", type=Path, required=True, help="a demo's splits folder")
     ap.add_argument("--reported-queries", type=int, default=100, help="scale_geometry's")

@@ -61,14 +61,19 @@ def study_places(
     return database, simulated, pool, labels, timer.timings
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def add_study_arguments(ap: argparse.ArgumentParser) -> None:
+    """The arguments `study_places` takes, for the scripts that build its database."""
     ap.add_argument("--bench", type=Path, required=True, help="a `benchmark real` folder")
     ap.add_argument("--map", type=Path, default=Path("../shared/real/maps/oxford/map.yaml"))
     ap.add_argument("--maps", type=Path, default=Path("../shared/real/maps"))
-    ap.add_argument("--cache", type=Path, required=True, help="the wrong places' folder")
-    ap.add_argument("--distractors", default="0,1000,10000,100000")
+    ap.add_argument("--cache", type=Path, required=True, help="the map-built wrong places")
     ap.add_argument("--towns", type=int, default=80, help=f"towns of seeds {TOWN_SEED}, ...")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    add_study_arguments(ap)
+    ap.add_argument("--distractors", default="0,1000,10000,100000")
     ap.add_argument("--simulated-queries", type=int, default=100)
     ap.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped model")
     ap.add_argument("--out", type=Path, default=None, help="write the study as JSON here")

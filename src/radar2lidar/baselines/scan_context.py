@@ -35,7 +35,7 @@ def ring_key(sc: np.ndarray) -> np.ndarray:
 def _spectra(sc: np.ndarray, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     """rfft along sectors of unit-norm columns [N, R, K] and of the non-zero column mask [N, K]."""
     x = torch.as_tensor(np.asarray(sc, np.float32), device=device)
-    norm = x.square().sum(dim=1, keepdim=True).sqrt()  # [N, 1, S]; x.norm(dim=1) is 6x slower
+    norm = x.square().sum(dim=1, keepdim=True).sqrt()  # [N, 1, S]; x.norm(dim=1) is slower
     mask = (norm > 0).to(x.dtype)
     unit = x / norm.clamp_min(1e-12) * mask
     return torch.fft.rfft(unit, dim=-1), torch.fft.rfft(mask[:, 0], dim=-1)
