@@ -52,7 +52,10 @@ def case_recalls(
 ) -> dict[str, dict[str, float]]:
     """{method: {w: R@1 % within `distance`}} for both re-rankings, R2L, "query" against
     "database", and a check that the evaluation's own path gives the same top-1 at w = 1."""
-    base = load_config("cpu").evaluation.model_copy(update={"tasks": ("R2L",)})
+    # w = 0: the shortlists alone (they do not depend on w), without the default's term
+    base = load_config("cpu").evaluation.model_copy(
+        update={"tasks": ("R2L",), "rerank_scan_context_weight": 0.0}
+    )
     q, db = bank.sessions["query"], bank.sessions["database"]
     q_emb = bank.embeddings("joint", "query", "radar")
     db_emb = bank.embeddings("joint", "database", "lidar")
