@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 
 from radar2lidar.evaluation.rerank import (
     ScanContextTerm,
@@ -39,8 +40,8 @@ def ring_spectra(embeddings: np.ndarray, frequencies: int, chunk: int = 4096) ->
     zero-mean, unit-norm embedding [M, R, S], laid out for one matrix product per bin."""
     m, rings, _ = embeddings.shape
     out = np.empty((frequencies, rings, m), np.complex64)
-    for s in range(0, m, chunk):  # unit_images is float64: a large database goes in chunks
-        f = np.fft.rfft(unit_images(embeddings[s : s + chunk]), axis=2)[:, :, :frequencies]
+    for s in range(0, m, chunk):  # unit_images copies: a large database goes in chunks
+        f = scipy.fft.rfft(unit_images(embeddings[s : s + chunk]), axis=2)[:, :, :frequencies]
         out[:, :, s : s + chunk] = f.transpose(2, 1, 0)
     return out
 

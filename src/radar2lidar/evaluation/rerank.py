@@ -12,16 +12,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 
 from radar2lidar.evaluation.retrieval import Retrieval
 from radar2lidar.geometry import wrap_angle
 
 
 def unit_images(images: np.ndarray) -> np.ndarray:
-    """Zero-mean, unit-norm images [N, R, S] in float64: the correlation becomes a cosine.
+    """Zero-mean, unit-norm images [N, R, S] in float32: the correlation becomes a cosine.
     Flat rows and an einsum norm: three times faster than axis-tuple reductions, and the
-    re-rankings normalise every candidate of every query."""
-    x = np.array(images, np.float64).reshape(len(images), -1)
+    re-rankings normalise every candidate of every query. float32, as the embeddings are:
+    float64 made the shift search 1.5 times slower for distances that agree to 1e-7."""
+    x = np.array(images, np.float32).reshape(len(images), -1)
     x -= x.mean(axis=1, keepdims=True)
     x /= np.maximum(np.sqrt(np.einsum("ij,ij->i", x, x)), 1e-12)[:, None]
     return x.reshape(np.shape(images))
@@ -36,14 +38,14 @@ def shift_search(
     q = unit_images(query)
     cand = np.asarray(candidates, np.int64)
     sectors = q.shape[2]
-    fq = np.fft.rfft(q, axis=2)
+    fq = np.conj(scipy.fft.rfft(q, axis=2))  # scipy keeps float32 (numpy's FFT is float64)
     dist = np.empty(cand.shape, np.float64)
     shift = np.empty(cand.shape, np.int64)
     for s in range(0, len(q), chunk):
         c = cand[s : s + chunk]  # only the candidates are normalised: the database can be large
         db = unit_images(database[c.ravel()]).reshape(*c.shape, *database.shape[1:])
-        fd = np.fft.rfft(db, axis=3)  # [c, K, R, F]
-        corr = np.fft.irfft((np.conj(fq[s : s + chunk, None]) * fd).sum(axis=2), n=sectors)
+        fd = scipy.fft.rfft(db, axis=3)  # [c, K, R, F]
+        corr = scipy.fft.irfft(np.einsum("crf,ckrf->ckf", fq[s : s + chunk], fd), n=sectors)
         shift[s : s + chunk] = corr.argmax(axis=2)
         dist[s : s + chunk] = 1.0 - corr.max(axis=2)
     return dist, shift
