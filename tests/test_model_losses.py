@@ -82,9 +82,14 @@ def test_quadruplet_matches_loop_reference():
     assert float(quadruplet_loss(a, p, n, o, (m1, m2))) == pytest.approx(ref, rel=1e-5)
 
 
-def _batch_hard_reference(radar, lidar, positive, negative, margin):
-    """Loop form: every anchor signature, every (positive, negative) modality, hardest pair."""
+def _batch_hard_reference(radar, lidar, positive, negative, margin, memory=None):
+    """Loop form: every anchor signature, every (positive, negative) modality, hardest pair;
+    a `memory` (signatures [2, M, D], negative mask [N, M]) adds negatives of its own."""
     sig = {"radar": radar.numpy(), "lidar": lidar.numpy()}
+    stored, stored_neg = (torch.zeros(2, 0, radar.shape[1]), np.zeros((len(radar), 0), bool))
+    if memory is not None:
+        stored, stored_neg = memory[0], np.asarray(memory[1])
+    stored = {"radar": stored[0].numpy(), "lidar": stored[1].numpy()}
     n = len(radar)
     terms = []
     for ma, mp, mn in itertools.product(MODS, repeat=3):
@@ -95,6 +100,11 @@ def _batch_hard_reference(radar, lidar, positive, negative, margin):
                 if positive[i, j] and not (ma == mp and i == j)
             ]
             neg = [np.linalg.norm(sig[ma][i] - sig[mn][j]) for j in range(n) if negative[i, j]]
+            neg += [
+                np.linalg.norm(sig[ma][i] - stored[mn][k])
+                for k in range(stored_neg.shape[1])
+                if stored_neg[i, k]
+            ]
             if pos and neg:
                 terms.append(max(0.0, margin + max(pos) - min(neg)))
     return float(np.mean(terms))
@@ -138,3 +148,18 @@ def test_batch_hard_without_any_negative_is_a_zero_with_a_graph():
     loss = batch_hard_joint_loss(radar, lidar, pos, torch.zeros_like(pos), 1.0)
     loss.backward()
     assert float(loss.detach()) == 0.0 and (radar.grad == 0).all()
+
+
+def test_batch_hard_with_a_memory_matches_loop_reference():
+    """Memory frames are negatives where their mask says so, in the negative's modality."""
+    radar, lidar, pos, neg = _places()
+    g = torch.Generator().manual_seed(5)
+    stored = torch.randn(2, 11, 6, generator=g) * 0.5  # near the batch: they win often
+    stored_neg = torch.rand(9, 11, generator=g) > 0.4
+    got = float(batch_hard_joint_loss(radar, lidar, pos, neg, 1.0, memory=(stored, stored_neg)))
+    want = _batch_hard_reference(radar, lidar, pos.numpy(), neg.numpy(), 1.0, (stored, stored_neg))
+    without = float(batch_hard_joint_loss(radar, lidar, pos, neg, 1.0))
+    assert got == pytest.approx(want, rel=1e-5)
+    assert got > without  # the memory's nearer negatives made the loss harder
+    nothing = (stored, torch.zeros_like(stored_neg))  # no memory frame counts as a negative
+    assert float(batch_hard_joint_loss(radar, lidar, pos, neg, 1.0, memory=nothing)) == without

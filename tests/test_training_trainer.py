@@ -38,8 +38,9 @@ def _weights(run: Path) -> dict:
             "training.radar_augment.enabled=true",
             "training.precision=bfloat16",
         ],
+        ["training.memory_frames=16"],
     ],
-    ids=["paper", "batch-hard+augment+bfloat16"],
+    ids=["paper", "batch-hard+augment+bfloat16", "memory"],
 )
 def test_resume_is_exact(data, tmp_path, recipe):
     cfg = tiny_config("joint", *recipe)
@@ -57,6 +58,22 @@ def test_resume_is_exact(data, tmp_path, recipe):
         ref = list(csv.DictReader(f))
     assert [r["loss"] for r in rows] == [r["loss"] for r in ref]
     assert (resumed / "loss_curve.png").stat().st_size > 1000
+
+
+def test_memory_changes_the_training_and_needs_batch_hard(data, tmp_path):
+    """The memory's negatives reach the loss from memory_start_epoch on, and not before."""
+    plain = train(tiny_config(), data, tmp_path / "plain", progress=False)
+    memory = ["training.memory_frames=16", "training.memory_start_epoch=1"]
+    run = train(tiny_config("joint", *memory), data, tmp_path / "memory", progress=False)
+
+    def losses(r: Path) -> list[str]:
+        with open(r / "metrics.csv") as f:
+            return [row["loss"] for row in csv.DictReader(f)]
+
+    assert losses(run)[:3] == losses(plain)[:3]  # epoch 0 without it, then an empty memory
+    assert losses(run)[3] != losses(plain)[3]  # the memory holds step 3's batch by step 4
+    with pytest.raises(ConfigError, match="memory_frames needs"):
+        tiny_config("joint", "training.mining=paper", "training.memory_frames=16")
 
 
 def test_refuses_to_overwrite_and_checks_resume_config(data, tmp_path):

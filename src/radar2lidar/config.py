@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from radar2lidar.errors import ConfigError
 from radar2lidar.io_utils import write_text_atomic
@@ -143,6 +143,15 @@ class TrainingConfig(Section):
     bn_recalibration_batches: int = Field(
         16, ge=0, description="batches re-estimating BatchNorm statistics after each epoch"
     )
+    memory_frames: int = Field(
+        0,
+        ge=0,
+        description="batch-hard mining: signatures of this many recent frames kept as extra "
+        "negatives (a cross-batch memory; 0: the batch alone)",
+    )
+    memory_start_epoch: int = Field(
+        1, ge=0, description="first epoch (0-based) whose mining uses the memory"
+    )
     map_render_share: float = Field(
         0.0,
         ge=0,
@@ -151,6 +160,14 @@ class TrainingConfig(Section):
         "(what `database` builds from a lidar map) instead of the simulated submap; "
         "`pretrain` builds the renders",
     )
+
+    @model_validator(mode="after")
+    def _memory_needs_batch_hard(self) -> TrainingConfig:
+        if self.memory_frames and (self.method != "joint" or self.mining != "batch-hard"):
+            raise ValueError(
+                "training.memory_frames needs training.method=joint and training.mining=batch-hard"
+            )
+        return self
 
 
 class EvaluationConfig(Section):

@@ -52,6 +52,7 @@ def batch_hard_joint_loss(
     negative: torch.Tensor,
     margin: float = 1.0,
     anchors: slice | None = None,
+    memory: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> torch.Tensor:
     """The joint triplet loss with batch-hard mining over every frame of the batch.
 
@@ -67,6 +68,10 @@ def batch_hard_joint_loss(
     `anchors` keeps only that slice of the frames as anchors, still mined against all N, and
     divides their hinges' sum by the count over all N: the losses of disjoint slices add up to
     the whole batch's loss, which is how a rank of a distributed run takes its share.
+
+    `memory` (signatures [2, M, D] of earlier frames, [N, M] mask of those that are negatives of
+    each frame) widens the search for the nearest negative to those M frames as well, in the
+    negative's modality; positives stay in the batch.
     """
     rows = slice(None) if anchors is None else anchors
     sig = torch.stack([radar, lidar])  # [2, N, D]
@@ -75,10 +80,19 @@ def batch_hard_joint_loss(
     same_mod = torch.eye(2, dtype=torch.bool, device=sig.device)[:, :, None, None]
     pos = positive[None, None] & ~(same_mod & itself)  # a signature is not its own positive
     neg = negative[None, None].expand_as(pos)
-    valid = pos.any(-1)[:, :, None] & neg.any(-1)[:, None, :]  # [a mod, p mod, n mod, N]
+    has_neg = neg.any(-1)
     d = _pairwise_distance(sig[:, None, rows], sig[None, :])  # [anchor mod, candidate mod, A, N]
     hardest_pos = torch.where(pos[..., rows, :], d, torch.zeros_like(d)).amax(-1)
     hardest_neg = torch.where(neg[..., rows, :], d, torch.full_like(d, torch.inf)).amin(-1)
+    if memory is not None:
+        stored, stored_neg = memory
+        d_stored = _pairwise_distance(sig[:, None, rows], stored[None].to(sig.dtype))
+        inf = torch.full_like(d_stored, torch.inf)
+        hardest_neg = torch.minimum(
+            hardest_neg, torch.where(stored_neg[rows], d_stored, inf).amin(-1)
+        )
+        has_neg = has_neg | stored_neg.any(-1)
+    valid = pos.any(-1)[:, :, None] & has_neg[:, None, :]  # [a mod, p mod, n mod, N]
     hinge = margin + hardest_pos[:, :, None] - hardest_neg[:, None, :]  # [a, p, n mod, A]
     if not valid.any():
         return d.sum() * 0.0  # no pair to learn from: a zero that keeps the graph

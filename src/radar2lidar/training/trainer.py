@@ -43,6 +43,7 @@ from radar2lidar.preprocessing.store import load_prepared
 from radar2lidar.training import distributed
 from radar2lidar.training.augmentation import augment_radar, batch_generator
 from radar2lidar.training.distributed import Ranks
+from radar2lidar.training.memory import SignatureMemory
 from radar2lidar.training.sampling import TupleSampler
 from radar2lidar.training.sync_batchnorm import synchronise_batchnorm
 
@@ -180,6 +181,7 @@ def tuple_loss(
     cfg: Radar2LidarConfig,
     generator: torch.Generator | None = None,
     ranks: Ranks | None = None,
+    memory: SignatureMemory | None = None,
 ) -> torch.Tensor:
     """The loss of one batch of tuples for the configured method, variant and mining.
 
@@ -187,6 +189,8 @@ def tuple_loss(
     radar augmentation enabled, radar images get their artefacts drawn. With `ranks`, `t` is
     the whole batch and this process computes its share of the loss: the mean of the ranks'
     shares is the whole batch's loss, so DDP's averaged gradient is the whole batch's.
+    With a `memory` (batch-hard mining only), its frames are negatives too, and it takes in the
+    batch's signatures afterwards.
     """
     tc = cfg.training
     augment = None
@@ -209,7 +213,10 @@ def tuple_loss(
                 sig_r, sig_l = distributed.gather(torch.stack([sig_r, sig_l], 1)).unbind(1)
                 idx = idx[distributed.gathered_rows(batch, len(roles), ranks)]
             pos, neg = data.place_masks(idx, tc.positive_radius, tc.negative_radius)
-            loss = batch_hard_joint_loss(sig_r, sig_l, pos, neg, tc.margin, anchors)
+            stored = None if memory is None else memory.negatives(data.xy, idx, tc.negative_radius)
+            loss = batch_hard_joint_loss(sig_r, sig_l, pos, neg, tc.margin, anchors, stored)
+            if memory is not None:
+                memory.push(sig_r, sig_l, idx)
             if ranks is not None:
                 loss = loss * ranks.world  # DDP averages: the shares' sum is the batch's loss
         else:
@@ -358,7 +365,11 @@ def _train(
         write_json_atomic(out / RUN_INFO, info)
     batch = tc.batch_size
     steps = max(1, tc.triplets_per_epoch // batch)
+    memory = SignatureMemory(tc.memory_frames) if tc.memory_frames else None
     for epoch in range(start, tc.epochs):
+        epoch_memory = memory if epoch >= tc.memory_start_epoch else None
+        if epoch_memory is not None:
+            epoch_memory.clear()  # an epoch depends on itself only: resuming stays exact
         tuples = sampler.sample(steps * batch, np.random.default_rng([tc.seed, epoch]))
         if data.lidar_map_render is not None:  # its own stream: share 0 draws nothing
             draw = np.random.default_rng([tc.seed, epoch, 1]).random((steps * batch, 4))
@@ -372,7 +383,7 @@ def _train(
             sl = slice(step * batch, (step + 1) * batch)
             generator = batch_generator(device, tc.seed, epoch, step)
             batch_tuples = {k: v[sl] for k, v in tuples.items()}
-            loss = tuple_loss(model, data, batch_tuples, cfg, generator, ranks)
+            loss = tuple_loss(model, data, batch_tuples, cfg, generator, ranks, epoch_memory)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
