@@ -72,6 +72,9 @@ def test_memory_changes_the_training_and_needs_batch_hard(data, tmp_path):
 
     assert losses(run)[:3] == losses(plain)[:3]  # epoch 0 without it, then an empty memory
     assert losses(run)[3] != losses(plain)[3]  # the memory holds step 3's batch by step 4
+    nothing_far = [*memory, "training.memory_negative_radius=1e12"]  # no remembered negative
+    far = train(tiny_config("joint", *nothing_far), data, tmp_path / "far", progress=False)
+    assert losses(far) == losses(plain)
     with pytest.raises(ConfigError, match="memory_frames needs"):
         tiny_config("joint", "training.mining=paper", "training.memory_frames=16")
 

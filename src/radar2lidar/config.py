@@ -152,6 +152,12 @@ class TrainingConfig(Section):
     memory_start_epoch: int = Field(
         1, ge=0, description="first epoch (0-based) whose mining uses the memory"
     )
+    memory_negative_radius: float | None = Field(
+        None,
+        gt=0,
+        description="metres: remembered frames this far from the anchor are negatives "
+        "(None: training.negative_radius)",
+    )
     map_render_share: float = Field(
         0.0,
         ge=0,

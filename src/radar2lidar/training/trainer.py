@@ -213,7 +213,10 @@ def tuple_loss(
                 sig_r, sig_l = distributed.gather(torch.stack([sig_r, sig_l], 1)).unbind(1)
                 idx = idx[distributed.gathered_rows(batch, len(roles), ranks)]
             pos, neg = data.place_masks(idx, tc.positive_radius, tc.negative_radius)
-            stored = None if memory is None else memory.negatives(data.xy, idx, tc.negative_radius)
+            stored = None
+            if memory is not None:
+                radius = tc.memory_negative_radius or tc.negative_radius
+                stored = memory.negatives(data.xy, idx, radius)
             loss = batch_hard_joint_loss(sig_r, sig_l, pos, neg, tc.margin, anchors, stored)
             if memory is not None:
                 memory.push(sig_r, sig_l, idx)
