@@ -147,7 +147,8 @@ class TrainingConfig(Section):
         0,
         ge=0,
         description="batch-hard mining: signatures of this many recent frames kept as extra "
-        "negatives (a cross-batch memory; 0: the batch alone)",
+        "negatives (a cross-batch memory; 0: the batch alone; both recipes tried with it lost "
+        "on simulation, docs/benchmarks.md)",
     )
     memory_start_epoch: int = Field(
         1, ge=0, description="first epoch (0-based) whose mining uses the memory"
