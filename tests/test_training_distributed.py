@@ -78,14 +78,16 @@ def _forbid_writes(root: Path) -> None:
     sys.addaudithook(hook)
 
 
-def _worker(rank: int, data: list[Path], out: Path, ports: tuple[int, int]) -> None:
+def _worker(
+    rank: int, data: list[Path], out: Path, ports: tuple[int, int], recipe: tuple[str, ...]
+) -> None:
     os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE="2", MASTER_ADDR="127.0.0.1")
     _float64_network()
     if rank:
         _forbid_writes(out)
     for epochs, port in zip((1, 2), ports, strict=True):  # one epoch, then resume to two
         os.environ["MASTER_PORT"] = str(port)
-        cfg = tiny_config(*RECIPE, f"training.epochs={epochs}")
+        cfg = tiny_config(*recipe, f"training.epochs={epochs}")
         train(cfg, data, out, resume=epochs > 1, progress=False)
 
 
@@ -102,14 +104,22 @@ def data(tmp_path_factory) -> list[Path]:
     return write_prepared_sessions(tmp_path_factory.mktemp("data"), frames_per_session=40)
 
 
-def test_two_gloo_processes_train_the_single_process_weights(data, tmp_path, monkeypatch):
+@pytest.mark.parametrize(
+    "recipe",
+    [RECIPE, (*RECIPE, "training.memory_frames=16")],  # the memory: in the resumed epoch
+    ids=["batch-hard", "memory"],
+)
+def test_two_gloo_processes_train_the_single_process_weights(data, tmp_path, monkeypatch, recipe):
     monkeypatch.setattr(PlaceNetwork, "__init__", PlaceNetwork.__init__)  # undone afterwards
     monkeypatch.setattr(TrainingData, "batch", TrainingData.batch)
     _float64_network()
-    one = train(tiny_config(*RECIPE), data, tmp_path / "one", progress=False)
+    one = train(tiny_config(*recipe), data, tmp_path / "one", progress=False)
     two = tmp_path / "two"
     mp.start_processes(
-        _worker, args=(data, two, (_free_port(), _free_port())), nprocs=2, start_method="fork"
+        _worker,
+        args=(data, two, (_free_port(), _free_port()), recipe),
+        nprocs=2,
+        start_method="fork",
     )
     for epoch in (1, 2):  # after 2 steps, and after 2 more from the resumed checkpoint
         ref, got = _weights(one, epoch), _weights(two, epoch)
