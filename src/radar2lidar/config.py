@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from radar2lidar.errors import ConfigError
 from radar2lidar.io_utils import write_text_atomic
-from radar2lidar.vocabulary import TASKS, TRAINING_METHODS, VARIANTS
+from radar2lidar.vocabulary import RADAR_INPUTS, TASKS, TRAINING_METHODS, VARIANTS
 
 ENV_PREFIX = "RADAR2LIDAR__"
 
@@ -100,6 +100,11 @@ class ModelConfig(Section):
     variant: Literal[VARIANTS] = "shared"
     signature_size: int = Field(32, gt=0, description="side of the low-frequency FFT crop")
     transform_loss_weight: float = Field(0.2, ge=0, description="weight of L2 (Fig. 4C)")
+    radar_input: Literal[RADAR_INPUTS] = Field(
+        "as_prepared",
+        description="what the radar branch sees: the prepared image, or 'ring_floor' (each "
+        "ring's median removed, scaled by the 99th percentile)",
+    )
 
 
 class RadarAugmentConfig(Section):

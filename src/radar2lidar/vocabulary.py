@@ -41,6 +41,9 @@ TRAINING_METHODS = ("joint", "disco-radar", "disco-lidar")
 # architecture variants of the joint model (paper Fig. 4C)
 VARIANTS = ("shared", "separate", "separate-transform")
 
+# what the radar branch sees of a prepared radar image (model/radar_input.py)
+RADAR_INPUTS = ("as_prepared", "ring_floor")
+
 
 def signature_method(method: str) -> str:
     """The method whose descriptors an evaluated method retrieves with first (the re-ranked

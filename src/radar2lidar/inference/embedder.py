@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from pydantic import ValidationError
 from safetensors import SafetensorError, safe_open
 
-from radar2lidar.config import Radar2LidarConfig
+from radar2lidar.config import ModelConfig, Radar2LidarConfig
 from radar2lidar.device import pick_device
 from radar2lidar.errors import DatasetError
 from radar2lidar.io_utils import savez_atomic
@@ -118,6 +119,11 @@ def load_embedder(run_dir: Path, device: str | None = None) -> Embedder:
     except (SafetensorError, OSError) as e:
         raise DatasetError(weights, f"not a readable safetensors file ({e})") from e
     saved_model = json.loads(meta.get("model_config", "{}"))
+    if saved_model:  # with today's defaults for settings added after the weights were saved
+        try:
+            saved_model = ModelConfig(**saved_model).model_dump(mode="json")
+        except ValidationError as e:
+            raise DatasetError(weights, f"unreadable model settings in its metadata ({e})") from e
     if saved_model and saved_model != cfg.model.model_dump(mode="json"):
         raise DatasetError(
             weights,

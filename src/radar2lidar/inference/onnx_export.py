@@ -58,6 +58,11 @@ def served_modalities(embedder: Embedder, modality: str | None) -> tuple[str, ..
     """The sensors one exported graph serves: both for a single network, else the one asked."""
     if modality is not None:
         check_modality(modality)
+    if embedder.network.radar_input != "as_prepared":
+        raise Radar2LidarError(
+            f"{embedder.weights}: its radar branch first applies model.radar_input="
+            f"{embedder.network.radar_input!r}, which the ONNX graph does not carry yet"
+        )
     if not embedder.network.separate:
         return MODALITIES
     if modality is None:

@@ -11,6 +11,7 @@ import torch
 from torch import nn
 
 from radar2lidar.config import ModelConfig
+from radar2lidar.model.radar_input import radar_input
 from radar2lidar.model.signature import fft_signature
 from radar2lidar.model.unet import UNet
 from radar2lidar.vocabulary import MODALITIES, check_modality
@@ -22,6 +23,7 @@ class PlaceNetwork(nn.Module):
     def __init__(self, cfg: ModelConfig, method: str = "joint"):
         super().__init__()
         self.signature_size = cfg.signature_size
+        self.radar_input = cfg.radar_input
         self.separate = method == "joint" and cfg.variant != "shared"
         names = MODALITIES if self.separate else ("shared",)
         self.nets = nn.ModuleDict({n: UNet(cfg.base_channels, cfg.circular_padding) for n in names})
@@ -32,11 +34,18 @@ class PlaceNetwork(nn.Module):
     def net(self, modality: str) -> UNet:
         return self.nets[check_modality(modality) if self.separate else "shared"]
 
-    def embed(self, images: torch.Tensor, modality: str) -> torch.Tensor:
-        """[B, R, S] or [B, 1, R, S] -> [B, 1, R, S]."""
+    def network_input(self, images: torch.Tensor, modality: str) -> torch.Tensor:
+        """[B, R, S] or [B, 1, R, S] -> [B, 1, R, S], radar as `model.radar_input` says."""
         if images.dim() == 3:
             images = images.unsqueeze(1)
+        return radar_input(images, self.radar_input) if modality == "radar" else images
+
+    def _embed_input(self, images: torch.Tensor, modality: str) -> torch.Tensor:
         return self.net(modality)(images.contiguous(memory_format=torch.channels_last))
+
+    def embed(self, images: torch.Tensor, modality: str) -> torch.Tensor:
+        """[B, R, S] or [B, 1, R, S] -> [B, 1, R, S]."""
+        return self._embed_input(self.network_input(images, modality), modality)
 
     def signature(self, images: torch.Tensor, modality: str) -> torch.Tensor:
         return fft_signature(self.embed(images, modality), self.signature_size)
@@ -47,7 +56,8 @@ class PlaceNetwork(nn.Module):
         """Both modalities' signatures; the shared net sees them in one batch (one BN batch)."""
         if self.separate:
             return self.signature(radar, "radar"), self.signature(lidar, "lidar")
-        sig = self.signature(torch.cat([radar, lidar]), "radar")
+        both = torch.cat([self.network_input(radar, "radar"), self.network_input(lidar, "lidar")])
+        sig = fft_signature(self._embed_input(both, "shared"), self.signature_size)
         return sig[: len(radar)], sig[len(radar) :]
 
     def forward(
