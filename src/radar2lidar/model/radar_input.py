@@ -4,6 +4,7 @@ A min-max stretched radar image carries its range-dependent background (receiver
 near-range skirt, speckle) and lets its single brightest cell set the scale; the simulator
 renders both less like a real Navtech than it renders the returns. 'ring_floor' removes them the
 same way for simulated and real scans, inside the network, so that no command can forget it.
+Off by default: its recipe was rejected on simulation (docs/benchmarks.md, the seventh recipe).
 """
 
 from __future__ import annotations
@@ -12,14 +13,13 @@ import torch
 
 from radar2lidar.vocabulary import RADAR_INPUTS
 
-FLOOR_QUANTILE = 0.5  # each ring's median over azimuth: an ordered-statistic CFAR's floor
 SCALE_QUANTILE = 0.99  # the image's scale: robust to a few saturated cells or one streak
 
 
 def remove_ring_floor(images: torch.Tensor) -> torch.Tensor:
     """[B, 1, R, S] (or [B, R, S]) radar images -> the same shape in [0, 1]: each ring's median
     over sectors subtracted and clipped at 0, then divided by the image's 99th percentile."""
-    floor = images.median(dim=-1, keepdim=True).values
+    floor = images.median(dim=-1, keepdim=True).values  # an ordered-statistic CFAR's floor
     x = (images - floor).clamp_min(0.0)
     flat = x.flatten(start_dim=1)
     scale = torch.quantile(flat, SCALE_QUANTILE, dim=1)
