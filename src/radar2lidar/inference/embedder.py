@@ -119,17 +119,17 @@ def load_embedder(run_dir: Path, device: str | None = None) -> Embedder:
     except (SafetensorError, OSError) as e:
         raise DatasetError(weights, f"not a readable safetensors file ({e})") from e
     saved_model = json.loads(meta.get("model_config", "{}"))
-    if saved_model:  # with today's defaults for settings added after the weights were saved
+    if saved_model:  # today's defaults fill the settings added after the weights were saved
         try:
-            saved_model = ModelConfig(**saved_model).model_dump(mode="json")
+            saved = ModelConfig(**saved_model)
         except ValidationError as e:
             raise DatasetError(weights, f"unreadable model settings in its metadata ({e})") from e
-    if saved_model and saved_model != cfg.model.model_dump(mode="json"):
-        raise DatasetError(
-            weights,
-            f"trained with model settings {saved_model}, but {run / 'config.yaml'} "
-            f"says {cfg.model.model_dump(mode='json')}",
-        )
+        if saved != cfg.model:
+            raise DatasetError(
+                weights,
+                f"trained with model settings {saved.model_dump(mode='json')}, but "
+                f"{run / 'config.yaml'} says {cfg.model.model_dump(mode='json')}",
+            )
     method = meta.get("method", cfg.training.method)
     if method != cfg.training.method:
         raise DatasetError(
