@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import pickle
 import shutil
 from pathlib import Path
@@ -124,3 +125,21 @@ def test_safetensors_that_do_not_fit_are_refused_before_loading(run, tmp_path):
     weights.write_bytes(len(header).to_bytes(8, "little") + header + b"\0" * 16)  # too short
     with pytest.raises(DatasetError, match="not a readable safetensors"):
         load_embedder(copy)
+
+
+def test_model_settings_in_the_metadata(run, tmp_path):
+    """Settings added after weights were saved take their defaults; unreadable ones are named."""
+    from safetensors import safe_open
+    from safetensors.torch import load_file, save_file
+
+    copy, weights = _run_copy(run, tmp_path)
+    with safe_open(str(weights), framework="pt") as f:
+        meta = f.metadata()
+    tensors = load_file(str(weights))
+    older = {k: v for k, v in json.loads(meta["model_config"]).items() if k != "radar_input"}
+    save_file(tensors, str(weights), {**meta, "model_config": json.dumps(older)})
+    assert load_embedder(copy, "cpu").network.radar_input == "as_prepared"
+    save_file(tensors, str(weights), {**meta, "model_config": '{"base_channels": -4}'})
+    with pytest.raises(DatasetError, match="unreadable model settings") as e:
+        load_embedder(copy, "cpu")
+    assert str(weights) in str(e.value)
