@@ -18,7 +18,6 @@ from pathlib import Path
 import faiss
 import numpy as np
 
-from radar2lidar.evaluation.ann import set_search_params
 from radar2lidar.inference.signature_index import open_bank_index
 from radar2lidar.pipelines.retrieval_benchmark import recall_at_1, synthetic_bank
 from radar2lidar.simulation.signature_bank import SyntheticBank
@@ -42,7 +41,6 @@ def main() -> None:
     print("nprobe | ms/query batched | recall@1 % | loss, points | top-1 as exact %")
     for frac in args.fractions:
         index.plan = dataclasses.replace(index.plan, nprobe=max(1, index.plan.nlist // frac))
-        set_search_params(index.index, index.plan)
         start = time.perf_counter()
         top1 = index.search(queries, 1)[1][:, 0]
         ms = 1000 * (time.perf_counter() - start) / len(queries)

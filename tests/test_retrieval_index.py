@@ -3,6 +3,7 @@ against exact search, and the bank searched in place (memory-mapped, never copie
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tracemalloc
 
@@ -15,8 +16,10 @@ from radar2lidar.config import EvaluationConfig
 from radar2lidar.errors import DatasetError
 from radar2lidar.evaluation.ann import (
     FLAT_MAX_PLACES,
+    PROBE_DIVISOR,
     IndexPlan,
     ann_search,
+    build_index,
     exact_rerank,
     plan_index,
 )
@@ -56,6 +59,7 @@ def test_the_index_kind_and_its_settings_follow_the_size():
     assert big.kind == bigger.kind == "ivfpq"
     assert big.nlist < bigger.nlist and big.nprobe <= bigger.nprobe
     assert (1024 // 2) < bigger.nlist <= 2048 and bigger.pca == 128 and bigger.pq_m == 64
+    assert bigger.nprobe == bigger.nlist // PROBE_DIVISOR
     over = plan_index(1_000_000, 1024, kind="hnsw", nprobe=3, pca=None)
     assert over.kind == "hnsw" and over.nprobe == 3 and over.pca == 128
     assert plan_index(10, 1024, kind="ivfpq", nlist=4).factory(1024).startswith("PCAR128,IVF4,")
@@ -105,6 +109,23 @@ def test_the_approximate_index_keeps_the_recall_of_exact_search(synthetic):
         assert np.mean(top1 == exact[:, 0]) > 0.9, kind
     crude = open_bank_index(path, kind="ivfpq", nlist=32, nprobe=1, shortlist=1)
     assert np.mean(crude.search(queries, 1)[1][:, 0] == exact[:, 0]) < 0.9  # the check can fail
+
+
+def test_the_search_probes_as_many_cells_as_its_plan_says(synthetic):
+    """One index, searched under plans that differ only in probes: each plan's own probes are
+    used, whichever plan built the index (a benchmark sweeping probes relies on it)."""
+    _, path, queries, _ = synthetic
+    vectors = signature_vectors(path)
+    _, exact = ann_search(vectors, None, IndexPlan("flat"), queries, 1)
+    every = plan_index(*vectors.shape, **(SMALL_IVF | {"nprobe": SMALL_IVF["nlist"]}))
+    one = dataclasses.replace(every, nprobe=1)
+    index = build_index(vectors, every)
+    agree = {}
+    for plan in (one, every, one):
+        top1 = ann_search(vectors, index, plan, queries, 1)[1][:, 0]
+        agree.setdefault(plan.nprobe, []).append(np.mean(top1 == exact[:, 0]))
+    assert agree[1][0] == agree[1][1]  # searching with every cell left nothing behind
+    assert agree[1][0] < agree[every.nprobe][0] - 0.1
 
 
 def test_the_bank_is_memory_mapped_and_never_copied(tmp_path):

@@ -25,6 +25,7 @@ import numpy as np
 AnnKind = Literal["flat", "ivfpq", "hnsw"]
 FLAT_MAX_PLACES = 50_000  # exact search at 2 cores stays a few ms a query up to here
 ADD_CHUNK = 65_536  # rows read from the bank at a time while adding
+PROBE_DIVISOR = 8  # one IVF cell in this many is probed per query (`plan_index`)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,7 +78,7 @@ def plan_index(n: int, dim: int, **overrides) -> IndexPlan:
     if (pca or dim) % pq_m:
         raise ValueError(f"pq_m = {pq_m} does not divide the {pca or dim} quantised dimensions")
     defaults = {
-        "nprobe": max(1, min(nlist, max(8, nlist // 8))),
+        "nprobe": max(1, min(nlist, max(8, nlist // PROBE_DIVISOR))),
         "shortlist": 128,
         "train_size": min(n, max(64 * nlist, 256 * 64)),  # FAISS wants >= 39 per centroid
         "ef_search": 128,
@@ -171,6 +172,7 @@ def ann_search(
     if plan.kind == "flat":
         d2, idx = faiss.knn(q, vectors, k)
         return np.sqrt(np.maximum(d2, 0.0)).astype(np.float32), idx.astype(np.int64)
+    set_search_params(index, plan)  # the plan given is the one searched, whatever built it
     # one query: FAISS would split its probes across threads, 4x slower than one thread here
     threads = 1 if len(q) == 1 else faiss.omp_get_max_threads()
     with _omp_threads(threads):
