@@ -25,7 +25,7 @@ import numpy as np
 AnnKind = Literal["flat", "ivfpq", "hnsw"]
 FLAT_MAX_PLACES = 50_000  # exact search at 2 cores stays a few ms a query up to here
 ADD_CHUNK = 65_536  # rows read from the bank at a time while adding
-PROBE_DIVISOR = 8  # one IVF cell in this many is probed per query (`plan_index`)
+PROBE_DIVISOR = 1  # one IVF cell in this many is probed per query (chosen on simulated radar)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,11 +57,12 @@ def plan_index(n: int, dim: int, **overrides) -> IndexPlan:
     """The plan for `n` places of `dim` values; any field can be overridden by name (None: keep).
 
     IVF cells grow as 2 sqrt(n) (a power of two): training and adding cost ~n^1.5 flops in the
-    `pca` dimensions, minutes at a million places on 2 cores. One cell in 8 is probed: queries
-    from the other sensor lie far from their places, and on synthetic banks
-    (`simulation.signature_bank`) fewer probes lost recall@1 (docs/benchmarks.md). So many
-    probes make scanning the cost, hence FAISS's fast-scan codes: 4 bits per 2 of the 128
-    principal axes, scanned with SIMD. 128 candidates are re-ranked exactly.
+    `pca` dimensions, minutes at a million places on 2 cores. Every cell is probed
+    (`PROBE_DIVISOR`): queries from the other sensor lie far from their places, and on the
+    shipped model's own signatures one cell in 8 lost a fifth of the simulated true places at
+    100,000 (`benchmarks/index_probes.py`, docs/benchmarks.md). So scanning is the cost, hence
+    FAISS's fast-scan codes: 4 bits per 2 of the 128 principal axes, scanned with SIMD. 128
+    candidates are re-ranked exactly.
     """
     overrides = {k: v for k, v in overrides.items() if v is not None}
     unknown = set(overrides) - {f.name for f in dataclasses.fields(IndexPlan)}
