@@ -10,7 +10,8 @@ only the probes change between fractions. The exact search is printed beside the
 scans are never loaded.
 
     python benchmarks/index_probes.py --bench real_bench --cache geometry_places --towns 85 \\
-        --checkpoint ship_s0/sim2real --checkpoint ship_s2/sim2real --out index_probes.json
+        --checkpoint src/radar2lidar/pretrained/sim2real --checkpoint ship_s2/sim2real \\
+        --out index_probes.json
 """
 
 from __future__ import annotations

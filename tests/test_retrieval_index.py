@@ -120,12 +120,12 @@ def test_the_search_probes_as_many_cells_as_its_plan_says(synthetic):
     every = plan_index(*vectors.shape, **(SMALL_IVF | {"nprobe": SMALL_IVF["nlist"]}))
     one = dataclasses.replace(every, nprobe=1)
     index = build_index(vectors, every)
-    agree = {}
-    for plan in (one, every, one):
-        top1 = ann_search(vectors, index, plan, queries, 1)[1][:, 0]
-        agree.setdefault(plan.nprobe, []).append(np.mean(top1 == exact[:, 0]))
-    assert agree[1][0] == agree[1][1]  # searching with every cell left nothing behind
-    assert agree[1][0] < agree[every.nprobe][0] - 0.1
+
+    def as_exact(plan):
+        return np.mean(ann_search(vectors, index, plan, queries, 1)[1][:, 0] == exact[:, 0])
+
+    first, full, again = as_exact(one), as_exact(every), as_exact(one)
+    assert first < full - 0.1 and again == first  # each search used its own plan's probes
 
 
 def test_the_bank_is_memory_mapped_and_never_copied(tmp_path):
