@@ -243,6 +243,29 @@ def test_knn_builds_the_automatic_index_once_per_database(synthetic, monkeypatch
     assert len(built) == 4 and np.mean(moved[:, 0] == len(vectors) - 1 - first[1][:, 0]) > 0.9
 
 
+def test_the_evaluation_config_sets_the_automatic_index_probes(synthetic, monkeypatch):
+    """`evaluation.index_probes` reaches the automatic index (its default: the plan's, every
+    cell), and the index warmed under that config is the one searched."""
+    import radar2lidar.evaluation.ann as ann
+    from radar2lidar.evaluation.knn import knn, knn_from_config, warm_index
+
+    _, _, queries, _ = synthetic
+    vectors = np.asarray(signature_vectors(synthetic[1]), np.float32)
+    _, exact = knn(vectors, queries, 1, index="flat")
+    built, build_index = [], ann.build_index
+    monkeypatch.setattr(ann, "FLAT_MAX_PLACES", 100)
+    monkeypatch.setattr(ann, "build_index", lambda v, plan: built.append(plan.nprobe) or
+                        build_index(v, plan))  # fmt: skip
+    agree = {}
+    for probes in (None, 1):
+        cfg = EvaluationConfig(index_probes=probes)
+        warm_index(vectors, cfg)
+        agree[probes] = np.mean(knn_from_config(vectors, queries, 1, cfg)[1][:, 0] == exact[:, 0])
+    every = plan_index(len(vectors), vectors.shape[1]).nlist // PROBE_DIVISOR
+    assert built == [every, 1]  # one index per config, warmed before the search
+    assert agree[1] < agree[None] - 0.1
+
+
 def test_the_exact_re_rank_of_a_long_shortlist_works_in_blocks_that_fit_its_budget():
     """Ranking every place (the scale study's full ranking) gathers S rows a query: in blocks
     of queries under the budget, with the answers of one block for all."""

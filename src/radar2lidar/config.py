@@ -220,6 +220,12 @@ class EvaluationConfig(Section):
     backend: Literal["faiss", "kdtree", "numpy"] = Field(
         "faiss", description="nearest-neighbour search: FAISS, scipy KD-tree, or numpy brute force"
     )
+    index_probes: int | None = Field(
+        None,
+        gt=0,
+        description="IVF-PQ cells probed per query where index auto chooses it (over 50,000 "
+        "places); None: every cell (chosen on simulation: benchmarks/index_probes.py)",
+    )
     ivf_nlist: int | None = Field(None, gt=0, description="IVF cells; None = sqrt(database)")
     ivf_nprobe: int = Field(8, gt=0, description="IVF cells visited per query")
     hnsw_m: int = Field(32, gt=1, description="HNSW graph degree")

@@ -86,6 +86,7 @@ def knn(
     *,
     backend: Backend = "faiss",
     index: IndexKind = "auto",
+    auto_probes: int | None = None,
     **index_options,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The k nearest database rows of each query: (distances [Q, k] float32, indices [Q, k]).
@@ -93,7 +94,7 @@ def knn(
     Distances are Euclidean (not squared), sorted ascending. `k` is clipped to the database size.
     `index` applies to the FAISS backend only; the others are always exact. "auto" chooses by
     database size (`ann.plan_index`): exact flat search up to `ann.FLAT_MAX_PLACES` places, then
-    IVF-PQ with an exactly re-ranked shortlist.
+    IVF-PQ with an exactly re-ranked shortlist, probing `auto_probes` cells (None: its plan's).
     """
     db = _as_f32(database, "database")
     q = _as_f32(queries, "queries")
@@ -105,7 +106,7 @@ def knn(
     if backend == "faiss" and index == "auto":
         from radar2lidar.evaluation.ann import ann_search, plan_index
 
-        plan = plan_index(len(db), db.shape[1])
+        plan = plan_index(len(db), db.shape[1], nprobe=auto_probes)
         if plan.kind != "flat":
             return ann_search(db, auto_index(db, plan), plan, q, k)
         index = "flat"
@@ -157,7 +158,7 @@ def warm_index(database: np.ndarray, cfg) -> None:
         from radar2lidar.evaluation.ann import plan_index
 
         db = _as_f32(database, "database")
-        plan = plan_index(len(db), db.shape[1])
+        plan = plan_index(len(db), db.shape[1], nprobe=cfg.index_probes)
         if plan.kind != "flat":
             auto_index(db, plan)
 
@@ -172,7 +173,15 @@ def knn_from_config(database: np.ndarray, queries: np.ndarray, k: int, cfg) -> t
             "hnsw_m": cfg.hnsw_m,
             "ef_search": cfg.hnsw_ef_search,
         }
-    return knn(database, queries, k, backend=cfg.backend, index=cfg.index, **opts)
+    return knn(
+        database,
+        queries,
+        k,
+        backend=cfg.backend,
+        index=cfg.index,
+        auto_probes=cfg.index_probes,
+        **opts,
+    )
 
 
 def pairwise_distances(database: np.ndarray, queries: np.ndarray) -> np.ndarray:
