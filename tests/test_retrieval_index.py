@@ -80,6 +80,10 @@ def test_the_index_is_saved_beside_the_bank_read_back_and_rebuilt_when_it_change
     assert not again.built and again.path == first.path
     np.testing.assert_array_equal(first.search(q, 5)[1], again.search(q, 5)[1])
 
+    probes = open_bank_index(bank, **{**SMALL_IVF, "nprobe": 1})  # read only by the search
+    assert not probes.built and probes.path == first.path and probes.plan.nprobe == 1
+    assert not np.array_equal(probes.search(q, 5)[1], first.search(q, 5)[1])
+
     other_plan = open_bank_index(bank, **{**SMALL_IVF, "nlist": 8})  # settings are in the digest
     assert other_plan.built and other_plan.path != first.path and not first.path.exists()
 
@@ -244,8 +248,9 @@ def test_knn_builds_the_automatic_index_once_per_database(synthetic, monkeypatch
 
 
 def test_the_evaluation_config_sets_the_automatic_index_probes(synthetic, monkeypatch):
-    """`evaluation.index_probes` reaches the automatic index (its default: the plan's, every
-    cell), and the index warmed under that config is the one searched."""
+    """`evaluation.index_probes` reaches the automatic index's search (its default: the plan's,
+    every cell), and one index, warmed before, serves both settings: probes are read only by
+    the search."""
     import radar2lidar.evaluation.ann as ann
     from radar2lidar.evaluation.knn import knn, knn_from_config, warm_index
 
@@ -262,8 +267,7 @@ def test_the_evaluation_config_sets_the_automatic_index_probes(synthetic, monkey
         warm_index(vectors, cfg)
         agree[probes] = np.mean(knn_from_config(vectors, queries, 1, cfg)[1][:, 0] == exact[:, 0])
     every = plan_index(len(vectors), vectors.shape[1]).nlist // PROBE_DIVISOR
-    assert built == [every, 1]  # one index per config, warmed before the search
-    assert agree[1] < agree[None] - 0.1
+    assert built == [every] and agree[1] < agree[None] - 0.1
 
 
 def test_the_exact_re_rank_of_a_long_shortlist_works_in_blocks_that_fit_its_budget():

@@ -30,7 +30,7 @@ PROBE_DIVISOR = 1  # one IVF cell in this many is probed per query (chosen on si
 
 @dataclasses.dataclass(frozen=True)
 class IndexPlan:
-    """Everything that shapes an index (and so its cache digest)."""
+    """Everything that shapes an index and its search (`built_by` for the index alone)."""
 
     kind: AnnKind
     nlist: int = 0  # IVF cells
@@ -42,6 +42,11 @@ class IndexPlan:
     hnsw_m: int = 32  # HNSW graph degree
     ef_search: int = 0  # HNSW search breadth
     seed: int = 0
+
+    def built_by(self) -> IndexPlan:
+        """This plan without what only the search reads (probes, shortlist, HNSW breadth): what
+        a built index depends on, so a cache keyed by it serves a search of any probes."""
+        return dataclasses.replace(self, nprobe=0, shortlist=0, ef_search=0)
 
     def factory(self, dim: int) -> str:
         """The `faiss.index_factory` string of this plan."""

@@ -133,8 +133,9 @@ def auto_index(db: np.ndarray, plan):
 
     `evaluate` searches one database once per task and method, and IVF-PQ takes seconds to build
     at 100,000 places. The key is the array's memory (its owner while that lives, address,
-    shape and strides), the plan, and a digest of 64 of its rows against arrays rewritten in
-    place. Hashing all of it would cost more than a search.
+    shape and strides), what of the plan builds the index (any probes search it), and a digest
+    of 64 of its rows against arrays rewritten in place. Hashing all of it would cost more than
+    a search.
     """
     from radar2lidar.evaluation.ann import build_index
 
@@ -143,7 +144,7 @@ def auto_index(db: np.ndarray, plan):
         owner = owner.base
     address = db.__array_interface__["data"][0]
     sample = db[:: max(1, len(db) // 64)]
-    key = (id(owner), address, db.shape, db.strides, plan, array_digest(sample))
+    key = (id(owner), address, db.shape, db.strides, plan.built_by(), array_digest(sample))
     if _last_auto_index and _last_auto_index[0][0] == key and _last_auto_index[0][1]() is owner:
         return _last_auto_index[0][2]
     index = build_index(db, plan)

@@ -103,7 +103,8 @@ class BankIndex:
 def index_digest(vectors: np.ndarray, plan: IndexPlan) -> str:
     import faiss
 
-    settings = json.dumps(dataclasses.asdict(plan), sort_keys=True) + plan.factory(vectors.shape[1])
+    settings = json.dumps(dataclasses.asdict(plan.built_by()), sort_keys=True)
+    settings += plan.factory(vectors.shape[1])
     return array_digest(vectors, extra=settings + faiss.__version__)
 
 
