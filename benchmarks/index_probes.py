@@ -17,6 +17,7 @@ scans are never loaded.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +69,7 @@ def model_case(bank: DescriptorBank, cfg) -> dict[str, dict[str, float]]:
     plan = plan_index(*signatures.shape)
     index = build_index(signatures, plan)
     for divisor in DIVISORS:
-        probes = plan_index(*signatures.shape, nprobe=max(1, plan.nlist // divisor))
+        probes = dataclasses.replace(plan, nprobe=max(1, plan.nlist // divisor))
         out[f"1/{divisor}"] = row(ann_search(signatures, index, probes, queries, k)[1])
         print(f"  {probes.nprobe} of {plan.nlist} cells: {out[f'1/{divisor}']}")
     print(f"  exact: {out['exact']}")

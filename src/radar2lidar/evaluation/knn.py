@@ -159,7 +159,7 @@ def warm_index(database: np.ndarray, cfg) -> None:
         from radar2lidar.evaluation.ann import plan_index
 
         db = _as_f32(database, "database")
-        plan = plan_index(len(db), db.shape[1], nprobe=cfg.index_probes)
+        plan = plan_index(len(db), db.shape[1])  # probes are the search's: any serve the index
         if plan.kind != "flat":
             auto_index(db, plan)
 
