@@ -73,12 +73,11 @@ def main() -> None:
     embedder = load_embedder(joint_run(None, log=lambda s: None))
     opts = {m: loc.LocalizeOptions(method=m) for m in loc.LOCALIZE_METHODS}
     opts["joint-signature"] = loc.LocalizeOptions(method="joint", shortlist="signature")
-    k = {m: loc.shortlist_length(o, cfg.evaluation) for m, o in opts.items()}
     truth = (None, db.prepared.poses)
 
     def place_distances(q, method):
         """(distance to every place, the shift function) of the queries, by `method`."""
-        search = loc.PlaceSearch(db, opts[method], embedder, out, k[method])
+        search = loc.PlaceSearch(db, opts[method], embedder, out, cfg.evaluation)
         dist, features = search.distances(q.images)
         return dist, lambda chosen: search.shifts(features, chosen)
 

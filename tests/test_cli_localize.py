@@ -182,6 +182,23 @@ def test_each_shortlist_keeps_the_place_the_full_search_picks(tmp_path: Path, to
     assert np.mean(picks["signature"] == picks["all"]) >= 0.8
 
 
+def test_the_signature_shortlist_searches_as_the_evaluation_settings_say(
+    tmp_path: Path, town, monkeypatch
+):
+    """`--shortlist signature` finds its candidates with `evaluation`'s backend, index and
+    probes (`--set`), as `evaluate` does, not with fixed defaults."""
+    import radar2lidar.evaluation.knn as knn_module
+
+    seen, knn = [], knn_module.knn
+    monkeypatch.setattr(knn_module, "knn", lambda *a, **kw: seen.append(kw) or knn(*a, **kw))
+    sets = ["evaluation.backend=kdtree", "evaluation.index_probes=3"]
+    res = _run([str(town["query"]), "--database", str(town["database"]), "--out",
+                str(tmp_path / "o"), "--no-refine", "--shortlist", "signature",
+                *(a for s in sets for a in ("--set", s))])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert seen and all(kw["backend"] == "kdtree" and kw["auto_probes"] == 3 for kw in seen)
+
+
 def test_an_unknown_shortlist_names_the_choices(tmp_path: Path, town):
     res = _run([str(town["query"]), "--database", str(town["database"]), "--out",
                 str(tmp_path / "o"), "--shortlist", "kd-tree"])  # fmt: skip

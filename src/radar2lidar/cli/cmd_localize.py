@@ -62,7 +62,8 @@ def localize_command(
         str,
         typer.Option(
             help="Joint's first stage: coarse (every place by the embeddings' low-pass "
-            "correlation) or signature (the signature's nearest)."
+            "correlation) or signature (the signature's nearest, searched as evaluation.* "
+            "sets: backend, index, index_probes)."
         ),
     ] = "coarse",
     candidates: Annotated[

@@ -151,11 +151,17 @@ class PlaceSearch:
     not a candidate), and the sub-sector shift against a chosen place."""
 
     def __init__(
-        self, db: dbs.Database, opts: LocalizeOptions, embedder, cache: Path | None, candidates: int
+        self,
+        db: dbs.Database,
+        opts: LocalizeOptions,
+        embedder,
+        cache: Path | None,
+        evaluation: EvaluationConfig,
     ):
-        self.method = opts.method
+        self.method, self.evaluation = opts.method, evaluation
         self.sectors, self.places = db.prepared.config.sectors, len(db.prepared)
         self.embedder = embedder
+        candidates = shortlist_length(opts, evaluation)
         self.k = self.places if candidates <= 0 else min(candidates, self.places)
         if opts.method == "scan-context":
             self.scan_contexts = db.prepared.lidar_sc
@@ -176,11 +182,11 @@ class PlaceSearch:
             from radar2lidar.baselines.scan_context import sc_distance_matrix
 
             return sc_distance_matrix(images, self.scan_contexts).astype(np.float64), images
-        from radar2lidar.evaluation.knn import knn
+        from radar2lidar.evaluation.knn import knn_from_config
 
         q_feat, q_sig = self.embedder.embeddings_and_signatures(images / np.float32(255), "radar")
-        if self.coarse is None:
-            _, cand = knn(self.signatures, q_sig, self.k)
+        if self.coarse is None:  # the signature's index, as `evaluate` searches it
+            _, cand = knn_from_config(self.signatures, q_sig, self.k, self.evaluation)
         else:  # every place scored by the embeddings' low-pass correlation
             cand = np.argpartition(-self.coarse.scores(q_feat), self.k - 1, axis=1)[:, : self.k]
         d, _ = correlate(q_feat, self.spectra, self.sectors, cand)
@@ -317,10 +323,9 @@ def run_localization(
     truth_from = (gps, db.prepared.poses if route is None else load_pose_file(route))
     refine = opts.refine and db.occupancy is not None
     q = timer("read queries", lambda: read_queries(seq, db, truth_from, opts, progress, refine))
-    k = shortlist_length(opts, cfg.evaluation)
 
     def place() -> tuple[PlaceSearch, np.ndarray, np.ndarray]:
-        search = PlaceSearch(db, opts, embedder, out, k)  # the database's features, built once
+        search = PlaceSearch(db, opts, embedder, out, cfg.evaluation)  # built once
         return search, *search.distances(q.images)  # batched: 1.7x faster a scan
 
     search, dist, features = timer("place", place)
@@ -367,7 +372,7 @@ def run_localization(
             "database": str(db.path),
             "map": None if db.occupancy is None else str(db.occupancy.path),
             "method": opts.method,
-            "candidates": k if opts.method == "joint" else None,
+            "candidates": search.k if opts.method == "joint" else None,
             "options": asdict(opts),
             "accept_threshold": threshold,
             "odometry": odometry,

@@ -37,7 +37,6 @@ from radar2lidar.pipelines.localize import (
     distinctiveness,
     poses_at,
     refine_pose,
-    shortlist_length,
 )
 from radar2lidar.preprocessing.polar_images import quantise, radar_scan_context
 
@@ -109,8 +108,7 @@ class Localizer:
 
             run = joint_run(None if checkpoint is None else Path(checkpoint), log=log)
             embedder = load_embedder(run)
-        k = shortlist_length(opts, cfg.evaluation)
-        return cls(db, PlaceSearch(db, opts, embedder, cache_dir, k), opts, mount)
+        return cls(db, PlaceSearch(db, opts, embedder, cache_dir, cfg.evaluation), opts, mount)
 
     def reset(self) -> None:
         """Forget the scans seen so far (the sequence filter's window and the odometry)."""
