@@ -108,7 +108,8 @@ def main() -> None:
     args = ap.parse_args()
     counts = [int(n) for n in args.distractors.split(",")]
     embedders = load_embedders({"joint": joint_run(args.checkpoint)})
-    distance = load_config("cpu").evaluation.distance_threshold
+    evaluation = load_config("cpu").evaluation
+    distance, norm = evaluation.distance_threshold, evaluation.joint_signature_norm
     cases = {}
 
     database, simulated, pool, _, _ = study_places(
@@ -116,7 +117,8 @@ def main() -> None:
     )
     queries = between_reported(simulated, args.reported_queries)
     grown = with_distractors(database, pool, max(counts))
-    full = DescriptorBank({"database": grown, "query": queries}, embedders, print)
+    sessions = {"database": grown, "query": queries}
+    full = DescriptorBank(sessions, embedders, print, joint_signature_norm=norm)
     for n in counts:
         name = f"A: {len(queries)} seq07 frames, map-built, {n:,} wrong places"
         print(name)
@@ -133,7 +135,8 @@ def main() -> None:
     name = f"B: {len(demo_q)} demo queries (training halves), simulator's render, "
     name += f"{args.demo_distractors:,} wrong places"
     print(name)
-    bank = DescriptorBank({"database": demo_db, "query": demo_q}, embedders, print)
+    sessions = {"database": demo_db, "query": demo_q}
+    bank = DescriptorBank(sessions, embedders, print, joint_signature_norm=norm)
     cases[name] = case_recalls(bank, distance)
 
     chosen, score = choose(cases)
