@@ -106,9 +106,7 @@ def main() -> None:
     models = {}
     for run in args.checkpoint:
         print(f"{run}: {len(sessions['query'])} seq07 frames, {args.distractors:,} wrong places")
-        embedders = load_embedders({"joint": run})
-        norm = cfg.joint_signature_norm
-        bank = DescriptorBank(sessions, embedders, print, joint_signature_norm=norm)
+        bank = DescriptorBank(sessions, load_embedders({"joint": run}), print)
         models[str(run)] = model_case(bank, cfg)
     chosen, score = choose(models)
     print("score (mean Joint + re-rank R@1 over the models): "

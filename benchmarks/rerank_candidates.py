@@ -31,13 +31,12 @@ def main() -> None:
     ap.add_argument("--distance", type=float, default=3.0)
     args = ap.parse_args()
     db, q = load_sessions(args.database, args.query)
-    counts = [min(int(c), len(db)) for c in args.counts.split(",")]
-    cfg = EvaluationConfig(max_n=max(counts), distance_threshold=args.distance)
     bank = DescriptorBank(
         {"database": db, "query": q},
         load_embedders({"joint": args.checkpoint}, db.radar_sc.shape[1:]),
-        joint_signature_norm=cfg.joint_signature_norm,
     )
+    counts = [min(int(c), len(db)) for c in args.counts.split(",")]
+    cfg = EvaluationConfig(max_n=max(counts), distance_threshold=args.distance)
 
     def r1(ranking) -> float:
         return 100 * recall_at_n(ranking, q.poses, db.poses, args.distance, 1)["recall@1"]

@@ -108,8 +108,7 @@ def main() -> None:
     args = ap.parse_args()
     counts = [int(n) for n in args.distractors.split(",")]
     embedders = load_embedders({"joint": joint_run(args.checkpoint)})
-    evaluation = load_config("cpu").evaluation
-    distance, norm = evaluation.distance_threshold, evaluation.joint_signature_norm
+    distance = load_config("cpu").evaluation.distance_threshold
     cases = {}
 
     database, simulated, pool, _, _ = study_places(
@@ -117,8 +116,7 @@ def main() -> None:
     )
     queries = between_reported(simulated, args.reported_queries)
     grown = with_distractors(database, pool, max(counts))
-    sessions = {"database": grown, "query": queries}
-    full = DescriptorBank(sessions, embedders, print, joint_signature_norm=norm)
+    full = DescriptorBank({"database": grown, "query": queries}, embedders, print)
     for n in counts:
         name = f"A: {len(queries)} seq07 frames, map-built, {n:,} wrong places"
         print(name)
@@ -135,8 +133,7 @@ def main() -> None:
     name = f"B: {len(demo_q)} demo queries (training halves), simulator's render, "
     name += f"{args.demo_distractors:,} wrong places"
     print(name)
-    sessions = {"database": demo_db, "query": demo_q}
-    bank = DescriptorBank(sessions, embedders, print, joint_signature_norm=norm)
+    bank = DescriptorBank({"database": demo_db, "query": demo_q}, embedders, print)
     cases[name] = case_recalls(bank, distance)
 
     chosen, score = choose(cases)

@@ -69,9 +69,7 @@ def main() -> None:
         t0 = time.perf_counter()
         train(cfg, train_paths, run, resume=True, progress=False)
         seconds = time.perf_counter() - t0
-        embedders = load_embedders({"joint": run}, None)
-        norm = cfg_eval.joint_signature_norm
-        bank = DescriptorBank({"database": db, "query": q}, embedders, joint_signature_norm=norm)
+        bank = DescriptorBank({"database": db, "query": q}, load_embedders({"joint": run}, None))
         row = []
         for qm, dm in (("lidar", "lidar"), ("radar", "radar"), ("radar", "lidar")):
             first = retrieve_descriptors(

@@ -199,28 +199,6 @@ def test_the_signature_shortlist_searches_as_the_evaluation_settings_say(
     assert seen and all(kw["backend"] == "kdtree" and kw["auto_probes"] == 3 for kw in seen)
 
 
-def test_the_signature_shortlist_compares_signatures_as_the_setting_says(
-    tmp_path: Path, town, monkeypatch
-):
-    """`--set evaluation.joint_signature_norm=unit` reaches `--shortlist signature`: the
-    places' and the scans' signatures are searched with the DC term zero and unit length."""
-    import radar2lidar.evaluation.knn as knn_module
-    from radar2lidar.evaluation.signature_norm import dc_position
-
-    seen, knn = [], knn_module.knn
-    monkeypatch.setattr(
-        knn_module, "knn", lambda db, q, *a, **kw: seen.append((db, q)) or knn(db, q, *a, **kw)
-    )
-    res = _run([str(town["query"]), "--database", str(town["database"]), "--out",
-                str(tmp_path / "o"), "--no-refine", "--shortlist", "signature",
-                "--set", "evaluation.joint_signature_norm=unit"])  # fmt: skip
-    assert res.exit_code == 0, res.output
-    assert seen
-    for rows in (r for pair in seen for r in pair):
-        np.testing.assert_allclose(np.linalg.norm(rows, axis=1), 1.0, atol=1e-5)
-        assert (rows[:, dc_position(int(rows.shape[1] ** 0.5))] == 0).all()
-
-
 def test_an_unknown_shortlist_names_the_choices(tmp_path: Path, town):
     res = _run([str(town["query"]), "--database", str(town["database"]), "--out",
                 str(tmp_path / "o"), "--shortlist", "kd-tree"])  # fmt: skip

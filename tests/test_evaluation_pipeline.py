@@ -349,8 +349,7 @@ def test_scan_context_weight_reorders_the_same_shortlist_by_the_summed_distance(
     from radar2lidar.pipelines.evaluate import run_tasks
 
     db, q = load_sessions(*pair)
-    embedders = {"joint": FakeEmbedder("joint")}
-    bank = DescriptorBank({"database": db, "query": q}, embedders, joint_signature_norm="raw")
+    bank = DescriptorBank({"database": db, "query": q}, {"joint": FakeEmbedder("joint")})
     plain_cfg = EvaluationConfig(tasks=("R2L",), rerank_candidates=20, exhaustive_candidates=20)
     fused_cfg = plain_cfg.model_copy(update={"rerank_scan_context_weight": 3.0})
     plain = run_tasks(bank, plain_cfg, with_pr=False, methods=RERANK_METHODS)

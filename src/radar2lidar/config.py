@@ -18,13 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from radar2lidar.errors import ConfigError
 from radar2lidar.io_utils import write_text_atomic
-from radar2lidar.vocabulary import (
-    RADAR_INPUTS,
-    SIGNATURE_NORMS,
-    TASKS,
-    TRAINING_METHODS,
-    VARIANTS,
-)
+from radar2lidar.vocabulary import RADAR_INPUTS, TASKS, TRAINING_METHODS, VARIANTS
 
 ENV_PREFIX = "RADAR2LIDAR__"
 
@@ -216,11 +210,6 @@ class EvaluationConfig(Section):
         description="both re-rankings order their candidates by the embeddings' distance plus "
         "this times Scan Context's (0: embeddings only; chosen on simulation: "
         "benchmarks/rerank_scan_context.py)",
-    )
-    joint_signature_norm: Literal[SIGNATURE_NORMS] = Field(
-        "raw",
-        description="how Joint's signatures are compared: 'raw' as trained (Euclidean), or "
-        "'unit' (DC term removed, unit length: the mean and scale the re-rank ignores)",
     )
     recall_distances: tuple[float, ...] = Field(
         (1.0, 3.0, 5.0, 10.0), description="metres: recall@1 is also reported at each of these"

@@ -44,9 +44,6 @@ VARIANTS = ("shared", "separate", "separate-transform")
 # what the radar branch sees of a prepared radar image (model/radar_input.py)
 RADAR_INPUTS = ("as_prepared", "ring_floor")
 
-# how Joint's signatures are compared (evaluation/signature_norm.py)
-SIGNATURE_NORMS = ("raw", "unit")
-
 
 def signature_method(method: str) -> str:
     """The method whose descriptors an evaluated method retrieves with first (the re-ranked

@@ -9,7 +9,6 @@ from typing import Any
 import numpy as np
 
 from radar2lidar.errors import DatasetError
-from radar2lidar.evaluation.signature_norm import compared_signatures
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
 from radar2lidar.vocabulary import (
     METHODS,
@@ -74,13 +73,8 @@ class DescriptorBank:
         sessions: Mapping[str, PreparedSequence],
         embedders: Mapping[str, Any],
         log: Callable[[str], None] = lambda s: None,
-        *,
-        joint_signature_norm: str,
     ):
-        """`joint_signature_norm` is `evaluation.joint_signature_norm`: Joint's signatures are
-        kept as they are compared, so every search, index and measure of them agrees."""
         self.sessions, self.embedders, self.log = sessions, embedders, log
-        self.joint_signature_norm = joint_signature_norm
         self._cache: dict[tuple[str, str, str], np.ndarray] = {}
 
     def embedder(self, method: str, modality: str) -> Any | None:
@@ -115,9 +109,7 @@ class DescriptorBank:
         self.log(f"Joint signatures and embeddings of the {session} {modality} frames")
         images = self.sessions[session].images(modality)
         emb, sig = self.embedder("joint", modality).embeddings_and_signatures(images, modality)
-        self._cache[("joint", session, modality)] = compared_signatures(
-            sig, self.joint_signature_norm
-        )
+        self._cache[("joint", session, modality)] = sig
         self._cache[("joint embeddings", session, modality)] = emb
 
     def embeddings(self, method: str, session: str, modality: str) -> np.ndarray:
@@ -142,9 +134,7 @@ class DescriptorBank:
         descriptor computed so far (a database grown by appended places is embedded once)."""
         sessions = dict(self.sessions)
         sessions[session] = sessions[session].select(np.arange(n), sessions[session].name)
-        bank = DescriptorBank(
-            sessions, self.embedders, self.log, joint_signature_norm=self.joint_signature_norm
-        )
+        bank = DescriptorBank(sessions, self.embedders, self.log)
         # descriptors per frame are sliced; an index learned from the frames is built anew
         bank._cache = {
             k: v[:n] if k[1] == session else v

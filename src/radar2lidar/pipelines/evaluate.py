@@ -192,8 +192,7 @@ def evaluate(
     warnings = settings_warnings(db_seq, q_seq)
     for w in warnings:
         log(f"[yellow]warning[/]: {w}")
-    sessions = {"database": db_seq, "query": q_seq}
-    bank = DescriptorBank(sessions, embedders, log, joint_signature_norm=cfg.joint_signature_norm)
+    bank = DescriptorBank({"database": db_seq, "query": q_seq}, embedders, log)
     t0 = time.perf_counter()
     retrievals = run_tasks(bank, cfg, methods=methods, log=log)
     metrics: dict[str, Any] = {

@@ -34,7 +34,6 @@ from radar2lidar.datasets.occupancy_map import load_pose_file
 from radar2lidar.errors import DatasetError
 from radar2lidar.evaluation.localization import accepted_pr, localization_metrics, pose_errors
 from radar2lidar.evaluation.rerank import shift_to_yaw
-from radar2lidar.evaluation.signature_norm import compared_signatures
 from radar2lidar.io_utils import (
     locks_output,
     write_csv_atomic,
@@ -170,8 +169,7 @@ class PlaceSearch:
             return
         from radar2lidar.evaluation.exhaustive_rerank import coarse_index
 
-        signatures, features = dbs.joint_features(embedder, db, cache)  # cached as computed
-        self.signatures = compared_signatures(signatures, evaluation.joint_signature_norm)
+        self.signatures, features = dbs.joint_features(embedder, db, cache)
         self.spectra = unit_spectra(features)
         self.coarse = None
         if opts.shortlist == "coarse" and self.k < self.places:
@@ -188,7 +186,6 @@ class PlaceSearch:
 
         q_feat, q_sig = self.embedder.embeddings_and_signatures(images / np.float32(255), "radar")
         if self.coarse is None:  # the signature's index, as `evaluate` searches it
-            q_sig = compared_signatures(q_sig, self.evaluation.joint_signature_norm)
             _, cand = knn_from_config(self.signatures, q_sig, self.k, self.evaluation)
         else:  # every place scored by the embeddings' low-pass correlation
             cand = np.argpartition(-self.coarse.scores(q_feat), self.k - 1, axis=1)[:, : self.k]

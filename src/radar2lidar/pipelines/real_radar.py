@@ -138,12 +138,7 @@ def score_queries(
     )
     embedders = load_embedders(runs, db.radar_sc.shape[1:])
     twins = {} if twin_path is None else {"twin": load_prepared(twin_path)}
-    bank = DescriptorBank(
-        {"database": db, "query": q, **twins},
-        embedders,
-        make_logger(progress),
-        joint_signature_norm=ev.joint_signature_norm,
-    )
+    bank = DescriptorBank({"database": db, "query": q, **twins}, embedders, make_logger(progress))
     retrievals = {m: per["R2L"] for m, per in run_tasks(bank, ev).items()}
     transfer = (
         bank_transfer(bank, HEADLINE_M, real="query") if twins and "joint" in embedders else None

@@ -85,8 +85,7 @@ def run_scale_study(
     grown = with_distractors(database, pool, counts[-1])
     embedders = load_embedders(runs, database.radar_sc.shape[1:])
     extra = {} if twins is None else {"twin": twins}
-    sessions = {"database": grown, **queries, **extra}
-    full = DescriptorBank(sessions, embedders, log, joint_signature_norm=cfg.joint_signature_norm)
+    full = DescriptorBank({"database": grown, **queries, **extra}, embedders, log)
     _warm(full, list(queries), skip)
     timing = cfg.model_copy(update={"tasks": ("R2L",)})
     result: dict[str, Any] = {name: {} for name in queries}

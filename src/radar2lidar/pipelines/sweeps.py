@@ -74,9 +74,7 @@ def sweep_distance(
     db, q = load_sessions(Path(database), Path(query))
     runs = {k: v for k, v in (runs or {}).items() if v is not None}
     embedders = load_embedders(runs, db.radar_sc.shape[1:])
-    bank = DescriptorBank(
-        {"database": db, "query": q}, embedders, joint_signature_norm=cfg.joint_signature_norm
-    )
+    bank = DescriptorBank({"database": db, "query": q}, embedders)
     rows = _score(bank, cfg, distances, tuple(METHODS), make_logger(progress))
     write_csv_atomic(out / "sweep_distance.csv", rows)
     plot_sweep(
@@ -129,9 +127,7 @@ def sweep_training(
         log(f"training {parameter} = {value} -> {run_dir}")
         run = train(run_cfg, list(train_paths), run_dir, resume=True, progress=progress)
         bank = DescriptorBank(
-            {"database": db, "query": q},
-            load_embedders({"joint": run}, db.radar_sc.shape[1:]),
-            joint_signature_norm=cfg.evaluation.joint_signature_norm,
+            {"database": db, "query": q}, load_embedders({"joint": run}, db.radar_sc.shape[1:])
         )
         d = cfg.evaluation.distance_threshold
         for r in _score(bank, cfg.evaluation, [d], ("joint",), log):
