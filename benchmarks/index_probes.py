@@ -21,8 +21,8 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
-from rerank_scan_context import between_reported
-from scale_geometry import add_study_arguments, study_places
+from rerank_scan_context import case_a_sessions
+from scale_geometry import add_study_arguments
 
 from radar2lidar.config import load_config
 from radar2lidar.evaluation.ann import PROBE_DIVISOR, ann_search, build_index, plan_index
@@ -32,7 +32,6 @@ from radar2lidar.evaluation.rerank import ScanContextTerm, rerank_distances
 from radar2lidar.evaluation.scale import SHORTLIST, scale_metrics
 from radar2lidar.io_utils import write_json_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders
-from radar2lidar.pipelines.distractors import with_distractors
 
 DIVISORS = (8, 4, 2, 1)  # one cell in 8 (the default before this rule), ..., every cell
 TIE = 1.0  # points of score within which the smaller fraction wins
@@ -96,13 +95,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     cfg = load_config("cpu").evaluation
-    database, simulated, pool, _, _ = study_places(
-        args.bench, args.map, args.maps, args.cache, args.towns, args.distractors
-    )
-    sessions = {
-        "database": with_distractors(database, pool, args.distractors),
-        "query": between_reported(simulated, args.reported_queries),
-    }
+    sessions, _ = case_a_sessions(args, args.distractors)
     models = {}
     for run in args.checkpoint:
         print(f"{run}: {len(sessions['query'])} seq07 frames, {args.distractors:,} wrong places")

@@ -21,8 +21,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from rerank_scan_context import between_reported
-from scale_geometry import add_study_arguments, study_places
+from rerank_scan_context import case_a_sessions
+from scale_geometry import add_study_arguments
 
 from radar2lidar.config import EvaluationConfig, load_config
 from radar2lidar.evaluation.knn import knn_from_config, warm_index
@@ -31,7 +31,6 @@ from radar2lidar.evaluation.rerank import ScanContextTerm, rerank
 from radar2lidar.evaluation.retrieval import Retrieval
 from radar2lidar.io_utils import write_json_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders
-from radar2lidar.pipelines.distractors import with_distractors
 from radar2lidar.pipelines.evaluate import run_tasks
 
 LENGTHS = (100, 150, 200, 250)  # today's, ..., the longest 10 ms a query can hold at 100,000
@@ -103,18 +102,12 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     cfg = load_config("cpu").evaluation.model_copy(update={"tasks": ("R2L",)})
-    database, simulated, pool, _, _ = study_places(
-        args.bench, args.map, args.maps, args.cache, args.towns, max(SIZES)
-    )
-    sessions = {
-        "database": with_distractors(database, pool, max(SIZES)),
-        "query": between_reported(simulated, args.reported_queries),
-    }
+    sessions, places = case_a_sessions(args, max(SIZES))
     models = {}
     for run in args.checkpoint:
         print(f"{run}: {len(sessions['query'])} seq07 frames")
         full = DescriptorBank(sessions, load_embedders({"joint": run}), print)
-        models[str(run)] = model_case(full, len(database), cfg)
+        models[str(run)] = model_case(full, places, cfg)
     chosen, score = choose(models)
     print("score (mean Joint + re-rank R@1 over the models and sizes): "
           + ", ".join(f"{k} {s:.2f}" for k, s in score.items()))  # fmt: skip

@@ -47,6 +47,22 @@ def between_reported(seq: PreparedSequence, reported: int) -> PreparedSequence:
     return seq.select(np.setdiff1d(half, shown), f"{seq.name}_between")
 
 
+def case_a_sessions(
+    args: argparse.Namespace, wrong: int
+) -> tuple[dict[str, PreparedSequence], int]:
+    """Case A's sessions, from `add_study_arguments`' options and `--reported-queries`: the
+    map-built database grown by `wrong` wrong places, and the seq07 frames between the reported
+    ones; with the number of the map's own places, which lead the database."""
+    database, simulated, pool, _, _ = study_places(
+        args.bench, args.map, args.maps, args.cache, args.towns, wrong
+    )
+    sessions = {
+        "database": with_distractors(database, pool, wrong),
+        "query": between_reported(simulated, args.reported_queries),
+    }
+    return sessions, len(database)
+
+
 def case_recalls(
     bank: DescriptorBank, distance: float, weights=WEIGHTS
 ) -> dict[str, dict[str, float]]:
