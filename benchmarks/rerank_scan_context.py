@@ -127,16 +127,12 @@ def main() -> None:
     distance = load_config("cpu").evaluation.distance_threshold
     cases = {}
 
-    database, simulated, pool, _, _ = study_places(
-        args.bench, args.map, args.maps, args.cache, args.towns, max(counts)
-    )
-    queries = between_reported(simulated, args.reported_queries)
-    grown = with_distractors(database, pool, max(counts))
-    full = DescriptorBank({"database": grown, "query": queries}, embedders, print)
+    sessions, places = case_a_sessions(args, max(counts))
+    full = DescriptorBank(sessions, embedders, print)
     for n in counts:
-        name = f"A: {len(queries)} seq07 frames, map-built, {n:,} wrong places"
+        name = f"A: {len(sessions['query'])} seq07 frames, map-built, {n:,} wrong places"
         print(name)
-        cases[name] = case_recalls(full.head("database", len(database) + n), distance)
+        cases[name] = case_recalls(full.head("database", places + n), distance)
 
     cfg = load_config("cpu", None, ["simulation.stride=2"])
     sources = default_sources(args.maps)
