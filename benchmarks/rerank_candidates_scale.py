@@ -41,7 +41,7 @@ BUDGET_MS = 10.0  # the issue's time a query at 100,000 places, one at a time
 
 def recall(bank: DescriptorBank, cfg: EvaluationConfig) -> float:
     """R@1 % within the threshold of Joint + re-rank as `evaluate` runs it."""
-    r = run_tasks(bank, cfg, query_session="query", methods=("joint_rerank",), with_pr=False)
+    r = run_tasks(bank, cfg, methods=("joint_rerank",), with_pr=False)
     q, db = bank.sessions["query"], bank.sessions["database"]
     top1 = r["joint_rerank"]["R2L"].ranking[:, :1]
     d = cfg.distance_threshold
@@ -75,8 +75,11 @@ def model_case(full: DescriptorBank, base: int, cfg: EvaluationConfig) -> dict:
             hit = recall(bank, cfg.model_copy(update={"rerank_candidates": k}))
             out["recall"][str(size)][str(k)] = hit
             print(f"  {size:,} wrong places, {k} candidates: R@1 {hit:.1f} %")
+    largest = full.head("database", base + max(SIZES))
     for k in LENGTHS:
-        out["ms"][str(k)] = ms_one_at_a_time(bank, cfg.model_copy(update={"rerank_candidates": k}))
+        out["ms"][str(k)] = ms_one_at_a_time(
+            largest, cfg.model_copy(update={"rerank_candidates": k})
+        )
         print(f"  {k} candidates: {out['ms'][str(k)]:.1f} ms a query one at a time")
     return out
 
