@@ -25,6 +25,7 @@ from rerank_scan_context import case_a_sessions
 from scale_geometry import add_study_arguments
 
 from radar2lidar.config import EvaluationConfig, load_config
+from radar2lidar.evaluation.density import rescaled_shortlist
 from radar2lidar.evaluation.knn import knn_from_config, warm_index
 from radar2lidar.evaluation.metrics import recall_by_distance
 from radar2lidar.evaluation.rerank import ScanContextTerm, rerank
@@ -49,19 +50,26 @@ def recall(bank: DescriptorBank, cfg: EvaluationConfig) -> float:
 
 
 def ms_one_at_a_time(bank: DescriptorBank, cfg: EvaluationConfig) -> float:
-    """Joint + re-rank's milliseconds a query, each query searched and re-ranked alone (the
-    signatures' index built beforehand, as a map's is)."""
+    """Joint + re-rank's milliseconds a query, each query searched (and its shortlist rescaled,
+    where `evaluation.density_neighbours` asks it) and re-ranked alone (the signatures' index
+    and the places' scales built beforehand, as a map's are)."""
     q, db = bank.sessions["query"], bank.sessions["database"]
     db_sig, q_sig = bank.get("joint", "database", "lidar"), bank.get("joint", "query", "radar")
     db_emb, q_emb = (bank.embeddings("joint", s, m) for s, m in [("database", "lidar"),
                                                                   ("query", "radar")])  # fmt: skip
     warm_index(db_sig, cfg)
-    k = cfg.rerank_candidates
+    k, scales = cfg.rerank_candidates, None
+    if cfg.density_neighbours:
+        scales = bank.place_scales("joint", "database", "lidar", cfg.density_neighbours)
+    pool = k if scales is None else max(k, cfg.density_pool)
     t0 = time.perf_counter()
     for i in range(len(q)):
-        dist, idx = knn_from_config(db_sig, q_sig[i : i + 1], k, cfg)
+        dist, idx = knn_from_config(db_sig, q_sig[i : i + 1], pool, cfg)
+        first = Retrieval(idx, dist)
+        if scales is not None:
+            first = rescaled_shortlist(first, scales, cfg.density_exponent, pool)
         term = ScanContextTerm(q.radar_sc[i : i + 1], db.lidar_sc, cfg.rerank_scan_context_weight)
-        rerank(Retrieval(idx, dist), q_emb[i : i + 1], db_emb, k, term)
+        rerank(first, q_emb[i : i + 1], db_emb, k, term)
     return 1000.0 * (time.perf_counter() - t0) / len(q)
 
 

@@ -211,6 +211,18 @@ class EvaluationConfig(Section):
         "this times Scan Context's (0: embeddings only; chosen on simulation: "
         "benchmarks/rerank_scan_context.py)",
     )
+    density_neighbours: int = Field(
+        0,
+        ge=0,
+        description="Joint + re-rank: divide each shortlisted place's signature distance by its "
+        "mean distance to this many nearest other places (0: off; evaluation.density)",
+    )
+    density_exponent: float = Field(
+        0.5, gt=0, description="the power of that mean distance the distance is divided by"
+    )
+    density_pool: int = Field(
+        1000, gt=0, description="signature neighbours re-ordered so before the re-rank's first"
+    )
     recall_distances: tuple[float, ...] = Field(
         (1.0, 3.0, 5.0, 10.0), description="metres: recall@1 is also reported at each of these"
     )

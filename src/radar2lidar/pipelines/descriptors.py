@@ -129,6 +129,18 @@ class DescriptorBank:
             self._cache[key] = coarse_index(self.embeddings(method, session, modality))
         return self._cache[key]
 
+    def place_scales(self, method: str, session: str, modality: str, neighbours: int):
+        """Each place's neighbourhood scale for the signature shortlist (`evaluation.density`):
+        learned from the whole session, so `head` builds it anew."""
+        from radar2lidar.evaluation.density import place_scales
+
+        key = (f"{signature_method(method)} scales {neighbours}", session, modality)
+        if key not in self._cache:
+            sig = self.get(method, session, modality)
+            scales = place_scales(sig, self.sessions[session].poses, neighbours)
+            self._cache[key] = (scales,)  # not an array: `head` does not slice it
+        return self._cache[key][0]
+
     def head(self, session: str, n: int) -> DescriptorBank:
         """A bank whose `session` is that session's first `n` frames, sharing every per-frame
         descriptor computed so far (a database grown by appended places is embedded once)."""

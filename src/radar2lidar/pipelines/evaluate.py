@@ -15,6 +15,7 @@ import numpy as np
 
 from radar2lidar.baselines.scan_context import sc_distance_rows
 from radar2lidar.config import EvaluationConfig
+from radar2lidar.evaluation.density import rescaled_shortlist
 from radar2lidar.evaluation.exhaustive_rerank import exhaustive_rerank
 from radar2lidar.evaluation.knn import pairwise_distances
 from radar2lidar.evaluation.loop_closure import (
@@ -108,9 +109,10 @@ def _rerank(
             index=index,
             scan_context=term,
         )
-    # a shortlist as long as the re-ranking needs, beyond the reported ranking
+    # a shortlist as long as the re-ranking (and its rescaling) needs, beyond the reported ranking
+    pool = cfg.density_pool if cfg.density_neighbours else 0
     shortlist = cfg.model_copy(
-        update={"max_n": max(ranking_length(db_size, cfg), cfg.rerank_candidates)}
+        update={"max_n": max(ranking_length(db_size, cfg), cfg.rerank_candidates, pool)}
     )
     first = retrieve_descriptors(
         bank.get(method, q_session, q_mod),
@@ -118,6 +120,9 @@ def _rerank(
         shortlist,
         with_pr=False,
     )
+    if cfg.density_neighbours:
+        scales = bank.place_scales(method, db_session, db_mod, cfg.density_neighbours)
+        first = rescaled_shortlist(first, scales, cfg.density_exponent, pool)
     return rerank(first, q_emb, db_emb, cfg.rerank_candidates, term)
 
 
