@@ -136,6 +136,12 @@ class TrainingConfig(Section):
     lr_decay: float = Field(0.9, gt=0, le=1, description="exponential decay per epoch")
     batch_size: int = Field(16, gt=0)
     epochs: int = Field(6, gt=0)
+    average_from_epoch: int = Field(
+        0,
+        ge=0,
+        description="the run's model: the weights after every step from this epoch (counted "
+        "from 1) on, averaged (0: the last step's; training.averaging)",
+    )
     triplets_per_epoch: int = Field(8000, gt=0)
     margin: float = Field(1.0, gt=0, description="triplet margin m")
     disco_margins: tuple[float, float] = Field((0.5, 0.2), description="quadruplet margins")
@@ -178,6 +184,15 @@ class TrainingConfig(Section):
         if self.memory_frames and (self.method != "joint" or self.mining != "batch-hard"):
             raise ValueError(
                 "training.memory_frames needs training.method=joint and training.mining=batch-hard"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _average_within_training(self) -> TrainingConfig:
+        if self.average_from_epoch > self.epochs:
+            raise ValueError(
+                f"training.average_from_epoch={self.average_from_epoch} is past the last epoch "
+                f"(training.epochs={self.epochs})"
             )
         return self
 

@@ -2,7 +2,9 @@
 
 A run directory holds `config.yaml` (the whole configuration) and `checkpoints/epoch_NNNN/`,
 one per finished epoch, each written atomically:
-- `model.safetensors`: network weights, with the model config and method in its metadata;
+- `model.safetensors`: network weights, with the model config and method in its metadata
+  (with `training.average_from_epoch`, the averaged weights, and `training.safetensors` the
+  last step's, which a resumed run trains on from);
 - `optimizer.safetensors`: Adam moments and the torch RNG state;
 - `state.json`: epoch, optimizer hyper-parameters, scheduler state, loss history.
 """
@@ -29,6 +31,7 @@ CONFIG_NAME = "config.yaml"
 CHECKPOINTS = "checkpoints"
 MODEL_FILE = "model.safetensors"
 OPTIM_FILE = "optimizer.safetensors"
+TRAINING_WEIGHTS_FILE = "training.safetensors"  # beside an averaged model: the last step's
 STATE_FILE = "state.json"
 _EPOCH_DIR = re.compile(r"^epoch_(\d{4,})$")
 
@@ -186,10 +189,18 @@ def save_checkpoint(
     scheduler: torch.optim.lr_scheduler.LRScheduler,
     cfg: Radar2LidarConfig,
     history: list[dict[str, Any]],
+    averaged: nn.Module | None = None,
+    averaged_steps: int = 0,
 ) -> Path:
-    """Write checkpoints/epoch_NNNN atomically; returns its path."""
+    """Write checkpoints/epoch_NNNN atomically; returns its path. With `averaged` weights (over
+    `averaged_steps` steps) those are the model, and `network`'s, which training goes on from,
+    are kept beside it."""
     final = Path(run_dir) / CHECKPOINTS / f"epoch_{epoch:04d}"
-    weights = {k: v.detach().cpu().contiguous() for k, v in network.state_dict().items()}
+
+    def tensors(module: nn.Module) -> dict[str, torch.Tensor]:
+        return {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
+
+    weights = tensors(network if averaged is None else averaged)
     meta = {
         "format": "radar2lidar-weights-1",
         "method": cfg.training.method,
@@ -201,15 +212,16 @@ def save_checkpoint(
     with atomic_directory(final) as tmp:
         save_safetensors(weights, tmp / MODEL_FILE, meta)
         save_safetensors(opt_tensors, tmp / OPTIM_FILE)
-        write_json_atomic(
-            tmp / STATE_FILE,
-            {
-                "epoch": epoch,
-                "optimizer": opt_meta,
-                "scheduler": scheduler.state_dict(),
-                "history": history,
-            },
-        )
+        state = {
+            "epoch": epoch,
+            "optimizer": opt_meta,
+            "scheduler": scheduler.state_dict(),
+            "history": history,
+        }
+        if averaged is not None:
+            save_safetensors(tensors(network), tmp / TRAINING_WEIGHTS_FILE, meta)
+            state["averaged_steps"] = averaged_steps
+        write_json_atomic(tmp / STATE_FILE, state)
     return final
 
 
@@ -219,9 +231,11 @@ def load_training_state(
     optimizer: torch.optim.Optimizer,
     scheduler: torch.optim.lr_scheduler.LRScheduler,
 ) -> dict[str, Any]:
-    """Restore weights, optimizer, scheduler and RNG in place; returns the state.json content."""
+    """Restore weights, optimizer, scheduler and RNG in place; returns the state.json content.
+    `network` gets the weights training goes on from (not an average the model may be)."""
     ckpt = Path(ckpt)
-    load_weights(ckpt / MODEL_FILE, network)
+    training = ckpt / TRAINING_WEIGHTS_FILE
+    load_weights(training if training.is_file() else ckpt / MODEL_FILE, network)
     state_path = ckpt / STATE_FILE
     try:
         state = json.loads(state_path.read_text())

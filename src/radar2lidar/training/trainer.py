@@ -8,6 +8,7 @@ trains data-parallel (`training.distributed`); without it nothing changes.
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 from collections.abc import Sequence
@@ -26,9 +27,11 @@ from radar2lidar.errors import ConfigError, DatasetError
 from radar2lidar.io_utils import output_lock, write_csv_atomic, write_json_atomic
 from radar2lidar.model.checkpoint import (
     CONFIG_NAME,
+    MODEL_FILE,
     checkpoint_epoch,
     latest_checkpoint,
     load_training_state,
+    load_weights,
     read_run_config,
     save_checkpoint,
 )
@@ -42,6 +45,7 @@ from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.preprocessing.store import load_prepared
 from radar2lidar.training import distributed
 from radar2lidar.training.augmentation import augment_radar, batch_generator
+from radar2lidar.training.averaging import WeightAverage
 from radar2lidar.training.distributed import Ranks
 from radar2lidar.training.memory import SignatureMemory
 from radar2lidar.training.sampling import TupleSampler
@@ -345,7 +349,7 @@ def _train(
         synchronise_batchnorm(net, device)
     optimizer = torch.optim.Adam(net.parameters(), lr=tc.lr)
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=tc.lr_decay)
-    start, history = 0, []
+    start, history, average = 0, [], None
     ckpt = latest_checkpoint(out)
     if ranks is not None:
         distributed.agreed_epoch(checkpoint_epoch(ckpt), ranks, out)
@@ -358,6 +362,10 @@ def _train(
         _check_resumable(out, cfg, data.sources)
         state = load_training_state(ckpt, net, optimizer, scheduler)
         start, history = state["epoch"], state["history"]
+        if state.get("averaged_steps"):
+            averaged = copy.deepcopy(net)
+            load_weights(ckpt / MODEL_FILE, averaged)
+            average = WeightAverage(averaged, state["averaged_steps"])
     model = net if ranks is None else distributed.wrap(net, ranks)
     if main:
         out.mkdir(parents=True, exist_ok=True)
@@ -390,6 +398,9 @@ def _train(
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
+            if tc.average_from_epoch and epoch + 1 >= tc.average_from_epoch:
+                average = average or WeightAverage(net)
+                average.update(net)
             value = float(loss.detach())
             if ranks is not None:
                 value = distributed.mean_over_ranks(value, ranks)
@@ -405,8 +416,14 @@ def _train(
             )
         scheduler.step()
         recalibrate_batchnorm(model, data, tuples, cfg, ranks)
+        averaged = None if average is None else average.network(net)
+        if averaged is not None:
+            recalibrate_batchnorm(averaged, data, tuples, cfg, ranks)
         if main:
-            save_checkpoint(out, epoch + 1, net, optimizer, scheduler, cfg, history)
+            steps_averaged = 0 if average is None else average.steps
+            save_checkpoint(
+                out, epoch + 1, net, optimizer, scheduler, cfg, history, averaged, steps_averaged
+            )
             write_csv_atomic(out / "metrics.csv", history)
     if history and main:
         from radar2lidar.plotting.training import plot_loss
