@@ -199,6 +199,27 @@ def test_the_signature_shortlist_searches_as_the_evaluation_settings_say(
     assert seen and all(kw["backend"] == "kdtree" and kw["auto_probes"] == 3 for kw in seen)
 
 
+def test_the_signature_shortlist_is_rescaled_as_the_evaluation_settings_say(
+    tmp_path: Path, town, monkeypatch
+):
+    """With evaluation.density_neighbours, `--shortlist signature` rescales its candidates by
+    the places' neighbourhoods, built once from the database's signatures and poses."""
+    import radar2lidar.evaluation.density as density
+
+    calls, scales = [], density.place_scales
+
+    def recorded(signatures, poses, neighbours):
+        calls.append((len(signatures), len(poses), neighbours))
+        return scales(signatures, poses, neighbours)
+
+    monkeypatch.setattr(density, "place_scales", recorded)
+    res = _run([str(town["query"]), "--database", str(town["database"]), "--out",
+                str(tmp_path / "o"), "--no-refine", "--shortlist", "signature", "--candidates",
+                "5", "--set", "evaluation.density_neighbours=3"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert len(calls) == 1 and calls[0][0] == calls[0][1] > 5 and calls[0][2] == 3
+
+
 def test_an_unknown_shortlist_names_the_choices(tmp_path: Path, town):
     res = _run([str(town["query"]), "--database", str(town["database"]), "--out",
                 str(tmp_path / "o"), "--shortlist", "kd-tree"])  # fmt: skip

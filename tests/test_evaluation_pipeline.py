@@ -367,3 +367,26 @@ def test_scan_context_weight_reorders_the_same_shortlist_by_the_summed_distance(
         np.testing.assert_array_equal(fused_head[:, 0], expected)
         moved += int(np.sum(fused_head[:, 0] != head[:, 0]))
     assert moved > 0  # the weight changed some top-1: the test can tell the two apart
+
+
+def test_density_reorders_the_signature_shortlist_before_the_re_rank(pair):
+    """With evaluation.density_neighbours set, Joint + re-rank shift-searches the first places of
+    the signature's ranking rescaled by each place's neighbourhood, not of the plain ranking."""
+    from radar2lidar.evaluation.density import place_scales, rescaled_shortlist
+    from radar2lidar.evaluation.retrieval import retrieve_descriptors
+    from radar2lidar.pipelines.descriptors import DescriptorBank
+    from radar2lidar.pipelines.evaluate import run_tasks
+
+    db, q = load_sessions(*pair)
+    bank = DescriptorBank({"database": db, "query": q}, {"joint": FakeEmbedder("joint")})
+    plain_cfg = EvaluationConfig(tasks=("R2L",), rerank_candidates=5, max_n=len(db))
+    cfg = plain_cfg.model_copy(update={"density_neighbours": 3, "density_pool": 30})
+    db_sig, q_sig = bank.get("joint", "database", "lidar"), bank.get("joint", "query", "radar")
+    first = retrieve_descriptors(q_sig, db_sig, plain_cfg, with_pr=False)
+    expected = rescaled_shortlist(first, place_scales(db_sig, db.poses, 3), 0.5, 30).ranking
+    got = run_tasks(bank, cfg, with_pr=False, methods=("joint_rerank",))["joint_rerank"]["R2L"]
+    plain = run_tasks(bank, plain_cfg, with_pr=False, methods=("joint_rerank",))
+    np.testing.assert_array_equal(np.sort(got.ranking[:, :5], 1), np.sort(expected[:, :5], 1))
+    np.testing.assert_array_equal(got.ranking[:, 30:], first.ranking[:, 30:])
+    plain_head = plain["joint_rerank"]["R2L"].ranking[:, :5]
+    assert (np.sort(plain_head, 1) != np.sort(got.ranking[:, :5], 1)).any()

@@ -171,9 +171,15 @@ class PlaceSearch:
 
         self.signatures, features = dbs.joint_features(embedder, db, cache)
         self.spectra = unit_spectra(features)
-        self.coarse = None
+        self.coarse = self.scales = None
         if opts.shortlist == "coarse" and self.k < self.places:
             self.coarse = coarse_index(features)
+        elif evaluation.density_neighbours and self.k < self.places:
+            from radar2lidar.evaluation.density import place_scales
+
+            self.scales = place_scales(
+                self.signatures, db.prepared.poses, evaluation.density_neighbours
+            )
 
     def distances(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(distance to every place [Q, M] of uint8 radar images [Q, R, S], and what `shifts`
@@ -182,17 +188,28 @@ class PlaceSearch:
             from radar2lidar.baselines.scan_context import sc_distance_matrix
 
             return sc_distance_matrix(images, self.scan_contexts).astype(np.float64), images
-        from radar2lidar.evaluation.knn import knn_from_config
-
         q_feat, q_sig = self.embedder.embeddings_and_signatures(images / np.float32(255), "radar")
-        if self.coarse is None:  # the signature's index, as `evaluate` searches it
-            _, cand = knn_from_config(self.signatures, q_sig, self.k, self.evaluation)
+        if self.coarse is None:  # the signature's index (and its rescaling), as in `evaluate`
+            cand = self._signature_shortlist(q_sig)
         else:  # every place scored by the embeddings' low-pass correlation
             cand = np.argpartition(-self.coarse.scores(q_feat), self.k - 1, axis=1)[:, : self.k]
         d, _ = correlate(q_feat, self.spectra, self.sectors, cand)
         dist = np.full((len(q_feat), self.places), np.inf)
         np.put_along_axis(dist, cand, d, axis=1)
         return dist, q_feat
+
+    def _signature_shortlist(self, q_sig: np.ndarray) -> np.ndarray:
+        from radar2lidar.evaluation.density import rescaled_shortlist
+        from radar2lidar.evaluation.knn import knn_from_config
+        from radar2lidar.evaluation.retrieval import Retrieval
+
+        ev = self.evaluation
+        pool = self.k if self.scales is None else max(self.k, ev.density_pool)
+        dist, cand = knn_from_config(self.signatures, q_sig, min(pool, self.places), ev)
+        if self.scales is not None:
+            first = Retrieval(cand, dist)
+            cand = rescaled_shortlist(first, self.scales, ev.density_exponent, pool).ranking
+        return cand[:, : self.k]
 
     def shifts(self, features: np.ndarray, chosen: np.ndarray) -> np.ndarray:
         """The sub-sector shift of each query [Q] against its chosen place."""
