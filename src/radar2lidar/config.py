@@ -236,7 +236,10 @@ class EvaluationConfig(Section):
         0.5, gt=0, description="the power of that mean distance the distance is divided by"
     )
     density_pool: int = Field(
-        1000, gt=0, description="signature neighbours re-ordered so before the re-rank's first"
+        1000,
+        gt=0,
+        description="signature neighbours put in that scaled order before the re-rank takes its "
+        "first evaluation.rerank_candidates",
     )
     recall_distances: tuple[float, ...] = Field(
         (1.0, 3.0, 5.0, 10.0), description="metres: recall@1 is also reported at each of these"
