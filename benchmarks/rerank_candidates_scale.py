@@ -105,8 +105,10 @@ def choose(models: dict[str, dict]) -> tuple[int, dict[str, float]]:
     return chosen, score
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def case_a_setup(description: str) -> tuple[argparse.Namespace, EvaluationConfig, dict, int]:
+    """What the rule scripts on case A start with: their options, the evaluation's defaults for
+    R2L, and case A's sessions at the largest size with the number of the map's own places."""
+    ap = argparse.ArgumentParser(description=description)
     add_study_arguments(ap)
     ap.add_argument("--checkpoint", type=Path, action="append", required=True)
     ap.add_argument("--reported-queries", type=int, default=100, help="scale_geometry's")
@@ -114,6 +116,11 @@ def main() -> None:
     args = ap.parse_args()
     cfg = load_config("cpu").evaluation.model_copy(update={"tasks": ("R2L",)})
     sessions, places = case_a_sessions(args, max(SIZES))
+    return args, cfg, sessions, places
+
+
+def main() -> None:
+    args, cfg, sessions, places = case_a_setup(__doc__.split("\n\n")[0])
     models = {}
     for run in args.checkpoint:
         print(f"{run}: {len(sessions['query'])} seq07 frames")

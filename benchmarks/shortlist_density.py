@@ -16,17 +16,13 @@ a time at the largest size beside today's. The real scans are never loaded.
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import time
-from pathlib import Path
 
 import numpy as np
-from rerank_candidates_scale import SIZES, ms_one_at_a_time, recall
-from rerank_scan_context import case_a_sessions
-from scale_geometry import add_study_arguments
+from rerank_candidates_scale import SIZES, case_a_setup, ms_one_at_a_time, recall
 
-from radar2lidar.config import EvaluationConfig, load_config
+from radar2lidar.config import EvaluationConfig
 from radar2lidar.io_utils import write_json_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders
 
@@ -60,14 +56,7 @@ def model_case(full: DescriptorBank, base: int, cfg: EvaluationConfig) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    add_study_arguments(ap)
-    ap.add_argument("--checkpoint", type=Path, action="append", required=True)
-    ap.add_argument("--reported-queries", type=int, default=100, help="scale_geometry's")
-    ap.add_argument("--out", type=Path, default=None)
-    args = ap.parse_args()
-    cfg = load_config("cpu").evaluation.model_copy(update={"tasks": ("R2L",)})
-    sessions, places = case_a_sessions(args, max(SIZES))
+    args, cfg, sessions, places = case_a_setup(__doc__.split("\n\n")[0])
     fulls, models = {}, {}
     for run in args.checkpoint:
         print(f"{run}: {len(sessions['query'])} seq07 frames")
