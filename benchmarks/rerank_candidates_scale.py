@@ -25,11 +25,10 @@ from rerank_scan_context import case_a_sessions
 from scale_geometry import add_study_arguments
 
 from radar2lidar.config import EvaluationConfig, load_config
-from radar2lidar.evaluation.density import rescaled_shortlist
-from radar2lidar.evaluation.knn import knn_from_config, warm_index
+from radar2lidar.evaluation.density import signature_shortlist
+from radar2lidar.evaluation.knn import warm_index
 from radar2lidar.evaluation.metrics import recall_by_distance
 from radar2lidar.evaluation.rerank import ScanContextTerm, rerank
-from radar2lidar.evaluation.retrieval import Retrieval
 from radar2lidar.io_utils import write_json_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders
 from radar2lidar.pipelines.evaluate import run_tasks
@@ -61,13 +60,9 @@ def ms_one_at_a_time(bank: DescriptorBank, cfg: EvaluationConfig) -> float:
     k, scales = cfg.rerank_candidates, None
     if cfg.density_neighbours:
         scales = bank.place_scales("joint", "database", "lidar", cfg.density_neighbours)
-    pool = k if scales is None else max(k, cfg.density_pool)
     t0 = time.perf_counter()
     for i in range(len(q)):
-        dist, idx = knn_from_config(db_sig, q_sig[i : i + 1], pool, cfg)
-        first = Retrieval(idx, dist)
-        if scales is not None:
-            first = rescaled_shortlist(first, scales, cfg.density_exponent, pool)
+        first = signature_shortlist(db_sig, q_sig[i : i + 1], k, cfg, scales)
         term = ScanContextTerm(q.radar_sc[i : i + 1], db.lidar_sc, cfg.rerank_scan_context_weight)
         rerank(first, q_emb[i : i + 1], db_emb, k, term)
     return 1000.0 * (time.perf_counter() - t0) / len(q)

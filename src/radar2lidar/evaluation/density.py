@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from radar2lidar.config import EvaluationConfig
+from radar2lidar.evaluation.knn import knn_from_config
 from radar2lidar.evaluation.retrieval import Retrieval
 
 EXCLUDED_M = 80.0  # the sensor's range: a place's own street seen again is not another place
@@ -61,3 +63,20 @@ def rescaled_shortlist(
     tail = np.full(first.ranking[:, k:].shape, np.inf, np.float32)
     distances = np.concatenate([np.take_along_axis(dist, order, 1), tail], axis=1)
     return Retrieval(ranking, distances.astype(np.float32))
+
+
+def signature_shortlist(
+    database: np.ndarray,
+    queries: np.ndarray,
+    k: int,
+    cfg: EvaluationConfig,
+    scales: np.ndarray | None = None,
+) -> Retrieval:
+    """The nearest signatures by the configured index, at least `k` of them (all, if fewer);
+    with the places' `scales`, the first `cfg.density_pool` re-ordered by `rescaled_shortlist`."""
+    pool = 0 if scales is None else cfg.density_pool
+    dist, idx = knn_from_config(database, queries, min(max(k, pool), len(database)), cfg)
+    first = Retrieval(idx, dist)
+    if scales is None:
+        return first
+    return rescaled_shortlist(first, scales, cfg.density_exponent, pool)

@@ -15,7 +15,7 @@ import numpy as np
 
 from radar2lidar.baselines.scan_context import sc_distance_rows
 from radar2lidar.config import EvaluationConfig
-from radar2lidar.evaluation.density import rescaled_shortlist
+from radar2lidar.evaluation.density import signature_shortlist
 from radar2lidar.evaluation.exhaustive_rerank import exhaustive_rerank
 from radar2lidar.evaluation.knn import pairwise_distances
 from radar2lidar.evaluation.loop_closure import (
@@ -109,20 +109,17 @@ def _rerank(
             index=index,
             scan_context=term,
         )
-    # a shortlist as long as the re-ranking (and its rescaling) needs, beyond the reported ranking
-    pool = cfg.density_pool if cfg.density_neighbours else 0
-    shortlist = cfg.model_copy(
-        update={"max_n": max(ranking_length(db_size, cfg), cfg.rerank_candidates, pool)}
-    )
-    first = retrieve_descriptors(
-        bank.get(method, q_session, q_mod),
-        bank.get(method, db_session, db_mod),
-        shortlist,
-        with_pr=False,
-    )
+    scales = None
     if cfg.density_neighbours:
         scales = bank.place_scales(method, db_session, db_mod, cfg.density_neighbours)
-        first = rescaled_shortlist(first, scales, cfg.density_exponent, pool)
+    # a shortlist as long as the re-ranking needs, beyond the reported ranking
+    first = signature_shortlist(
+        bank.get(method, db_session, db_mod),
+        bank.get(method, q_session, q_mod),
+        max(ranking_length(db_size, cfg), cfg.rerank_candidates),
+        cfg,
+        scales,
+    )
     return rerank(first, q_emb, db_emb, cfg.rerank_candidates, term)
 
 

@@ -199,17 +199,10 @@ class PlaceSearch:
         return dist, q_feat
 
     def _signature_shortlist(self, q_sig: np.ndarray) -> np.ndarray:
-        from radar2lidar.evaluation.density import rescaled_shortlist
-        from radar2lidar.evaluation.knn import knn_from_config
-        from radar2lidar.evaluation.retrieval import Retrieval
+        from radar2lidar.evaluation.density import signature_shortlist
 
-        ev = self.evaluation
-        pool = self.k if self.scales is None else max(self.k, ev.density_pool)
-        dist, cand = knn_from_config(self.signatures, q_sig, min(pool, self.places), ev)
-        if self.scales is not None:
-            first = Retrieval(cand, dist)
-            cand = rescaled_shortlist(first, self.scales, ev.density_exponent, pool).ranking
-        return cand[:, : self.k]
+        first = signature_shortlist(self.signatures, q_sig, self.k, self.evaluation, self.scales)
+        return first.ranking[:, : self.k]
 
     def shifts(self, features: np.ndarray, chosen: np.ndarray) -> np.ndarray:
         """The sub-sector shift of each query [Q] against its chosen place."""
