@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -100,14 +101,19 @@ def choose(models: dict[str, dict]) -> tuple[int, dict[str, float]]:
     return chosen, score
 
 
-def case_a_setup(description: str) -> tuple[argparse.Namespace, EvaluationConfig, dict, int]:
-    """What the rule scripts on case A start with: their options, the evaluation's defaults for
-    R2L, and case A's sessions at the largest size with the number of the map's own places."""
+def case_a_setup(
+    description: str, add_arguments: Callable[[argparse.ArgumentParser], None] | None = None
+) -> tuple[argparse.Namespace, EvaluationConfig, dict, int]:
+    """What the rule scripts on case A start with: their options (and a script's own, from
+    `add_arguments`), the evaluation's defaults for R2L, and case A's sessions at the largest
+    size with the number of the map's own places."""
     ap = argparse.ArgumentParser(description=description)
     add_study_arguments(ap)
     ap.add_argument("--checkpoint", type=Path, action="append", required=True)
     ap.add_argument("--reported-queries", type=int, default=100, help="scale_geometry's")
     ap.add_argument("--out", type=Path, default=None)
+    if add_arguments is not None:
+        add_arguments(ap)
     args = ap.parse_args()
     cfg = load_config("cpu").evaluation.model_copy(update={"tasks": ("R2L",)})
     sessions, places = case_a_sessions(args, max(SIZES))

@@ -12,6 +12,10 @@ a time at the largest size beside today's. The real scans are never loaded.
     python benchmarks/shortlist_density.py --bench real_bench --cache geometry_places \\
         --towns 85 --checkpoint src/radar2lidar/pretrained/sim2real \\
         --checkpoint aug2_s1/sim2real --checkpoint sig40_s0/sim2real --out density.json
+
+`--time-only K,A --passes 3` skips the selection and times setting (K, A) beside k = 0 only, the
+passes interleaved, each model's figure the median of its passes; it first checks that the
+cached row norms change no bit of the signatures' search on each model's own signatures.
 """
 
 from __future__ import annotations
@@ -23,6 +27,8 @@ import numpy as np
 from rerank_candidates_scale import SIZES, case_a_setup, ms_one_at_a_time, recall
 
 from radar2lidar.config import EvaluationConfig
+from radar2lidar.evaluation.ann import ann_search, plan_index
+from radar2lidar.evaluation.knn import auto_index
 from radar2lidar.io_utils import write_json_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders
 
@@ -55,8 +61,55 @@ def model_case(full: DescriptorBank, base: int, cfg: EvaluationConfig) -> dict:
     return out
 
 
+def norms_change_nothing(bank: DescriptorBank, cfg: EvaluationConfig) -> bool:
+    """Whether the signatures' search of every query for the rescaled pool is the same to the
+    bit with the cached row norms as without them, on this model's own signatures."""
+    db, q = bank.get("joint", "database", "lidar"), bank.get("joint", "query", "radar")
+    plan = plan_index(*db.shape)
+    index, norms = auto_index(db, plan)
+    plain = ann_search(db, index, plan, q, cfg.density_pool)
+    cached = ann_search(db, index, plan, q, cfg.density_pool, norms)
+    return all(np.array_equal(a, b) for a, b in zip(plain, cached, strict=True))
+
+
+def timed(bank: DescriptorBank, cfg: EvaluationConfig, best: tuple, passes: int) -> dict:
+    """{setting: [ms a query one at a time, a pass each]} for k = 0 and `best`, interleaved."""
+    out: dict = {name(*s): [] for s in (SETTINGS[0], best)}
+    for _ in range(passes):
+        for s in (SETTINGS[0], best):
+            out[name(*s)].append(ms_one_at_a_time(bank, setting(cfg, *s)))
+    return out
+
+
+def time_only(args, cfg: EvaluationConfig, sessions: dict, places: int) -> None:
+    """Condition 3 alone: (K, A) beside k = 0 among the largest size, the median of the passes."""
+    k, a = args.time_only.split(",")
+    best, result = (int(k), float(a)), {}
+    for run in args.checkpoint:
+        print(f"{run}: {len(sessions['query'])} seq07 frames")
+        full = DescriptorBank(sessions, load_embedders({"joint": run}), print)
+        largest = full.head("database", places + max(SIZES))
+        same = norms_change_nothing(largest, cfg)
+        passes = timed(largest, cfg, best, args.passes)
+        median = {n: float(np.median(t)) for n, t in passes.items()}
+        result[str(run)] = {"norms_change_nothing": same, "passes": passes, "median": median}
+        each = "; ".join(f"{n} " + " ".join(f"{x:.1f}" for x in t) for n, t in passes.items())
+        middle = ", ".join(f"{n} {t:.1f} ms" for n, t in median.items())
+        print(f"  the row norms change no bit: {same}; median {middle}; passes {each}")
+    if args.out is not None:
+        write_json_atomic(args.out, {"time_only": args.time_only, "models": result})
+
+
+def add_arguments(ap) -> None:
+    ap.add_argument("--time-only", metavar="K,A", default=None,
+                    help="no selection: time setting (K, A) beside k = 0 only")  # fmt: skip
+    ap.add_argument("--passes", type=int, default=1, help="timing passes with --time-only")
+
+
 def main() -> None:
-    args, cfg, sessions, places = case_a_setup(__doc__.split("\n\n")[0])
+    args, cfg, sessions, places = case_a_setup(__doc__.split("\n\n")[0], add_arguments)
+    if args.time_only is not None:
+        return time_only(args, cfg, sessions, places)
     fulls, models = {}, {}
     for run in args.checkpoint:
         print(f"{run}: {len(sessions['query'])} seq07 frames")

@@ -22,6 +22,7 @@ from radar2lidar.evaluation.ann import (
     build_index,
     exact_rerank,
     plan_index,
+    row_norms,
 )
 from radar2lidar.inference.embedder import save_signatures
 from radar2lidar.inference.signature_index import open_bank_index, signature_vectors
@@ -216,8 +217,10 @@ def test_knn_chooses_its_index_by_database_size(synthetic, monkeypatch):
     _, big_i = knn(vectors, queries, 5)
     assert built == ["ivfpq"]
     plan = plan_index(len(vectors), vectors.shape[1])
-    _, want = ann_search(vectors, build_index(vectors, plan), plan, queries, 5)
+    want_d, want = ann_search(vectors, build_index(vectors, plan), plan, queries, 5)
     assert np.array_equal(big_i, want)  # the plan's re-ranked shortlist, as ann gives it
+    big_d, _ = knn(vectors, queries, 5)  # with the cached row norms: not a bit changed
+    assert np.array_equal(big_d, want_d)
     # with the plan's probes: FAISS's default of one IVF cell lost most nearest places
     assert np.mean(big_i[:, 0] == exact_i[:, 0]) >= 0.9
 
@@ -290,3 +293,23 @@ def test_the_exact_re_rank_of_a_long_shortlist_works_in_blocks_that_fit_its_budg
     best = np.take_along_axis(truth, np.where(cand >= 0, cand, 0), axis=1)
     best = np.sort(np.where(cand >= 0, best, np.inf), axis=1)[:, :50]
     np.testing.assert_allclose(whole[0], best, rtol=1e-4)
+
+
+@pytest.mark.parametrize("dim", [7, 128, 1024])
+def test_the_rows_norms_change_no_bit_of_the_exact_re_rank(dim):
+    """The cached `row_norms` only spare `exact_rerank` a pass over the gathered rows: the same
+    distances and order to the bit, also for rows that do not start on an aligned address (a
+    bank memory-mapped from inside an .npz) and for padded candidates."""
+    rng = np.random.default_rng(dim)
+    buffer = np.zeros(600 * dim * 4 + 4, np.uint8)
+    vectors = np.ndarray((600, dim), np.float32, buffer=buffer, offset=4)
+    vectors[:] = rng.gamma(2.0, 1.0, (600, dim))
+    queries = rng.gamma(2.0, 1.0, (9, dim)).astype(np.float32)
+    cand = np.stack([rng.permutation(600)[:400] for _ in range(9)])
+    cand[:, -3:] = -1
+    plain = exact_rerank(vectors, queries, cand, 400)
+    cached = exact_rerank(vectors, queries, cand, 400, norms=row_norms(vectors))
+    assert np.array_equal(plain[0], cached[0]) and np.array_equal(plain[1], cached[1])
+    changed = row_norms(vectors) * np.float32(1 + 1e-6)  # a table that differs is used
+    assert not np.array_equal(exact_rerank(vectors, queries, cand, 400, norms=changed)[0],
+                              plain[0])  # fmt: skip

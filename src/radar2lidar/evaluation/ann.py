@@ -132,17 +132,27 @@ def set_search_params(index, plan: IndexPlan) -> None:
 RERANK_BLOCK_BYTES = 256 * 2**20  # candidate rows gathered at once by `exact_rerank`
 
 
+def row_norms(vectors: np.ndarray) -> np.ndarray:
+    """[N] the rows' squared norms, read ADD_CHUNK rows at a time: bit for bit what
+    `exact_rerank` computes from a gathered row (numpy's einsum sums each row alone), so a
+    table of them spares the re-rank of a long shortlist one pass over its rows."""
+    parts = [vectors[s : s + ADD_CHUNK] for s in range(0, len(vectors), ADD_CHUNK)]
+    return np.concatenate([np.einsum("ij,ij->i", p, p) for p in parts])
+
+
 def exact_rerank(
     vectors: np.ndarray,
     queries: np.ndarray,
     candidates: np.ndarray,
     k: int,
     block_bytes: int = RERANK_BLOCK_BYTES,
+    norms: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The k nearest of each query's `candidates` ([Q, S] rows of `vectors`, -1 = none) by exact
     Euclidean distance, read row by row from `vectors`: (distances [Q, k], indices [Q, k]).
     Queries go in blocks whose gathered rows fit `block_bytes`: a full ranking of 100,000
-    places gathers 400 MB of rows a query."""
+    places gathers 400 MB of rows a query. `norms` (`row_norms(vectors)`) changes no bit of
+    the answer, only its time."""
     q_n, s = candidates.shape
     k = min(k, s)
     chunk = max(1, min(64, block_bytes // max(1, s * vectors.shape[1] * vectors.itemsize)))
@@ -151,9 +161,11 @@ def exact_rerank(
     for lo in range(0, q_n, chunk):
         cand = candidates[lo : lo + chunk]
         valid = cand >= 0
-        rows = vectors[np.where(valid, cand, 0).ravel()].reshape(*cand.shape, -1)
+        safe = np.where(valid, cand, 0)
+        rows = np.take(vectors, safe.ravel(), axis=0).reshape(*cand.shape, -1)
         qc = queries[lo : lo + chunk]
-        d2 = np.einsum("qsd,qsd->qs", rows, rows) - 2 * np.einsum("qsd,qd->qs", rows, qc)
+        rr = np.einsum("qsd,qsd->qs", rows, rows) if norms is None else norms[safe]
+        d2 = rr - 2 * np.einsum("qsd,qd->qs", rows, qc)
         d2 = np.where(valid, np.maximum(d2 + np.einsum("qd,qd->q", qc, qc)[:, None], 0), np.inf)
         order = np.argsort(d2, axis=1, kind="stable")[:, :k]
         dist[lo : lo + chunk] = np.sqrt(np.take_along_axis(d2, order, axis=1))
@@ -164,11 +176,16 @@ def exact_rerank(
 
 
 def ann_search(
-    vectors: np.ndarray, index, plan: IndexPlan, queries: np.ndarray, k: int
+    vectors: np.ndarray,
+    index,
+    plan: IndexPlan,
+    queries: np.ndarray,
+    k: int,
+    norms: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The k nearest places of each query: (Euclidean distances [Q, k] float32, indices [Q, k]
     int64, -1 where fewer were found). Exact for "flat"; otherwise `index`'s shortlist, exactly
-    re-ranked from `vectors`."""
+    re-ranked from `vectors` (and their `row_norms`, where given)."""
     import faiss
 
     q = np.ascontiguousarray(queries, dtype=np.float32)
@@ -183,7 +200,7 @@ def ann_search(
     threads = 1 if len(q) == 1 else faiss.omp_get_max_threads()
     with _omp_threads(threads):
         _, cand = index.search(q, max(k, min(plan.shortlist, len(vectors))))
-    return exact_rerank(vectors, q, cand, k)
+    return exact_rerank(vectors, q, cand, k, norms=norms)
 
 
 @contextlib.contextmanager

@@ -108,7 +108,8 @@ def knn(
 
         plan = plan_index(len(db), db.shape[1], nprobe=auto_probes)
         if plan.kind != "flat":
-            return ann_search(db, auto_index(db, plan), plan, q, k)
+            index_of_db, norms = auto_index(db, plan)
+            return ann_search(db, index_of_db, plan, q, k, norms)
         index = "flat"
     if backend == "faiss":
         faiss_index = build_faiss_index(db, index, **index_options)
@@ -125,11 +126,12 @@ def knn(
     raise ValueError(f"unknown backend {backend!r}")
 
 
-_last_auto_index: list = []  # [(key, weakref to the array's memory, index)]: one entry
+_last_auto_index: list = []  # [(key, weakref to the array's memory, index, norms)]: one entry
 
 
-def auto_index(db: np.ndarray, plan):
-    """The index of `knn`'s automatic path over `db`, kept for the next call on the same array.
+def auto_index(db: np.ndarray, plan) -> tuple:
+    """The index of `knn`'s automatic path over `db` and the rows' `ann.row_norms` (which
+    change no bit of a search, only spare it work), kept for the next call on the same array.
 
     `evaluate` searches one database once per task and method, and IVF-PQ takes seconds to build
     at 100,000 places. The key is the array's memory (its owner while that lives, address,
@@ -137,7 +139,7 @@ def auto_index(db: np.ndarray, plan):
     of 64 of its rows against arrays rewritten in place. Hashing all of it would cost more than
     a search.
     """
-    from radar2lidar.evaluation.ann import build_index
+    from radar2lidar.evaluation.ann import build_index, row_norms
 
     owner = db
     while isinstance(owner.base, np.ndarray):
@@ -146,10 +148,10 @@ def auto_index(db: np.ndarray, plan):
     sample = db[:: max(1, len(db) // 64)]
     key = (id(owner), address, db.shape, db.strides, plan.built_by(), array_digest(sample))
     if _last_auto_index and _last_auto_index[0][0] == key and _last_auto_index[0][1]() is owner:
-        return _last_auto_index[0][2]
-    index = build_index(db, plan)
-    _last_auto_index[:] = [(key, weakref.ref(owner), index)]
-    return index
+        return _last_auto_index[0][2:]
+    index, norms = build_index(db, plan), row_norms(db)
+    _last_auto_index[:] = [(key, weakref.ref(owner), index, norms)]
+    return index, norms
 
 
 def warm_index(database: np.ndarray, cfg) -> None:
