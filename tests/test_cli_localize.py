@@ -203,7 +203,8 @@ def test_the_signature_shortlist_is_rescaled_as_the_evaluation_settings_say(
     tmp_path: Path, town, monkeypatch
 ):
     """With evaluation.density_neighbours, `--shortlist signature` rescales its candidates by
-    the places' neighbourhoods, built once from the database's signatures and poses."""
+    the places' neighbourhoods, built once from the database's signatures and poses and cached
+    under OUT: a second run reads them, another setting builds its own."""
     import radar2lidar.evaluation.density as density
 
     calls, scales = [], density.place_scales
@@ -213,11 +214,20 @@ def test_the_signature_shortlist_is_rescaled_as_the_evaluation_settings_say(
         return scales(signatures, poses, neighbours)
 
     monkeypatch.setattr(density, "place_scales", recorded)
-    res = _run([str(town["query"]), "--database", str(town["database"]), "--out",
-                str(tmp_path / "o"), "--no-refine", "--shortlist", "signature", "--candidates",
-                "5", "--set", "evaluation.density_neighbours=3"])  # fmt: skip
-    assert res.exit_code == 0, res.output
+
+    def run(neighbours: int) -> str:
+        res = _run([str(town["query"]), "--database", str(town["database"]), "--out",
+                    str(tmp_path / "o"), "--no-refine", "--shortlist", "signature", "--candidates",
+                    "5", "--set", f"evaluation.density_neighbours={neighbours}"])  # fmt: skip
+        assert res.exit_code == 0, res.output
+        return (tmp_path / "o" / "poses.csv").read_text()
+
+    first = run(3)
     assert len(calls) == 1 and calls[0][0] == calls[0][1] > 5 and calls[0][2] == 3
+    assert (tmp_path / "o" / "database_scales.npz").is_file()
+    assert run(3) == first and len(calls) == 1  # read from the cache, the same answers
+    run(4)
+    assert len(calls) == 2 and calls[1][2] == 4
 
 
 def test_an_unknown_shortlist_names_the_choices(tmp_path: Path, town):

@@ -175,10 +175,8 @@ class PlaceSearch:
         if opts.shortlist == "coarse" and self.k < self.places:
             self.coarse = coarse_index(features)
         elif evaluation.density_neighbours and self.k < self.places:
-            from radar2lidar.evaluation.density import place_scales
-
-            self.scales = place_scales(
-                self.signatures, db.prepared.poses, evaluation.density_neighbours
+            self.scales = dbs.place_scales_cached(
+                self.signatures, db, evaluation.density_neighbours, cache
             )
 
     def distances(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

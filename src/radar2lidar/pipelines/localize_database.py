@@ -138,3 +138,22 @@ def joint_features(embedder, db: Database, out: Path | None) -> tuple[np.ndarray
     if path is not None:
         savez_atomic(path, key=np.array(key), signatures=sigs, embeddings=emb)
     return sigs, emb
+
+
+def place_scales_cached(
+    signatures: np.ndarray, db: Database, neighbours: int, out: Path | None
+) -> np.ndarray:
+    """`evaluation.density.place_scales` of the database's places, cached under OUT by the
+    signatures, the places and `neighbours` (None: not cached): about 20 s at 100,000 places."""
+    from radar2lidar.evaluation.density import place_scales
+
+    key = array_digest(signatures, db.prepared.poses, extra=f"k={neighbours}")
+    path = None if out is None else out / "database_scales.npz"
+    if path is not None and path.is_file():
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["key"]) == key:
+                return z["scales"]
+    scales = place_scales(signatures, db.prepared.poses, neighbours)
+    if path is not None:
+        savez_atomic(path, key=np.array(key), scales=scales)
+    return scales
