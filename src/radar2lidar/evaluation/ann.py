@@ -162,7 +162,7 @@ def exact_rerank(
         cand = candidates[lo : lo + chunk]
         valid = cand >= 0
         safe = np.where(valid, cand, 0)
-        rows = np.take(vectors, safe.ravel(), axis=0).reshape(*cand.shape, -1)
+        rows = vectors[safe.ravel()].reshape(*cand.shape, -1)
         qc = queries[lo : lo + chunk]
         rr = np.einsum("qsd,qsd->qs", rows, rows) if norms is None else norms[safe]
         d2 = rr - 2 * np.einsum("qsd,qd->qs", rows, qc)
