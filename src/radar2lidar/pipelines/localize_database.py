@@ -125,19 +125,33 @@ def weights_digest(embedder) -> str:
     return hashlib.sha256(Path(embedder.weights).read_bytes()).hexdigest()[:16]
 
 
-def joint_features(embedder, db: Database, out: Path | None) -> tuple[np.ndarray, np.ndarray]:
-    """(signatures, embeddings) of the database's lidar images, cached under OUT by content
-    (None: not cached)."""
-    key = array_digest(db.prepared.lidar_sc, extra=weights_digest(embedder))
-    path = None if out is None else out / "database_features.npz"
+def _cached_arrays(
+    path: Path | None, key: str, build: Callable[[], dict[str, np.ndarray]]
+) -> dict[str, np.ndarray]:
+    """The arrays saved at `path` under `key`, or `build()`'s, saved there (None: not cached):
+    a stale or other key builds them again."""
     if path is not None and path.is_file():
         with np.load(path, allow_pickle=False) as z:
             if str(z["key"]) == key:
-                return z["signatures"], z["embeddings"]
-    emb, sigs = embedder.embeddings_and_signatures(db.prepared.lidar_images(), "lidar")
+                return {name: z[name] for name in z.files if name != "key"}
+    arrays = build()
     if path is not None:
-        savez_atomic(path, key=np.array(key), signatures=sigs, embeddings=emb)
-    return sigs, emb
+        savez_atomic(path, key=np.array(key), **arrays)
+    return arrays
+
+
+def joint_features(embedder, db: Database, out: Path | None) -> tuple[np.ndarray, np.ndarray]:
+    """(signatures, embeddings) of the database's lidar images, cached under OUT by content
+    (None: not cached)."""
+
+    def build() -> dict[str, np.ndarray]:
+        emb, sigs = embedder.embeddings_and_signatures(db.prepared.lidar_images(), "lidar")
+        return {"signatures": sigs, "embeddings": emb}
+
+    key = array_digest(db.prepared.lidar_sc, extra=weights_digest(embedder))
+    path = None if out is None else out / "database_features.npz"
+    found = _cached_arrays(path, key, build)
+    return found["signatures"], found["embeddings"]
 
 
 def place_scales_cached(
@@ -147,13 +161,9 @@ def place_scales_cached(
     signatures, the places and `neighbours` (None: not cached): about 20 s at 100,000 places."""
     from radar2lidar.evaluation.density import place_scales
 
+    def build() -> dict[str, np.ndarray]:
+        return {"scales": place_scales(signatures, db.prepared.poses, neighbours)}
+
     key = array_digest(signatures, db.prepared.poses, extra=f"k={neighbours}")
     path = None if out is None else out / "database_scales.npz"
-    if path is not None and path.is_file():
-        with np.load(path, allow_pickle=False) as z:
-            if str(z["key"]) == key:
-                return z["scales"]
-    scales = place_scales(signatures, db.prepared.poses, neighbours)
-    if path is not None:
-        savez_atomic(path, key=np.array(key), scales=scales)
-    return scales
+    return _cached_arrays(path, key, build)["scales"]
