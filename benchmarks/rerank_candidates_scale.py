@@ -25,6 +25,7 @@ import numpy as np
 from rerank_scan_context import case_a_sessions
 from scale_geometry import add_study_arguments
 
+from radar2lidar.allocator import keep_freed_memory
 from radar2lidar.config import EvaluationConfig, load_config
 from radar2lidar.evaluation.density import signature_shortlist
 from radar2lidar.evaluation.knn import warm_index
@@ -106,7 +107,8 @@ def case_a_setup(
 ) -> tuple[argparse.Namespace, EvaluationConfig, dict, int]:
     """What the rule scripts on case A start with: their options (and a script's own, from
     `add_arguments`), the evaluation's defaults for R2L, and case A's sessions at the largest
-    size with the number of the map's own places."""
+    size with the number of the map's own places. The allocator's thresholds are the CLI's."""
+    keep_freed_memory()
     ap = argparse.ArgumentParser(description=description)
     add_study_arguments(ap)
     ap.add_argument("--checkpoint", type=Path, action="append", required=True)

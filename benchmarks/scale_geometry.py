@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from radar2lidar.allocator import keep_freed_memory
 from radar2lidar.config import load_config
 from radar2lidar.inference.pretrained import joint_run
 from radar2lidar.io_utils import write_json_atomic
@@ -71,6 +72,7 @@ def add_study_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def main() -> None:
+    keep_freed_memory()  # as the CLI does: its per-query times are the CLI's
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_study_arguments(ap)
     ap.add_argument("--distractors", default="0,1000,10000,100000")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from radar2lidar import __version__
+from radar2lidar.allocator import keep_freed_memory
 from radar2lidar.cli import (
     cmd_align,
     cmd_benchmark,
@@ -63,6 +64,7 @@ def main(
     ),
 ) -> None:
     """radar2lidar: recognise places in a lidar map from a spinning FMCW radar."""
+    keep_freed_memory()
 
 
 if __name__ == "__main__":
