@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import platform
 import subprocess
 import sys
@@ -59,3 +60,12 @@ def test_the_users_own_thresholds_are_left_alone(monkeypatch):
 def test_elsewhere_it_does_nothing(monkeypatch):
     monkeypatch.setattr(platform, "system", lambda: "Darwin")
     assert keep_freed_memory() is False
+
+
+@glibc
+def test_the_processes_it_starts_inherit_the_thresholds(monkeypatch):
+    for name in ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_"):
+        monkeypatch.delenv(name, raising=False)
+    assert keep_freed_memory()
+    inherited = {k: v for k, v in os.environ.items() if k.startswith("MALLOC_")}
+    assert faults_per_rerank("default", **inherited) < 100  # a spawned worker's start-up

@@ -22,14 +22,20 @@ MMAP_THRESHOLD = 32 << 20  # glibc's own ceiling for its moving threshold on 64-
 
 
 def keep_freed_memory() -> bool:
-    """Fix glibc's trim and mmap thresholds for this process; whether they were set. A no-op off
-    glibc, and where the user chose them (MALLOC_TRIM_THRESHOLD_ or MALLOC_MMAP_THRESHOLD_ set)."""
+    """Fix glibc's trim and mmap thresholds for this process and the processes it starts;
+    whether they were set. A no-op off glibc, and where the user chose them
+    (MALLOC_TRIM_THRESHOLD_ or MALLOC_MMAP_THRESHOLD_ set)."""
     if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
         return False
     if {"MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_"} & set(os.environ):
         return False
     libc = ctypes.CDLL(None)
-    return bool(
+    if not (
         libc.mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD)
         and libc.mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)
-    )
+    ):
+        return False
+    # glibc reads these at start-up: the spawned workers (simulation, prepare) start with them
+    os.environ["MALLOC_TRIM_THRESHOLD_"] = str(TRIM_THRESHOLD)
+    os.environ["MALLOC_MMAP_THRESHOLD_"] = str(MMAP_THRESHOLD)
+    return True
