@@ -1,13 +1,13 @@
 """Keep freed memory in the process, so that a query's temporary arrays do not fault in again.
 
-glibc hands every block above its mmap threshold (at most 32 MB, raised as blocks are freed)
-straight back to the kernel, and trims the heap when more than twice that lies free at its top.
-A query's re-rank allocates and frees a dozen arrays of a few MB each, so every query asked the
-kernel for fresh zeroed pages again: on the 2-core VM the shift search and the Scan Context term
-of 100 candidates took 9.5 and 10.8 ms, against 2.2 and 1.8 ms with the thresholds fixed here
-(`benchmarks/bench_allocator.py`). Blocks above `MMAP_THRESHOLD` (database arrays) are still
-returned when freed; at most `TRIM_THRESHOLD` of free heap is kept.
-"""
+glibc hands every block above its mmap threshold straight back to the kernel, and trims the heap
+when more than twice that lies free at its top. The threshold starts at 128 kB and rises only
+when the process frees a larger block, so how fast a query runs depended on what the process had
+done before. A query's re-rank allocates and frees a dozen arrays of a few MB each: in a fresh
+process each one came back as fresh zeroed pages, and the re-rank ran three times slower
+(`benchmarks/bench_allocator.py`, docs/benchmarks.md). Blocks above `MMAP_THRESHOLD`
+(database arrays) are still returned when freed; at most `TRIM_THRESHOLD` of free heap is
+kept."""
 
 from __future__ import annotations
 
