@@ -68,15 +68,14 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
         one, dist = rerank_case(args.places, args.candidates, args.queries)
     else:
         one, dist = training_case()
-    queries = args.queries
     one(0)  # warm-up: imports, FFT plans, torch's first allocations
     dist.clear()
     faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     t0 = time.perf_counter()
-    for i in range(queries):
+    for i in range(args.queries):
         one(i)
-    ms = 1000 * (time.perf_counter() - t0) / queries
-    faults = (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults) / queries
+    ms = 1000 * (time.perf_counter() - t0) / args.queries
+    faults = (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults) / args.queries
     return {"ms": ms, "faults": faults, "checksum": float(np.sum(dist))}
 
 
@@ -95,9 +94,9 @@ def main() -> None:
     runs: dict[str, list[dict[str, float]]] = {mode: [] for mode in MODES}
     for _ in range(args.rounds):
         for mode in runs:
-            sizes = ["--places", str(args.places), "--candidates", str(args.candidates)]
-            options = ["--case", args.case, *sizes, "--queries", str(args.queries)]
-            cmd = [sys.executable, __file__, "--worker", mode, *options]
+            cmd = [sys.executable, __file__, "--worker", mode, "--case", args.case,
+                   "--places", str(args.places), "--candidates", str(args.candidates),
+                   "--queries", str(args.queries)]  # fmt: skip
             out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
             runs[mode].append(json.loads(out.splitlines()[-1]))
     unit = "query" if args.case == "rerank" else "step"
