@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from radar2lidar.allocator import keep_freed_memory
+from radar2lidar.allocator import THRESHOLDS, keep_freed_memory, on_glibc
 
 FAULTS_PER_RERANK = """
 import resource, sys
@@ -28,9 +28,7 @@ for _ in range(20):
 print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 20)
 """
 
-glibc = pytest.mark.skipif(
-    platform.system() != "Linux" or platform.libc_ver()[0] != "glibc", reason="glibc only"
-)
+glibc = pytest.mark.skipif(not on_glibc(), reason="glibc only")
 
 
 def faults_per_rerank(mode: str, **env: str) -> float:
@@ -64,8 +62,9 @@ def test_elsewhere_it_does_nothing(monkeypatch):
 
 @glibc
 def test_the_processes_it_starts_inherit_the_thresholds(monkeypatch):
-    for name in ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_"):
-        monkeypatch.delenv(name, raising=False)
+    for name in THRESHOLDS:  # set, then removed: the test's end restores what was there
+        monkeypatch.setenv(name, "")
+        monkeypatch.delenv(name)
     assert keep_freed_memory()
-    inherited = {k: v for k, v in os.environ.items() if k.startswith("MALLOC_")}
+    inherited = {name: os.environ[name] for name in THRESHOLDS}
     assert faults_per_rerank("default", **inherited) < 100  # a spawned worker's start-up
