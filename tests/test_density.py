@@ -5,17 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from radar2lidar.config import EvaluationConfig
-from radar2lidar.evaluation.density import (
-    EXCLUDED_M,
-    place_scales,
-    rescaled_shortlist,
-    signature_shortlist,
-)
-from radar2lidar.evaluation.knn import knn
+from radar2lidar.evaluation.density import EXCLUDED_M, place_scales, rescaled_shortlist
 from radar2lidar.evaluation.retrieval import Retrieval
-
-SCALED = EvaluationConfig(density_neighbours=10, density_exponent=0.5, density_pool=500)
 
 
 def brute_scales(sig: np.ndarray, xy: np.ndarray, k: int) -> np.ndarray:
@@ -73,68 +64,3 @@ def test_only_the_pool_is_reordered_and_the_tail_keeps_its_order():
     assert got.ranking.tolist() == [[2, 4, 3, 1, 0]]
     np.testing.assert_allclose(got.distances[0, :3], [0.03, 1.0, 2.0], rtol=1e-6)
     assert np.isinf(got.distances[0, 3:]).all()
-
-
-@pytest.fixture(scope="module")
-def clustered():
-    """3,000 signatures of 32 values in 60 clusters (so a 128-place shortlist is not all ties),
-    20 queries near places, and scales spread over two orders of magnitude."""
-    rng = np.random.default_rng(2)
-    centres = rng.normal(size=(60, 32)) * 4
-    sig = (centres[rng.integers(0, 60, 3000)] + rng.normal(size=(3000, 32))).astype(np.float32)
-    queries = sig[rng.choice(3000, 20, replace=False)] + 0.3 * rng.normal(size=(20, 32))
-    scales = np.exp(rng.uniform(-2.3, 2.3, 3000)).astype(np.float32)
-    return sig, queries.astype(np.float32), scales
-
-
-def test_with_exact_search_the_pool_is_measured_exactly_and_rescaled(clustered):
-    """Up to FLAT_MAX_PLACES places the pool is the exact nearest `density_pool`, re-ordered:
-    the setting as its rule measured it."""
-    sig, queries, scales = clustered
-    got = signature_shortlist(sig, queries, 100, SCALED, scales)
-    d, i = knn(sig, queries, SCALED.density_pool)
-    want = rescaled_shortlist(Retrieval(i, d), scales, 0.5, SCALED.density_pool)
-    assert np.array_equal(got.ranking, want.ranking)
-    assert np.array_equal(got.distances, want.distances)
-
-
-def test_with_an_index_only_its_shortlist_is_measured_and_ordered_by_scaled_distance(
-    clustered, monkeypatch
-):
-    """Above FLAT_MAX_PLACES the index's pool is ordered by its own distances over scale**a,
-    and its first `shortlist` by their exact distances over scale**a."""
-    import radar2lidar.evaluation.ann as ann
-
-    sig, queries, scales = clustered
-    monkeypatch.setattr(ann, "FLAT_MAX_PLACES", 100)
-    plan = ann.plan_index(len(sig), sig.shape[1])
-    got = signature_shortlist(sig, queries, 100, SCALED, scales)
-    m = plan.shortlist
-    assert got.ranking.shape == (20, SCALED.density_pool)
-    exact = np.linalg.norm(sig[got.ranking[:, :m]] - queries[:, None], axis=2)
-    np.testing.assert_allclose(got.distances[:, :m], exact / np.sqrt(scales[got.ranking[:, :m]]),
-                               rtol=1e-4)  # fmt: skip
-    assert (np.diff(got.distances[:, :m], axis=1) >= 0).all()
-    assert np.isinf(got.distances[:, m:]).all()
-    index = ann.build_index(sig, plan)
-    _, pool = ann.index_candidates(index, plan, queries, SCALED.density_pool)
-    for row, want in zip(got.ranking, pool, strict=True):
-        assert sorted(row) == sorted(want)  # the index's pool, in another order
-    # the places measured are those the index's distances over scale**a put first: those far
-    # from every other place (large scales), not the nearest by the index alone
-    plain = signature_shortlist(sig, queries, m, SCALED, None).ranking[:, :m]
-    assert np.median(scales[got.ranking[:, :m]]) > 2 * np.median(scales[plain])
-
-
-def test_with_an_index_and_even_scales_the_shortlist_is_the_index_search(clustered, monkeypatch):
-    """With every scale alike, the scaled order is the plain one: the first `shortlist` places
-    are today's search's, at distances divided by the one scale**a."""
-    import radar2lidar.evaluation.ann as ann
-
-    sig, queries, _ = clustered
-    monkeypatch.setattr(ann, "FLAT_MAX_PLACES", 100)
-    m = ann.plan_index(len(sig), sig.shape[1]).shortlist
-    got = signature_shortlist(sig, queries, 100, SCALED, np.full(len(sig), 4.0, np.float32))
-    d, i = knn(sig, queries, m)
-    assert np.mean(got.ranking[:, :100] == i[:, :100]) > 0.99  # ties at the index's cut aside
-    np.testing.assert_allclose(got.distances[:, :10], d[:, :10] / 2.0, rtol=1e-5)

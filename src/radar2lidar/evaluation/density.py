@@ -13,8 +13,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from radar2lidar.config import EvaluationConfig
-from radar2lidar.evaluation.ann import IndexPlan, exact_rerank, index_candidates
-from radar2lidar.evaluation.knn import auto_index, indexed_plan, knn_from_config
+from radar2lidar.evaluation.knn import knn_from_config
 from radar2lidar.evaluation.retrieval import Retrieval
 
 EXCLUDED_M = 80.0  # the sensor's range: a place's own street seen again is not another place
@@ -66,34 +65,6 @@ def rescaled_shortlist(
     return Retrieval(ranking, distances.astype(np.float32))
 
 
-def rescaled_index_shortlist(
-    database: np.ndarray,
-    queries: np.ndarray,
-    plan: IndexPlan,
-    pool: int,
-    scales: np.ndarray,
-    exponent: float,
-) -> Retrieval:
-    """`rescaled_shortlist` of an IVF-PQ index's `pool` candidates, measuring only as many
-    exactly as the index's own search does (`plan.shortlist`): the pool ordered by the index's
-    approximate distances / scale**exponent, and its first `plan.shortlist` by the exact ones.
-    Measuring all of the pool exactly cost up to 3 ms a query among 100,000 places."""
-    db, q = np.ascontiguousarray(database, np.float32), np.ascontiguousarray(queries, np.float32)
-    index, norms = auto_index(db, plan)
-    approx_d2, cand = index_candidates(index, plan, q, pool)
-    found = cand >= 0
-    approx = np.where(found, np.sqrt(np.maximum(approx_d2, 0)) / scales[cand] ** exponent, np.inf)
-    cand = np.take_along_axis(cand, np.argsort(approx, axis=1, kind="stable"), axis=1)
-    measured = min(plan.shortlist, pool)
-    head_d, head_i = exact_rerank(db, q, cand[:, :measured], measured, norms=norms)
-    head = rescaled_shortlist(Retrieval(head_i, head_d), scales, exponent, measured)
-    tail = np.full(cand[:, measured:].shape, np.inf, np.float32)
-    return Retrieval(
-        np.concatenate([head.ranking, cand[:, measured:]], axis=1),
-        np.concatenate([head.distances, tail], axis=1),
-    )
-
-
 def signature_shortlist(
     database: np.ndarray,
     queries: np.ndarray,
@@ -102,14 +73,9 @@ def signature_shortlist(
     scales: np.ndarray | None = None,
 ) -> Retrieval:
     """The nearest signatures by the configured index, at least `k` of them (all, if fewer);
-    with the places' `scales`, the first `cfg.density_pool` re-ordered by `rescaled_shortlist`
-    (by `rescaled_index_shortlist` where the index is approximate)."""
+    with the places' `scales`, the first `cfg.density_pool` re-ordered by `rescaled_shortlist`."""
     pool = 0 if scales is None else cfg.density_pool
-    n = min(max(k, pool), len(database))
-    plan = None if scales is None else indexed_plan(database, cfg)
-    if plan is not None:
-        return rescaled_index_shortlist(database, queries, plan, n, scales, cfg.density_exponent)
-    dist, idx = knn_from_config(database, queries, n, cfg)
+    dist, idx = knn_from_config(database, queries, min(max(k, pool), len(database)), cfg)
     first = Retrieval(idx, dist)
     if scales is None:
         return first

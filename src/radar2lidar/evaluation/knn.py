@@ -154,23 +154,16 @@ def auto_index(db: np.ndarray, plan) -> tuple:
     return index, norms
 
 
-def indexed_plan(database: np.ndarray, cfg):
-    """The `ann.IndexPlan` `knn_from_config` searches `database` by, or None where its search
-    is exact (another backend or index, or a database of at most `ann.FLAT_MAX_PLACES`)."""
-    if cfg.backend != "faiss" or cfg.index != "auto":
-        return None
-    from radar2lidar.evaluation.ann import plan_index
-
-    plan = plan_index(len(database), database.shape[1], nprobe=cfg.index_probes)
-    return None if plan.kind == "flat" else plan
-
-
 def warm_index(database: np.ndarray, cfg) -> None:
     """Build the index `knn_from_config` would search `database` with, before any timing: a
     map's index is built offline, not per query."""
-    plan = indexed_plan(database, cfg)
-    if plan is not None:
-        auto_index(_as_f32(database, "database"), plan)
+    if cfg.backend == "faiss" and cfg.index == "auto":
+        from radar2lidar.evaluation.ann import plan_index
+
+        db = _as_f32(database, "database")
+        plan = plan_index(len(db), db.shape[1])  # probes are the search's: any serve the index
+        if plan.kind != "flat":
+            auto_index(db, plan)
 
 
 def knn_from_config(database: np.ndarray, queries: np.ndarray, k: int, cfg) -> tuple:
