@@ -175,23 +175,6 @@ def exact_rerank(
     return dist, idx
 
 
-def principal_axes(index):
-    """The index's projection on its principal axes (a FAISS `VectorTransform`, orthonormal:
-    distances there are the exact distances less what the dropped axes hold), or None where
-    the index keeps every dimension."""
-    import faiss
-
-    if not isinstance(index, faiss.IndexPreTransform):
-        return None
-    return faiss.downcast_VectorTransform(index.chain.at(0))
-
-
-def project(axes, vectors: np.ndarray) -> np.ndarray:
-    """[N, axes.d_out] float32: the rows in `axes`, read ADD_CHUNK rows at a time."""
-    parts = [vectors[s : s + ADD_CHUNK] for s in range(0, len(vectors), ADD_CHUNK)]
-    return np.concatenate([axes.apply(np.ascontiguousarray(p, np.float32)) for p in parts])
-
-
 def ann_search(
     vectors: np.ndarray,
     index,
@@ -203,29 +186,21 @@ def ann_search(
     """The k nearest places of each query: (Euclidean distances [Q, k] float32, indices [Q, k]
     int64, -1 where fewer were found). Exact for "flat"; otherwise `index`'s shortlist, exactly
     re-ranked from `vectors` (and their `row_norms`, where given)."""
+    import faiss
+
     q = np.ascontiguousarray(queries, dtype=np.float32)
     if q.ndim != 2 or q.shape[1] != vectors.shape[1]:
         raise ValueError(f"queries have shape {q.shape}, the places have {vectors.shape[1]} dims")
     k = max(1, min(int(k), len(vectors)))
     if plan.kind == "flat":
-        import faiss
-
         d2, idx = faiss.knn(q, vectors, k)
         return np.sqrt(np.maximum(d2, 0.0)).astype(np.float32), idx.astype(np.int64)
-    cand = index_candidates(index, plan, q, max(k, min(plan.shortlist, len(vectors))))
-    return exact_rerank(vectors, q, cand, k, norms=norms)
-
-
-def index_candidates(index, plan: IndexPlan, queries: np.ndarray, k: int) -> np.ndarray:
-    """[Q, k] `index`'s candidates for each query ([Q, D] float32) in its own order, before
-    any exact re-rank (-1: none)."""
-    import faiss
-
     set_search_params(index, plan)  # the plan given is the one searched, whatever built it
     # one query: FAISS would split its probes across threads, 4x slower than one thread here
-    threads = 1 if len(queries) == 1 else faiss.omp_get_max_threads()
+    threads = 1 if len(q) == 1 else faiss.omp_get_max_threads()
     with _omp_threads(threads):
-        return index.search(queries, k)[1]
+        _, cand = index.search(q, max(k, min(plan.shortlist, len(vectors))))
+    return exact_rerank(vectors, q, cand, k, norms=norms)
 
 
 @contextlib.contextmanager

@@ -4,9 +4,7 @@ Jégou et al., CVPR 2007, in its non-iterative form).
 A query off the learned distribution (real radar, for a model trained on simulation) is nearest
 to the places that are near everything, the hubs of the database's densest regions. Dividing the
 distance to a place by the square root of its mean distance to its nearest other places asks a
-place that resembles many others to be nearer before it counts as near. With an approximate
-index (map scale), the pool is put in that order by its distances in the index's principal axes,
-so that no more places are measured in full than the index's own search measures.
+place that resembles many others to be nearer before it counts as near.
 """
 
 from __future__ import annotations
@@ -15,8 +13,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from radar2lidar.config import EvaluationConfig
-from radar2lidar.evaluation.ann import IndexPlan, exact_rerank, index_candidates, project
-from radar2lidar.evaluation.knn import auto_index, auto_projections, indexed_plan, knn_from_config
+from radar2lidar.evaluation.knn import knn_from_config
 from radar2lidar.evaluation.retrieval import Retrieval
 
 EXCLUDED_M = 80.0  # the sensor's range: a place's own street seen again is not another place
@@ -68,38 +65,6 @@ def rescaled_shortlist(
     return Retrieval(ranking, distances.astype(np.float32))
 
 
-def rescaled_index_shortlist(
-    database: np.ndarray,
-    queries: np.ndarray,
-    plan: IndexPlan,
-    pool: int,
-    scales: np.ndarray,
-    exponent: float,
-) -> Retrieval | None:
-    """`rescaled_shortlist` of an IVF-PQ index's `pool` candidates that measures only the
-    index's own shortlist (`plan.shortlist`) in full: the pool ordered by its exact distances in
-    the index's principal axes / scale**exponent, and its first `plan.shortlist` by the full
-    ones. None where the index keeps every dimension (then the full pool is as cheap).
-    Measuring all of the pool in full cost up to 3 ms a query among 100,000 places."""
-    db, q = np.ascontiguousarray(database, np.float32), np.ascontiguousarray(queries, np.float32)
-    projections = auto_projections(db, plan)
-    if projections is None:
-        return None
-    axes, rows, row_norms = projections
-    index, norms = auto_index(db, plan)
-    cand = index_candidates(index, plan, q, pool)
-    near_d, near_i = exact_rerank(rows, project(axes, q), cand, pool, norms=row_norms)
-    order = rescaled_shortlist(Retrieval(near_i, near_d), scales, exponent, pool).ranking
-    measured = min(plan.shortlist, pool)
-    head_d, head_i = exact_rerank(db, q, order[:, :measured], measured, norms=norms)
-    head = rescaled_shortlist(Retrieval(head_i, head_d), scales, exponent, measured)
-    tail = np.full(order[:, measured:].shape, np.inf, np.float32)
-    return Retrieval(
-        np.concatenate([head.ranking, order[:, measured:]], axis=1),
-        np.concatenate([head.distances, tail], axis=1),
-    )
-
-
 def signature_shortlist(
     database: np.ndarray,
     queries: np.ndarray,
@@ -108,16 +73,9 @@ def signature_shortlist(
     scales: np.ndarray | None = None,
 ) -> Retrieval:
     """The nearest signatures by the configured index, at least `k` of them (all, if fewer);
-    with the places' `scales`, the first `cfg.density_pool` re-ordered by `rescaled_shortlist`
-    (by `rescaled_index_shortlist` where the index is approximate)."""
+    with the places' `scales`, the first `cfg.density_pool` re-ordered by `rescaled_shortlist`."""
     pool = 0 if scales is None else cfg.density_pool
-    n = min(max(k, pool), len(database))
-    plan = None if scales is None else indexed_plan(database, cfg)
-    if plan is not None:
-        scaled = rescaled_index_shortlist(database, queries, plan, n, scales, cfg.density_exponent)
-        if scaled is not None:
-            return scaled
-    dist, idx = knn_from_config(database, queries, n, cfg)
+    dist, idx = knn_from_config(database, queries, min(max(k, pool), len(database)), cfg)
     first = Retrieval(idx, dist)
     if scales is None:
         return first

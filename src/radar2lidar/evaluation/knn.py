@@ -126,7 +126,7 @@ def knn(
     raise ValueError(f"unknown backend {backend!r}")
 
 
-_last_auto_index: list = []  # [(key, weakref to the array's memory, index, norms, extras)]
+_last_auto_index: list = []  # [(key, weakref to the array's memory, index, norms)]: one entry
 
 
 def auto_index(db: np.ndarray, plan) -> tuple:
@@ -139,28 +139,6 @@ def auto_index(db: np.ndarray, plan) -> tuple:
     of 64 of its rows against arrays rewritten in place. Hashing all of it would cost more than
     a search.
     """
-    return _auto_entry(db, plan)[2:4]
-
-
-def auto_projections(db: np.ndarray, plan) -> tuple | None:
-    """(the automatic index's principal axes, `db`'s rows in them [N, pca], their squared norms),
-    made once per index, or None where the index keeps every dimension: what
-    `density.rescaled_index_shortlist` orders a long pool by."""
-    from radar2lidar.evaluation.ann import principal_axes, project, row_norms
-
-    entry = _auto_entry(db, plan)
-    extras = entry[4]
-    if "projections" not in extras:
-        axes = principal_axes(entry[2])
-        if axes is None:
-            extras["projections"] = None
-        else:
-            rows = project(axes, db)
-            extras["projections"] = (axes, rows, row_norms(rows))
-    return extras["projections"]
-
-
-def _auto_entry(db: np.ndarray, plan) -> tuple:
     from radar2lidar.evaluation.ann import build_index, row_norms
 
     owner = db
@@ -170,32 +148,22 @@ def _auto_entry(db: np.ndarray, plan) -> tuple:
     sample = db[:: max(1, len(db) // 64)]
     key = (id(owner), address, db.shape, db.strides, plan.built_by(), array_digest(sample))
     if _last_auto_index and _last_auto_index[0][0] == key and _last_auto_index[0][1]() is owner:
-        return _last_auto_index[0]
-    entry = (key, weakref.ref(owner), build_index(db, plan), row_norms(db), {})
-    _last_auto_index[:] = [entry]
-    return entry
-
-
-def indexed_plan(database: np.ndarray, cfg):
-    """The `ann.IndexPlan` `knn_from_config` searches `database` by, or None where its search
-    is exact (another backend or index, or a database of at most `ann.FLAT_MAX_PLACES`)."""
-    if cfg.backend != "faiss" or cfg.index != "auto":
-        return None
-    from radar2lidar.evaluation.ann import plan_index
-
-    plan = plan_index(len(database), database.shape[1], nprobe=cfg.index_probes)
-    return None if plan.kind == "flat" else plan
+        return _last_auto_index[0][2:]
+    index, norms = build_index(db, plan), row_norms(db)
+    _last_auto_index[:] = [(key, weakref.ref(owner), index, norms)]
+    return index, norms
 
 
 def warm_index(database: np.ndarray, cfg) -> None:
     """Build the index `knn_from_config` would search `database` with, before any timing: a
-    map's index is built offline, not per query (and the projections a density pool reads)."""
-    plan = indexed_plan(database, cfg)
-    if plan is not None:
+    map's index is built offline, not per query."""
+    if cfg.backend == "faiss" and cfg.index == "auto":
+        from radar2lidar.evaluation.ann import plan_index
+
         db = _as_f32(database, "database")
-        auto_index(db, plan)
-        if cfg.density_neighbours:
-            auto_projections(db, plan)
+        plan = plan_index(len(db), db.shape[1])  # probes are the search's: any serve the index
+        if plan.kind != "flat":
+            auto_index(db, plan)
 
 
 def knn_from_config(database: np.ndarray, queries: np.ndarray, k: int, cfg) -> tuple:
