@@ -96,6 +96,26 @@ def test_resume_reuses_finished_chunks_and_discards_stale_ones(tmp_path, monkeyp
     assert any("discarding chunks" in m for m in msgs) and not stale.exists()
 
 
+def test_a_run_finished_by_another_run_meanwhile_returns_its_file(tmp_path, monkeypatch):
+    """Two runs into one folder: the other run writes the file and removes the chunks while
+    this one computes its last chunk. This run then returns that file, with no chunks left."""
+    src = write_synthetic(tmp_path / "d", frames=24)
+    reference = load_prepared(run(src, tmp_path / "ref")[0])
+    out, real = tmp_path / "out", prep.compute_chunk
+
+    def other_run_finishes_first(*args, **kwargs):
+        if args[3] == 16:  # this run's last chunk
+            monkeypatch.setattr(prep, "compute_chunk", real)
+            run(src, out)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(prep, "compute_chunk", other_run_finishes_first)
+    path, msgs = run(src, out)
+    assert any("up to date" in m for m in msgs)
+    np.testing.assert_array_equal(load_prepared(path).radar_sc, reference.radar_sc)
+    assert not (out / ".d.chunks").exists()
+
+
 def test_two_workers_give_identical_output(tmp_path):
     src = write_synthetic(tmp_path / "d", frames=24)
     one = load_prepared(run(src, tmp_path / "w1")[0])

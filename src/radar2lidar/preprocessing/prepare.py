@@ -258,14 +258,15 @@ def plan_sequence(
 
 def _assemble(
     job: SequenceJob, cfg: RepresentationConfig, skip_bad_frames: bool
-) -> tuple[PreparedSequence, list[str]]:
-    """The prepared sequence from its finished chunks, bad frames dropped, and their problems.
+) -> tuple[PreparedSequence, list[str]] | None:
+    """The prepared sequence from its finished chunks, bad frames dropped, and their problems;
+    None where a chunk cannot be read back.
 
     Bad frames are an error unless skipped, and always when no frame is left.
     """
     parts = [_load_chunk(job.chunk_path(s, e), e - s, cfg) for s, e in job.spans]
     if any(p is None for p in parts):
-        raise DatasetError(job.chunk_dir, "a finished chunk could not be read back; run again")
+        return None
     valid = np.concatenate([p["valid"] for p in parts])  # type: ignore[index]
     problems = [str(m) for p in parts for m in p["problems"] if str(m)]  # type: ignore[index]
     if not valid.all() and not skip_bad_frames:
@@ -290,8 +291,19 @@ def _assemble(
 def complete_sequence(
     job: SequenceJob, cfg: RepresentationConfig, skip_bad_frames: bool, say: Log
 ) -> Path:
-    """Once every chunk is finished: the prepared file from them, its yaml, no chunks left."""
-    prepared, problems = _assemble(job, cfg, skip_bad_frames)
+    """Once every chunk is finished: the prepared file from them, its yaml, no chunks left.
+
+    prepare takes no lock, so another run into the same folder may have finished the file and
+    removed the chunks first; its file is then the result.
+    """
+    assembled = _assemble(job, cfg, skip_bad_frames)
+    if assembled is None:
+        n = len(job.seq)
+        if _is_up_to_date(job.out, cfg.digest(), job.fingerprint, n, skip_bad_frames, say):
+            _finish(job.out.parent, job.seq.name, cfg)  # the chunks this run wrote meanwhile
+            return job.out
+        raise DatasetError(job.chunk_dir, "a finished chunk could not be read back; run again")
+    prepared, problems = assembled
     save_prepared(job.out, prepared)
     _finish(job.out.parent, job.seq.name, cfg)
     if problems:
