@@ -26,11 +26,12 @@ from rerank_scan_context import case_a_sessions
 from scale_geometry import add_study_arguments
 
 from radar2lidar.allocator import keep_freed_memory
+from radar2lidar.baselines.scan_context import column_spectra
 from radar2lidar.config import EvaluationConfig, load_config
 from radar2lidar.evaluation.density import signature_shortlist
 from radar2lidar.evaluation.knn import warm_index
 from radar2lidar.evaluation.metrics import recall_by_distance
-from radar2lidar.evaluation.rerank import ScanContextTerm, rerank
+from radar2lidar.evaluation.rerank import ScanContextTerm, embedding_spectra, rerank
 from radar2lidar.io_utils import write_json_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders
 from radar2lidar.pipelines.evaluate import run_tasks
@@ -52,8 +53,9 @@ def recall(bank: DescriptorBank, cfg: EvaluationConfig) -> float:
 
 def ms_one_at_a_time(bank: DescriptorBank, cfg: EvaluationConfig) -> float:
     """Joint + re-rank's milliseconds a query, each query searched (and its shortlist rescaled,
-    where `evaluation.density_neighbours` asks it) and re-ranked alone (the signatures' index
-    and the places' scales built beforehand, as a map's are)."""
+    where `evaluation.density_neighbours` asks it) and re-ranked alone. What a map makes once is
+    made beforehand: the signatures' index, the places' scales, and the spectra of their
+    embeddings and polar images (`embedding_spectra`, `column_spectra`)."""
     q, db = bank.sessions["query"], bank.sessions["database"]
     db_sig, q_sig = bank.get("joint", "database", "lidar"), bank.get("joint", "query", "radar")
     db_emb, q_emb = (bank.embeddings("joint", s, m) for s, m in [("database", "lidar"),
@@ -62,11 +64,13 @@ def ms_one_at_a_time(bank: DescriptorBank, cfg: EvaluationConfig) -> float:
     k, scales = cfg.rerank_candidates, None
     if cfg.density_neighbours:
         scales = bank.place_scales("joint", "database", "lidar", cfg.density_neighbours)
+    spectra, sc_spectra = embedding_spectra(db_emb), column_spectra(db.lidar_sc)
+    w = cfg.rerank_scan_context_weight
     t0 = time.perf_counter()
     for i in range(len(q)):
         first = signature_shortlist(db_sig, q_sig[i : i + 1], k, cfg, scales)
-        term = ScanContextTerm(q.radar_sc[i : i + 1], db.lidar_sc, cfg.rerank_scan_context_weight)
-        rerank(first, q_emb[i : i + 1], db_emb, k, term)
+        term = ScanContextTerm(q.radar_sc[i : i + 1], db.lidar_sc, w, sc_spectra)
+        rerank(first, q_emb[i : i + 1], db_emb, k, term, spectra)
     return 1000.0 * (time.perf_counter() - t0) / len(q)
 
 

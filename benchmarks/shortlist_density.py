@@ -15,7 +15,8 @@ a time at the largest size beside today's. The real scans are never loaded.
 
 `--time-only K,A --passes 3` skips the selection and times setting (K, A) beside k = 0 only, the
 passes interleaved, each model's figure the median of its passes; it first checks that the
-cached row norms change no bit of the signatures' search on each model's own signatures.
+cached row norms change no bit of the signatures' search, and the map's spectra made once no bit
+of Joint + re-rank, on each model's own descriptors.
 """
 
 from __future__ import annotations
@@ -26,9 +27,12 @@ import time
 import numpy as np
 from rerank_candidates_scale import SIZES, case_a_setup, ms_one_at_a_time, recall
 
+from radar2lidar.baselines.scan_context import column_spectra
 from radar2lidar.config import EvaluationConfig
 from radar2lidar.evaluation.ann import ann_search, plan_index
+from radar2lidar.evaluation.density import signature_shortlist
 from radar2lidar.evaluation.knn import auto_index
+from radar2lidar.evaluation.rerank import ScanContextTerm, embedding_spectra, rerank
 from radar2lidar.io_utils import write_json_atomic
 from radar2lidar.pipelines.descriptors import DescriptorBank, load_embedders
 
@@ -72,6 +76,26 @@ def norms_change_nothing(bank: DescriptorBank, cfg: EvaluationConfig) -> bool:
     return all(np.array_equal(a, b) for a, b in zip(plain, cached, strict=True))
 
 
+def spectra_change_nothing(bank: DescriptorBank, cfg: EvaluationConfig) -> bool:
+    """Whether Joint + re-rank ranks and scores every query the same to the bit with the map's
+    spectra made once (as `ms_one_at_a_time` times it) as with its candidates' made per query."""
+    q, db = bank.sessions["query"], bank.sessions["database"]
+    db_emb, q_emb = (
+        bank.embeddings("joint", "database", "lidar"),
+        bank.embeddings("joint", "query", "radar"),
+    )
+    k, w = cfg.rerank_candidates, cfg.rerank_scan_context_weight
+    first = signature_shortlist(
+        bank.get("joint", "database", "lidar"), bank.get("joint", "query", "radar"), k, cfg
+    )
+    plain = rerank(first, q_emb, db_emb, k, ScanContextTerm(q.radar_sc, db.lidar_sc, w))
+    term = ScanContextTerm(q.radar_sc, db.lidar_sc, w, column_spectra(db.lidar_sc))
+    made = rerank(first, q_emb, db_emb, k, term, embedding_spectra(db_emb))
+    return all(
+        np.array_equal(getattr(plain, f), getattr(made, f)) for f in ("ranking", "distances", "yaw")
+    )
+
+
 def timed(bank: DescriptorBank, cfg: EvaluationConfig, best: tuple, passes: int) -> dict:
     """{setting: [ms a query one at a time, a pass each]} for k = 0 and `best`, interleaved."""
     out: dict = {name(*s): [] for s in (SETTINGS[0], best)}
@@ -90,12 +114,15 @@ def time_only(args, cfg: EvaluationConfig, sessions: dict, places: int) -> None:
         full = DescriptorBank(sessions, load_embedders({"joint": run}), print)
         largest = full.head("database", places + max(SIZES))
         same = norms_change_nothing(largest, cfg)
+        spectra_same = spectra_change_nothing(largest, cfg)
         passes = timed(largest, cfg, best, args.passes)
         median = {n: float(np.median(t)) for n, t in passes.items()}
-        result[str(run)] = {"norms_change_nothing": same, "passes": passes, "median": median}
+        result[str(run)] = {"norms_change_nothing": same, "spectra_change_nothing": spectra_same,
+                            "passes": passes, "median": median}  # fmt: skip
         each = "; ".join(f"{n} " + " ".join(f"{x:.1f}" for x in t) for n, t in passes.items())
         middle = ", ".join(f"{n} {t:.1f} ms" for n, t in median.items())
-        print(f"  the row norms change no bit: {same}; median {middle}; passes {each}")
+        print(f"  the row norms change no bit: {same}; the map's spectra: {spectra_same}; "
+              f"median {middle}; passes {each}")  # fmt: skip
     if args.out is not None:
         write_json_atomic(args.out, {"time_only": args.time_only, "models": result})
 

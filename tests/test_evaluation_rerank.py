@@ -7,11 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from radar2lidar.baselines.scan_context import sc_distance_matrix
+from radar2lidar.baselines.scan_context import column_spectra, sc_distance_matrix
 from radar2lidar.config import EvaluationConfig, RepresentationConfig
 from radar2lidar.evaluation.exhaustive_rerank import exhaustive_rerank
 from radar2lidar.evaluation.rerank import (
     ScanContextTerm,
+    embedding_spectra,
     rerank,
     rerank_distances,
     shift_search,
@@ -102,6 +103,27 @@ def test_yaw_errors_are_scored_on_correct_matches_only():
     m = task_metrics(r, q_poses, db_poses, EvaluationConfig())
     assert m["yaw_error_deg"]["queries"] == 1
     assert m["yaw_error_deg"]["median"] == pytest.approx(np.degrees(0.05))
+
+
+def test_a_maps_spectra_made_once_change_no_bit_of_the_rerank():
+    """One query at a time, a map gathers its candidates' spectra from a table made once; every
+    distance, shift and ranking must be the one the per-query FFTs give, whatever the candidates'
+    number, repeats and order (pocketfft batches rows, so a batch's size must not matter)."""
+    rng = np.random.default_rng(7)
+    db_emb = rng.random((300, 40, 120), dtype=np.float32)
+    db_sc = (rng.random((300, 40, 120)) * 255).astype(np.uint8)
+    db_sc[:, :, 30:41] = 0  # empty columns, as an occluded radar scan has
+    spectra, sc_spectra = embedding_spectra(db_emb), column_spectra(db_sc)
+    for q in (1, 5, 70):  # one query, a few, more than `shift_search`'s chunk of 64
+        q_emb = rng.random((q, 40, 120), dtype=np.float32)
+        q_sc = (rng.random((q, 40, 120)) * 255).astype(np.uint8)
+        cand = rng.integers(0, 300, (q, 37))
+        first = Retrieval(cand, np.zeros(cand.shape, np.float32))
+        plain = rerank(first, q_emb, db_emb, 30, ScanContextTerm(q_sc, db_sc, 0.25))
+        term = ScanContextTerm(q_sc, db_sc, 0.25, sc_spectra)
+        made = rerank(first, q_emb, db_emb, 30, term, spectra)
+        for field in ("ranking", "distances", "yaw"):
+            assert np.array_equal(getattr(plain, field), getattr(made, field)), (q, field)
 
 
 def test_scan_context_term_adds_exactly_its_weighted_distance():

@@ -153,8 +153,9 @@ class ScanContextRetrieval:
         return self.candidates[:, 0]
 
 
-def _spectra_numpy(sc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`_spectra` in numpy and float32 scipy FFTs, for the candidates' path."""
+def column_spectra(sc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`_spectra` in numpy and float32 scipy FFTs, for the candidates' path (and a map's, made
+    once for `sc_distance_candidates`: each row's is the same to the bit)."""
     x = np.asarray(sc, np.float32)
     norm = np.sqrt(np.einsum("nrs,nrs->ns", x, x))[:, None, :]  # zero columns stay zero
     unit = x / np.maximum(norm, 1e-12)
@@ -162,7 +163,12 @@ def _spectra_numpy(sc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def sc_distance_candidates(
-    query: np.ndarray, database: np.ndarray, candidates: np.ndarray, *, budget_bytes: float = 256e6
+    query: np.ndarray,
+    database: np.ndarray,
+    candidates: np.ndarray,
+    *,
+    budget_bytes: float = 256e6,
+    spectra: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Distance and best shift of each query to its candidates [Q, C] -> ([Q, C], [Q, C]).
 
@@ -170,15 +176,18 @@ def sc_distance_candidates(
     shortlist costs the same in a database of any size. numpy, not torch: a shortlist is a few
     small arrays, where torch's thread pool and numpy's BLAS threads, which the re-rankings
     around it use, fight over the cores: Joint + exhaustive re-rank at 30,000 places took
-    24-60 ms a query with this in torch, 9-10 ms in numpy, 6 ms without it.
+    24-60 ms a query with this in torch, 9-10 ms in numpy, 6 ms without it. With the whole
+    database's `column_spectra`, the candidates' are gathered, not computed.
     """
     query, database = _check(query, "query"), _check(database, "database")
     candidates = np.asarray(candidates, np.int64).reshape(len(query), -1)
     sectors = query.shape[2]
     listed, rows = np.unique(candidates, return_inverse=True)
     rows = rows.reshape(candidates.shape)
-    fq, mq = _spectra_numpy(query)
-    fd, md = _spectra_numpy(database[listed])
+    fq, mq = column_spectra(query)
+    fd, md = (
+        column_spectra(database[listed]) if spectra is None else (part[listed] for part in spectra)
+    )
     per_query = candidates.shape[1] * fd.shape[1] * fd.shape[2] * 8 * 2
     chunk = int(max(1, budget_bytes // max(per_query, 1)))
     dist = np.empty(candidates.shape, np.float32)

@@ -29,12 +29,25 @@ def unit_images(images: np.ndarray) -> np.ndarray:
     return x.reshape(np.shape(images))
 
 
+def embedding_spectra(images: np.ndarray) -> np.ndarray:
+    """complex64 [N, R, S // 2 + 1]: the rfft along sectors of `unit_images`, what
+    `shift_search` correlates. A map that answers one query at a time makes its places' once, as
+    it makes its index, instead of its candidates' for every query: they were half of a query's
+    time among 100,000 places. Each row's is the same to the bit as `shift_search` makes it."""
+    return scipy.fft.rfft(unit_images(images), axis=2)
+
+
 def shift_search(
-    query: np.ndarray, database: np.ndarray, candidates: np.ndarray, chunk: int = 64
+    query: np.ndarray,
+    database: np.ndarray,
+    candidates: np.ndarray,
+    chunk: int = 64,
+    spectra: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """For each query [Q, R, S] and each of its candidates [Q, K] in `database` [M, R, S]:
     (1 - the best normalised circular cross-correlation over the S sector shifts, that shift),
-    both [Q, K]. Shift s compares query column c with candidate column c + s."""
+    both [Q, K]. Shift s compares query column c with candidate column c + s. With the
+    database's `embedding_spectra`, the candidates' are gathered, not computed."""
     q = unit_images(query)
     cand = np.asarray(candidates, np.int64)
     sectors = q.shape[2]
@@ -43,8 +56,11 @@ def shift_search(
     shift = np.empty(cand.shape, np.int64)
     for s in range(0, len(q), chunk):
         c = cand[s : s + chunk]  # only the candidates are normalised: the database can be large
-        db = unit_images(database[c.ravel()]).reshape(*c.shape, *database.shape[1:])
-        fd = scipy.fft.rfft(db, axis=3)  # [c, K, R, F]
+        if spectra is None:
+            db = unit_images(database[c.ravel()]).reshape(*c.shape, *database.shape[1:])
+            fd = scipy.fft.rfft(db, axis=3)  # [c, K, R, F]
+        else:
+            fd = spectra[c]
         corr = scipy.fft.irfft(np.einsum("crf,ckrf->ckf", fq[s : s + chunk], fd), n=sectors)
         shift[s : s + chunk] = corr.argmax(axis=2)
         dist[s : s + chunk] = 1.0 - corr.max(axis=2)
@@ -61,12 +77,15 @@ class ScanContextTerm:
     query: np.ndarray  # [Q, R, S] the queries' polar images (the re-ranked queries, in order)
     database: np.ndarray  # [M, R, S] the database's
     weight: float
+    spectra: tuple[np.ndarray, np.ndarray] | None = None  # the database's, `column_spectra`
 
     def distances(self, candidates: np.ndarray) -> np.ndarray:
         """float64 [Q, K]: the weighted Scan Context distance of each query to its candidates."""
         from radar2lidar.baselines.scan_context import sc_distance_candidates  # lazy: imports torch
 
-        dist, _ = sc_distance_candidates(self.query, self.database, candidates)
+        dist, _ = sc_distance_candidates(
+            self.query, self.database, candidates, spectra=self.spectra
+        )
         return self.weight * dist.astype(np.float64)
 
 
@@ -75,10 +94,12 @@ def rerank_distances(
     db_embeddings: np.ndarray,
     candidates: np.ndarray,
     scan_context: ScanContextTerm | None = None,
+    spectra: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """What a re-ranking orders its candidates [Q, K] by: the embeddings' shift-search distance,
-    plus `scan_context`'s when given, and the embeddings' best shift (the yaw), both [Q, K]."""
-    dist, shift = shift_search(query_embeddings, db_embeddings, candidates)
+    plus `scan_context`'s when given, and the embeddings' best shift (the yaw), both [Q, K].
+    `spectra`: the database's `embedding_spectra`, made once (the same distances, faster)."""
+    dist, shift = shift_search(query_embeddings, db_embeddings, candidates, spectra=spectra)
     if scan_context is not None and scan_context.weight > 0:
         dist = dist + scan_context.distances(candidates)
     return dist, shift
@@ -99,13 +120,14 @@ def rerank(
     db_embeddings: np.ndarray,
     candidates: int,
     scan_context: ScanContextTerm | None = None,
+    spectra: np.ndarray | None = None,
 ) -> Retrieval:
     """The first `candidates` frames of `first` re-ordered by embedding shift search (and
     `scan_context`, see `rerank_distances`); the rest of its ranking keeps its order behind
     them. The re-ranked pairs are what PR scores."""
     k = min(candidates, first.ranking.shape[1])
     cand = first.ranking[:, :k]
-    dist, shift = rerank_distances(query_embeddings, db_embeddings, cand, scan_context)
+    dist, shift = rerank_distances(query_embeddings, db_embeddings, cand, scan_context, spectra)
     order = np.argsort(dist, axis=1, kind="stable")
     ranked = np.take_along_axis(cand, order, 1)
     ranked_dist = np.take_along_axis(dist, order, 1).astype(np.float32)
