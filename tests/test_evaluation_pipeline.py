@@ -379,7 +379,9 @@ def test_density_reorders_the_signature_shortlist_before_the_re_rank(pair):
 
     db, q = load_sessions(*pair)
     bank = DescriptorBank({"database": db, "query": q}, {"joint": FakeEmbedder("joint")})
-    plain_cfg = EvaluationConfig(tasks=("R2L",), rerank_candidates=5, max_n=len(db))
+    plain_cfg = EvaluationConfig(
+        tasks=("R2L",), rerank_candidates=5, max_n=len(db), density_neighbours=0
+    )
     cfg = plain_cfg.model_copy(update={"density_neighbours": 3, "density_pool": 30})
     db_sig, q_sig = bank.get("joint", "database", "lidar"), bank.get("joint", "query", "radar")
     first = retrieve_descriptors(q_sig, db_sig, plain_cfg, with_pr=False)

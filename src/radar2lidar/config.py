@@ -227,10 +227,11 @@ class EvaluationConfig(Section):
         "benchmarks/rerank_scan_context.py)",
     )
     density_neighbours: int = Field(
-        0,
+        10,
         ge=0,
         description="Joint + re-rank: divide each shortlisted place's signature distance by its "
-        "mean distance to this many nearest other places (0: off; evaluation.density)",
+        "mean distance to this many nearest other places (0: off; evaluation.density; chosen "
+        "on simulation: benchmarks/shortlist_density.py)",
     )
     density_exponent: float = Field(
         0.5, gt=0, description="the power of that mean distance the distance is divided by"
