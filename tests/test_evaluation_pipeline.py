@@ -392,3 +392,23 @@ def test_density_reorders_the_signature_shortlist_before_the_re_rank(pair):
     np.testing.assert_array_equal(got.ranking[:, 30:], first.ranking[:, 30:])
     plain_head = plain["joint_rerank"]["R2L"].ranking[:, :5]
     assert (np.sort(plain_head, 1) != np.sort(got.ranking[:, :5], 1)).any()
+
+
+def test_the_scale_study_builds_a_maps_scales_before_it_times_a_query(pair, monkeypatch):
+    """`benchmark real --distractors` times each method's search as a robot runs it; the
+    places' neighbourhood scales are the map's, built once, so `build_offline` must leave the
+    timed run nothing of them to build (they took 339 ms a query among 10,000 places)."""
+    import radar2lidar.evaluation.density as density
+    from radar2lidar.pipelines.descriptors import DescriptorBank
+    from radar2lidar.pipelines.evaluate import run_tasks
+    from radar2lidar.pipelines.real_radar_scale import build_offline
+
+    db, q = load_sessions(*pair)
+    bank = DescriptorBank({"database": db, "query": q}, {"joint": FakeEmbedder("joint")})
+    cfg = EvaluationConfig(tasks=("R2L",), rerank_candidates=5, density_neighbours=3)
+    built, scales = [], density.place_scales
+    monkeypatch.setattr(density, "place_scales", lambda *a: built.append(1) or scales(*a))
+    build_offline(bank, cfg)
+    assert built == [1]
+    run_tasks(bank, cfg, with_pr=False, methods=("joint_rerank",))
+    assert built == [1]  # the timed search read them

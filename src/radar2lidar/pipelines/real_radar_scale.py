@@ -4,8 +4,8 @@ the same stretch, against the map's database grown by N wrong places.
 The simulated column asks the same question of radar the simulator made, so the two stand side
 by side: a method that holds on simulated radar and falls on real radar is losing to the transfer
 from simulation, not to scale. Every method's database descriptors are computed once, for the
-largest N, before anything is timed (a map's are built offline); each smaller N is the first
-rows of that database. Ranks are read from the full ranking, so the worst rank is exact.
+largest N, before anything is timed (a map's are built offline), and so are each N's indexes
+and scales (`build_offline`); each smaller N is the first rows of that database. Ranks are read from the full ranking, so the worst rank is exact.
 """
 
 from __future__ import annotations
@@ -62,6 +62,17 @@ def _warm(bank: DescriptorBank, queries: Sequence[str], skip: Sequence[str]) -> 
             bank.get(method, session, modality)
 
 
+def build_offline(bank: DescriptorBank, cfg: EvaluationConfig) -> None:
+    """What a map builds with its database, not per query, so that no timing counts it: the
+    coarse index, the signatures' index and the places' neighbourhood scales."""
+    if bank.can_run("joint_exhaustive", "R2L"):
+        bank.coarse_index("joint_exhaustive", "database", "lidar")
+    if bank.can_run("joint", "R2L"):
+        warm_index(bank.get("joint", "database", "lidar"), cfg)
+        if cfg.density_neighbours:
+            bank.place_scales("joint_rerank", "database", "lidar", cfg.density_neighbours)
+
+
 def run_scale_study(
     database: PreparedSequence,
     queries: Mapping[str, PreparedSequence],
@@ -92,10 +103,7 @@ def run_scale_study(
     result["distances"] = list(distances)
     for n in counts:
         bank = full.head("database", len(database) + n)
-        if bank.can_run("joint_exhaustive", "R2L"):  # built with the database, not per query
-            bank.coarse_index("joint_exhaustive", "database", "lidar")
-        if bank.can_run("joint", "R2L"):  # the same for the signatures' index
-            warm_index(bank.get("joint", "database", "lidar"), timing)
+        build_offline(bank, timing)
         db_poses = bank.sessions["database"].poses
         ranked = timing.model_copy(update={"max_n": len(db_poses)})
         for name, q in queries.items():
@@ -119,8 +127,8 @@ def run_scale_study(
             result.setdefault("transfer", {})[str(n)] = transfer
     result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     result["timed"] = (
-        f"retrieval only, batched over each query set, ranking of {timing.max_n}; descriptors "
-        "computed beforehand"
+        f"retrieval only, batched over each query set, ranking of {timing.max_n}; descriptors, "
+        "indexes and scales computed beforehand"
     )
     return result
 
