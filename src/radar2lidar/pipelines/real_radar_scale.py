@@ -5,7 +5,8 @@ The simulated column asks the same question of radar the simulator made, so the 
 by side: a method that holds on simulated radar and falls on real radar is losing to the transfer
 from simulation, not to scale. Every method's database descriptors are computed once, for the
 largest N, before anything is timed (a map's are built offline), and so are each N's indexes
-and scales (`build_offline`); each smaller N is the first rows of that database. Ranks are read from the full ranking, so the worst rank is exact.
+and scales (`build_offline`); each smaller N is the first rows of that database. Ranks are
+read from the full ranking, so the worst rank is exact.
 """
 
 from __future__ import annotations
