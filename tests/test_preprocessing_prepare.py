@@ -116,6 +116,40 @@ def test_a_run_finished_by_another_run_meanwhile_returns_its_file(tmp_path, monk
     assert not (out / ".d.chunks").exists()
 
 
+def test_a_chunk_whose_folder_another_run_removed_mid_write_returns_its_file(tmp_path, monkeypatch):
+    """The narrower race: the other run finishes the file and removes the chunk folder after
+    this run wrote its last chunk's temporary file and before it renamed it, so the rename
+    fails (FileNotFoundError). This run then returns the other run's file, with no chunks left;
+    an OSError with no finished file behind it still raises."""
+    import radar2lidar.io_utils as io_utils
+
+    src = write_synthetic(tmp_path / "d", frames=24)
+    reference = load_prepared(run(src, tmp_path / "ref")[0])
+    out, real_chmod = tmp_path / "out", io_utils.os.chmod
+    pending = [True]
+
+    def other_run_finishes_mid_write(path, mode, *a, **kw):
+        if pending and ".d.chunks" in str(path) and "_0000016_0000024" in Path(path).name:
+            pending.clear()
+            monkeypatch.setattr(io_utils.os, "chmod", real_chmod)
+            run(src, out)  # resumes from this run's first two chunks, then removes the folder
+        return real_chmod(path, mode, *a, **kw)
+
+    monkeypatch.setattr(io_utils.os, "chmod", other_run_finishes_mid_write)
+    path, msgs = run(src, out)
+    assert not pending  # the race happened
+    assert any("up to date" in m for m in msgs)
+    np.testing.assert_array_equal(load_prepared(path).radar_sc, reference.radar_sc)
+    assert not (out / ".d.chunks").exists()
+
+    def no_disk(*a, **kw):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(prep, "savez_atomic", no_disk)
+    with pytest.raises(OSError, match="No space"):
+        run(src, tmp_path / "full")
+
+
 def test_two_workers_give_identical_output(tmp_path):
     src = write_synthetic(tmp_path / "d", frames=24)
     one = load_prepared(run(src, tmp_path / "w1")[0])

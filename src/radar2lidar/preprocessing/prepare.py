@@ -298,9 +298,7 @@ def complete_sequence(
     """
     assembled = _assemble(job, cfg, skip_bad_frames)
     if assembled is None:
-        n = len(job.seq)
-        if _is_up_to_date(job.out, cfg.digest(), job.fingerprint, n, skip_bad_frames, say):
-            _finish(job.out.parent, job.seq.name, cfg)  # the chunks this run wrote meanwhile
+        if _finished_by_another_run(job, cfg, skip_bad_frames, say):
             return job.out
         raise DatasetError(job.chunk_dir, "a finished chunk could not be read back; run again")
     prepared, problems = assembled
@@ -310,6 +308,18 @@ def complete_sequence(
         say(f"skipped {len(problems)} bad frames of {job.seq.name}; first: {problems[0]}")
     say(f"wrote {job.out}: {len(prepared.frame_index)} frames")
     return job.out
+
+
+def _finished_by_another_run(
+    job: SequenceJob, cfg: RepresentationConfig, skip_bad_frames: bool, say: Log
+) -> bool:
+    """Whether another run into the same folder has finished `job`'s file (prepare takes no
+    lock); the chunks this run wrote meanwhile are then removed."""
+    n = len(job.seq)
+    if not _is_up_to_date(job.out, cfg.digest(), job.fingerprint, n, skip_bad_frames, say):
+        return False
+    _finish(job.out.parent, job.seq.name, cfg)
+    return True
 
 
 def default_log(log: Log | None, progress: bool) -> Log:
@@ -351,6 +361,10 @@ def prepare_sequence(
     bar = job.progress_bar(progress)
     try:
         _run_chunks(opener, job, cfg, skip_bad_frames, workers, bar)
+    except OSError:  # a chunk written while another run removed the finished file's chunks
+        if not _finished_by_another_run(job, cfg, skip_bad_frames, say):
+            raise
+        return job.out
     finally:
         bar.close()
     return complete_sequence(job, cfg, skip_bad_frames, say)
