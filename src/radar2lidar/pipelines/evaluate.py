@@ -120,7 +120,10 @@ def _rerank(
         cfg,
         scales,
     )
-    return rerank(first, q_emb, db_emb, cfg.rerank_candidates, term)
+    divisors = None
+    if scales is not None and cfg.rerank_density_exponent > 0:
+        divisors = scales.astype(np.float64) ** cfg.rerank_density_exponent
+    return rerank(first, q_emb, db_emb, cfg.rerank_candidates, term, divisors=divisors)
 
 
 def _self_similarity_rows(method: str, q: np.ndarray, db: np.ndarray, chunk: int = 512):
