@@ -126,25 +126,6 @@ def test_a_maps_spectra_made_once_change_no_bit_of_the_rerank():
             assert np.array_equal(getattr(plain, field), getattr(made, field)), (q, field)
 
 
-def test_divisors_scale_each_reranked_distance_by_its_place():
-    """A place's divisor divides its re-ranked distance (with the places' scales as divisors,
-    a place near everything, of small scale, is pushed back): here a huge divisor pulls place 5
-    ahead of the true place 3. The tail behind the re-ranked head keeps its order."""
-    rng = np.random.default_rng(4)
-    db = rng.random((10, 6, 24))
-    q = db[[3]] + 0.05 * rng.random((1, 6, 24))
-    first = Retrieval(np.array([[3, 5, 7, 1]]), np.zeros((1, 4)))
-    plain = rerank(first, q, db, candidates=3)
-    divisors = np.ones(10)
-    divisors[5] = 1e6  # place 5's distance shrinks to nothing: it must come first
-    scaled = rerank(first, q, db, candidates=3, divisors=divisors)
-    assert plain.ranking[0, 0] == 3 and scaled.ranking[0, 0] == 5
-    d_plain = dict(zip(plain.ranking[0, :3], plain.distances[0, :3], strict=True))
-    d_scaled = dict(zip(scaled.ranking[0, :3], scaled.distances[0, :3], strict=True))
-    assert d_scaled[5] == pytest.approx(d_plain[5] / 1e6) and d_scaled[7] == d_plain[7]
-    assert scaled.ranking[0, 3] == 1
-
-
 def test_scan_context_term_adds_exactly_its_weighted_distance():
     rng = np.random.default_rng(3)
     q_emb, db_emb = rng.normal(size=(4, 6, 24)), rng.normal(size=(30, 6, 24))

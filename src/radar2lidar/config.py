@@ -236,12 +236,6 @@ class EvaluationConfig(Section):
     density_exponent: float = Field(
         0.5, gt=0, description="the power of that mean distance the distance is divided by"
     )
-    rerank_density_exponent: float = Field(
-        0.0,
-        ge=0,
-        description="Joint + re-rank: its re-ranked distances are also divided by each place's "
-        "scale (evaluation.density_neighbours) to this power (0: off)",
-    )
     density_pool: int = Field(
         1000,
         gt=0,

@@ -121,17 +121,13 @@ def rerank(
     candidates: int,
     scan_context: ScanContextTerm | None = None,
     spectra: np.ndarray | None = None,
-    divisors: np.ndarray | None = None,
 ) -> Retrieval:
     """The first `candidates` frames of `first` re-ordered by embedding shift search (and
-    `scan_context`, see `rerank_distances`), each place's distance divided by its entry of
-    `divisors` [M] where given; the rest of its ranking keeps its order behind them. The
-    re-ranked pairs are what PR scores."""
+    `scan_context`, see `rerank_distances`); the rest of its ranking keeps its order behind
+    them. The re-ranked pairs are what PR scores."""
     k = min(candidates, first.ranking.shape[1])
     cand = first.ranking[:, :k]
     dist, shift = rerank_distances(query_embeddings, db_embeddings, cand, scan_context, spectra)
-    if divisors is not None:
-        dist = dist / divisors[cand]
     order = np.argsort(dist, axis=1, kind="stable")
     ranked = np.take_along_axis(cand, order, 1)
     ranked_dist = np.take_along_axis(dist, order, 1).astype(np.float32)

@@ -120,10 +120,7 @@ def _rerank(
         cfg,
         scales,
     )
-    divisors = None
-    if scales is not None and cfg.rerank_density_exponent > 0:
-        divisors = scales.astype(np.float64) ** cfg.rerank_density_exponent
-    return rerank(first, q_emb, db_emb, cfg.rerank_candidates, term, divisors=divisors)
+    return rerank(first, q_emb, db_emb, cfg.rerank_candidates, term)
 
 
 def _self_similarity_rows(method: str, q: np.ndarray, db: np.ndarray, chunk: int = 512):
