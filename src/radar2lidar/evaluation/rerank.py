@@ -57,8 +57,8 @@ def shift_search(
     for s in range(0, len(q), chunk):
         c = cand[s : s + chunk]  # only the candidates are normalised: the database can be large
         if spectra is None:
-            db = unit_images(database[c.ravel()]).reshape(*c.shape, *database.shape[1:])
-            fd = scipy.fft.rfft(db, axis=3)  # [c, K, R, F]
+            fd = embedding_spectra(database[c.ravel()])
+            fd = fd.reshape(*c.shape, *fd.shape[1:])  # [c, K, R, F]
         else:
             fd = spectra[c]
         corr = scipy.fft.irfft(np.einsum("crf,ckrf->ckf", fq[s : s + chunk], fd), n=sectors)
