@@ -33,7 +33,8 @@ def embedding_spectra(images: np.ndarray) -> np.ndarray:
     """complex64 [N, R, S // 2 + 1]: the rfft along sectors of `unit_images`, what
     `shift_search` correlates. A map that answers one query at a time makes its places' once, as
     it makes its index, instead of its candidates' for every query: they were half of a query's
-    time among 100,000 places. Each row's is the same to the bit as `shift_search` makes it."""
+    time among 100,000 places. Each row's is the same whatever the rows beside it. scipy's FFT
+    keeps float32 (numpy's is float64)."""
     return scipy.fft.rfft(unit_images(images), axis=2)
 
 
@@ -48,13 +49,12 @@ def shift_search(
     (1 - the best normalised circular cross-correlation over the S sector shifts, that shift),
     both [Q, K]. Shift s compares query column c with candidate column c + s. With the
     database's `embedding_spectra`, the candidates' are gathered, not computed."""
-    q = unit_images(query)
+    fq = np.conj(embedding_spectra(query))
     cand = np.asarray(candidates, np.int64)
-    sectors = q.shape[2]
-    fq = np.conj(scipy.fft.rfft(q, axis=2))  # scipy keeps float32 (numpy's FFT is float64)
+    sectors = np.shape(query)[2]
     dist = np.empty(cand.shape, np.float64)
     shift = np.empty(cand.shape, np.int64)
-    for s in range(0, len(q), chunk):
+    for s in range(0, len(fq), chunk):
         c = cand[s : s + chunk]  # only the candidates are normalised: the database can be large
         if spectra is None:
             fd = embedding_spectra(database[c.ravel()])
