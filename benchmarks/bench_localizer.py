@@ -1,6 +1,7 @@
 """`Localizer` latency, one scan at a time as a robot calls it: p50 and p99 per scan for place
 and yaw, with the sequence filter, and with metric refinement, against a database of --places
-places; exhaustive Scan Context one scan at a time on the same database in the same run.
+places (place and yaw also without Scan Context's term in the distance, for its cost);
+exhaustive Scan Context one scan at a time on the same database in the same run.
 
 The database is `bench_localize.py`'s 750-place town, repeated to --places: each copy's lidar
 images turned by a random number of sectors and its poses moved 10 km on, so the copies are
@@ -23,6 +24,7 @@ import numpy as np
 import torch
 from bench_localize import database
 
+from radar2lidar.config import load_config
 from radar2lidar.datasets.factory import open_sequence
 from radar2lidar.localization.sequence import step_lengths
 from radar2lidar.pipelines.localize import LocalizeOptions
@@ -96,17 +98,24 @@ def main() -> None:
         "places": args.places,
         "queries": n,
     }
-    for name, opts in {
-        "place_and_yaw": LocalizeOptions(refine=False),
-        "with_refinement": LocalizeOptions(refine=True),
-        f"place_and_yaw_sequence_{args.sequence}": LocalizeOptions(
-            refine=False, sequence=args.sequence
-        ),
-        "scan_context_place_and_yaw": LocalizeOptions(method="scan-context", refine=False),
-    }.items():
-        loc = Localizer.open(db_big, options=opts, cache=cache)
+    cfg = load_config("cpu")  # as `Localizer.open` defaults to
+    no_term = cfg.evaluation.model_copy(update={"rerank_scan_context_weight": 0.0})
+    embeddings_only = cfg.model_copy(update={"evaluation": no_term})
+    sequence = f"place_and_yaw_sequence_{args.sequence}"
+    for name, opts, config in [
+        ("place_and_yaw", LocalizeOptions(refine=False), cfg),
+        ("place_and_yaw_without_scan_context_term", LocalizeOptions(refine=False), embeddings_only),
+        ("with_refinement", LocalizeOptions(refine=True), cfg),
+        (sequence, LocalizeOptions(refine=False, sequence=args.sequence), cfg),
+        ("scan_context_place_and_yaw", LocalizeOptions(method="scan-context", refine=False), cfg),
+    ]:
+        loc = Localizer.open(db_big, options=opts, config=config, cache=cache)
         k = args.scan_context_queries if opts.method == "scan-context" else n
         result[name] = {**summary(latencies(loc, seq, steps, k)), "scans": k}
+    result["scan_context_term_cost_p50"] = (
+        result["place_and_yaw"]["p50_ms"]
+        / result["place_and_yaw_without_scan_context_term"]["p50_ms"]
+    )
     result["scan_context_over_joint_p50"] = (
         result["scan_context_place_and_yaw"]["p50_ms"] / result["place_and_yaw"]["p50_ms"]
     )

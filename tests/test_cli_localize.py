@@ -230,6 +230,36 @@ def test_the_signature_shortlist_is_rescaled_as_the_evaluation_settings_say(
     assert len(calls) == 2 and calls[1][2] == 4
 
 
+def test_joints_place_distance_adds_scan_contexts_term_as_the_evaluation_settings_say(town):
+    """With evaluation.rerank_scan_context_weight = w, a scan's distance to each place of its
+    shortlist is the embeddings' plus w times the Scan Context distance of its radar image to
+    the place's lidar image, as `evaluate`'s re-rankings add it; the shortlist is the same."""
+    from radar2lidar.baselines.scan_context import sc_distance_candidates
+    from radar2lidar.inference.embedder import load_embedder
+    from radar2lidar.inference.pretrained import joint_run
+    from radar2lidar.pipelines import localize_database as dbs
+    from radar2lidar.pipelines.localize import LocalizeOptions, PlaceSearch
+
+    cfg = load_config("cpu")
+    db = dbs.from_prepared(town["database"], None, None, cfg.representation, print, False)
+    embedder = load_embedder(joint_run(None, log=lambda _: None))
+    images = load_prepared(town["database"]).radar_sc[::7]
+    opts = LocalizeOptions(candidates=5)
+
+    def distances(weight: float) -> np.ndarray:
+        ev = cfg.evaluation.model_copy(update={"rerank_scan_context_weight": weight})
+        return PlaceSearch(db, opts, embedder, None, ev).distances(images)[0]
+
+    plain, fused = distances(0.0), distances(0.5)
+    listed = np.isfinite(plain)
+    assert (listed == np.isfinite(fused)).all() and (listed.sum(axis=1) == 5).all()
+    cand = np.nonzero(listed)[1].reshape(len(images), 5)
+    term, _ = sc_distance_candidates(images, db.prepared.lidar_sc, cand)
+    added = np.take_along_axis(fused - np.where(listed, plain, 0.0), cand, axis=1)
+    assert term.min() > 0.05
+    np.testing.assert_allclose(added, 0.5 * term, atol=1e-6)
+
+
 def test_an_unknown_shortlist_names_the_choices(tmp_path: Path, town):
     res = _run([str(town["query"]), "--database", str(town["database"]), "--out",
                 str(tmp_path / "o"), "--shortlist", "kd-tree"])  # fmt: skip

@@ -1,7 +1,8 @@
 """`localize`: radar scans to metric poses in a lidar map, stage by stage, into OUT.
 
-1. place: a shortlist of places, re-ranked by the shift search of the learned embeddings (or
-   exhaustive Scan Context). The shortlist comes from scoring every place by the embeddings'
+1. place: a shortlist of places, re-ranked by the shift search of the learned embeddings plus
+   a weighted Scan Context distance, as `evaluate`'s re-rankings do (or exhaustive Scan
+   Context). The shortlist comes from scoring every place by the embeddings'
    low-pass correlation (`coarse`, as Joint + exhaustive re-rank does), or from the signature's
    nearest (`signature`, as Joint + re-rank does), which loses real scans' places among
    thousands of wrong ones (issue 22);
@@ -33,7 +34,7 @@ from radar2lidar.datasets.factory import open_sequence
 from radar2lidar.datasets.occupancy_map import load_pose_file
 from radar2lidar.errors import DatasetError
 from radar2lidar.evaluation.localization import accepted_pr, localization_metrics, pose_errors
-from radar2lidar.evaluation.rerank import shift_to_yaw
+from radar2lidar.evaluation.rerank import ScanContextTerm, shift_to_yaw
 from radar2lidar.io_utils import (
     locks_output,
     write_csv_atomic,
@@ -55,8 +56,10 @@ SHORTLISTS: tuple[str, ...] = ("coarse", "signature")
 RECALL_M = (3.0, 5.0, 10.0)
 WINDOW_SNAP_M = 20.0  # map windows are centred on this grid, so scans share them
 # accept thresholds per method, set on simulated towns only: the right town against another
-# (docs/benchmarks.md); the methods' distinctiveness differs in scale
-ACCEPT = {"joint": 0.15, "scan-context": 0.08}
+# (docs/benchmarks.md); the methods' distinctiveness differs in scale. Joint's is for its
+# distance with Scan Context's term at the default weight (0.15 kept as many wrong-town
+# scans out without the term)
+ACCEPT = {"joint": 0.13, "scan-context": 0.08}
 APART_M = 25.0  # a place this far from the chosen one is another place
 
 
@@ -171,6 +174,7 @@ class PlaceSearch:
 
         self.signatures, features = dbs.joint_features(embedder, db, cache)
         self.spectra = unit_spectra(features)
+        self.scan_contexts = db.prepared.lidar_sc  # for Scan Context's term, as `evaluate` adds
         self.coarse = self.scales = None
         if opts.shortlist == "coarse" and self.k < self.places:
             self.coarse = coarse_index(features)
@@ -192,6 +196,9 @@ class PlaceSearch:
         else:  # every place scored by the embeddings' low-pass correlation
             cand = np.argpartition(-self.coarse.scores(q_feat), self.k - 1, axis=1)[:, : self.k]
         d, _ = correlate(q_feat, self.spectra, self.sectors, cand)
+        weight = self.evaluation.rerank_scan_context_weight
+        if weight > 0:
+            d += ScanContextTerm(images, self.scan_contexts, weight).distances(cand)
         dist = np.full((len(q_feat), self.places), np.inf)
         np.put_along_axis(dist, cand, d, axis=1)
         return dist, q_feat
