@@ -18,7 +18,13 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from radar2lidar.errors import ConfigError
 from radar2lidar.io_utils import write_text_atomic
-from radar2lidar.vocabulary import RADAR_INPUTS, TASKS, TRAINING_METHODS, VARIANTS
+from radar2lidar.vocabulary import (
+    RADAR_INPUTS,
+    SIGNATURE_NORMS,
+    TASKS,
+    TRAINING_METHODS,
+    VARIANTS,
+)
 
 ENV_PREFIX = "RADAR2LIDAR__"
 
@@ -99,6 +105,11 @@ class ModelConfig(Section):
     circular_padding: bool = Field(True, description="pad the sector axis circularly, not zeros")
     variant: Literal[VARIANTS] = "shared"
     signature_size: int = Field(32, gt=0, description="side of the low-frequency FFT crop")
+    signature_norm: Literal[SIGNATURE_NORMS] = Field(
+        "raw",
+        description="the crop as is, or 'unit': its DC term zero and unit length, in training "
+        "and at inference (the re-rank's invariance to the embedding's level and scale)",
+    )
     transform_loss_weight: float = Field(0.2, ge=0, description="weight of L2 (Fig. 4C)")
     radar_input: Literal[RADAR_INPUTS] = Field(
         "as_prepared",

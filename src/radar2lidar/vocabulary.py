@@ -43,6 +43,7 @@ VARIANTS = ("shared", "separate", "separate-transform")
 
 # what the radar branch sees of a prepared radar image (model/radar_input.py)
 RADAR_INPUTS = ("as_prepared", "ring_floor")
+SIGNATURE_NORMS = ("raw", "unit")
 
 
 def signature_method(method: str) -> str:

@@ -30,7 +30,6 @@ from radar2lidar.model.checkpoint import (
 )
 from radar2lidar.model.fusion import fold_batchnorm
 from radar2lidar.model.network import PlaceNetwork
-from radar2lidar.model.signature import fft_signature
 from radar2lidar.preprocessing.store import PreparedSequence
 from radar2lidar.vocabulary import TRAINING_METHODS, check_modality
 
@@ -85,7 +84,7 @@ class Embedder:
         for b in self._batches(images, batch_size):
             e = self.network.embed(b, modality)
             emb.append(e[:, 0].float().cpu())
-            sig.append(fft_signature(e, self.network.signature_size).cpu())
+            sig.append(self.network.signature_of(e).cpu())
         if not emb:
             return np.zeros((0, *self.shape), np.float32), np.zeros(
                 (0, self.network.signature_size**2), np.float32

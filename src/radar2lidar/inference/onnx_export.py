@@ -63,6 +63,11 @@ def served_modalities(embedder: Embedder, modality: str | None) -> tuple[str, ..
             f"{embedder.weights}: its radar branch first applies model.radar_input="
             f"{embedder.network.radar_input!r}, which the ONNX graph does not carry yet"
         )
+    if embedder.network.signature_norm != "raw":
+        raise Radar2LidarError(
+            f"{embedder.weights}: its signature is model.signature_norm="
+            f"{embedder.network.signature_norm!r}, which the ONNX graph does not carry yet"
+        )
     if not embedder.network.separate:
         return MODALITIES
     if modality is None:

@@ -22,7 +22,7 @@ class PlaceNetwork(nn.Module):
 
     def __init__(self, cfg: ModelConfig, method: str = "joint"):
         super().__init__()
-        self.signature_size = cfg.signature_size
+        self.signature_size, self.signature_norm = cfg.signature_size, cfg.signature_norm
         self.radar_input = cfg.radar_input
         self.separate = method == "joint" and cfg.variant != "shared"
         names = MODALITIES if self.separate else ("shared",)
@@ -47,8 +47,12 @@ class PlaceNetwork(nn.Module):
         """[B, R, S] or [B, 1, R, S] -> [B, 1, R, S]."""
         return self._embed_input(self.network_input(images, modality), modality)
 
+    def signature_of(self, embeddings: torch.Tensor) -> torch.Tensor:
+        """The signatures of embeddings [B, 1, R, S], as the model's config says."""
+        return fft_signature(embeddings, self.signature_size, self.signature_norm)
+
     def signature(self, images: torch.Tensor, modality: str) -> torch.Tensor:
-        return fft_signature(self.embed(images, modality), self.signature_size)
+        return self.signature_of(self.embed(images, modality))
 
     def signatures_joint(
         self, radar: torch.Tensor, lidar: torch.Tensor
@@ -57,7 +61,7 @@ class PlaceNetwork(nn.Module):
         if self.separate:
             return self.signature(radar, "radar"), self.signature(lidar, "lidar")
         both = torch.cat([self.network_input(radar, "radar"), self.network_input(lidar, "lidar")])
-        sig = fft_signature(self._embed_input(both, "shared"), self.signature_size)
+        sig = self.signature_of(self._embed_input(both, "shared"))
         return sig[: len(radar)], sig[len(radar) :]
 
     def forward(

@@ -11,10 +11,16 @@ from __future__ import annotations
 
 import torch
 
+from radar2lidar.vocabulary import SIGNATURE_NORMS
 
-def fft_signature(embedding: torch.Tensor, size: int = 32) -> torch.Tensor:
+
+def fft_signature(embedding: torch.Tensor, size: int = 32, norm: str = "raw") -> torch.Tensor:
     """[B, 1, R, S] or [B, R, S] embedding -> [B, size * size] signature (float32, or float64
-    for a float64 embedding)."""
+    for a float64 embedding). norm 'unit' sets the DC term to zero and scales each row to unit
+    length: the signature then ignores the embedding's mean level and scale, as the re-rank's
+    zero-mean, unit-norm correlation does (`model.signature_norm`)."""
+    if norm not in SIGNATURE_NORMS:
+        raise ValueError(f"unknown signature norm {norm!r}; choose one of {SIGNATURE_NORMS}")
     if embedding.dim() == 4:
         embedding = embedding.squeeze(1)
     r, s = embedding.shape[-2:]
@@ -26,7 +32,13 @@ def fft_signature(embedding: torch.Tensor, size: int = 32) -> torch.Tensor:
     spectrum = torch.fft.fftshift(spectrum, dim=(-2, -1))
     r0, s0 = r // 2 - size // 2, s // 2 - size // 2
     crop = spectrum[..., r0 : r0 + size, s0 : s0 + size]
-    return crop.reshape(crop.shape[0], size * size)
+    flat = crop.reshape(crop.shape[0], size * size)
+    if norm == "raw":
+        return flat
+    not_dc = torch.ones(size * size, dtype=flat.dtype, device=flat.device)
+    not_dc[(size // 2) * size + size // 2] = 0.0  # the shifted spectrum's centre
+    flat = flat * not_dc
+    return flat / torch.linalg.vector_norm(flat, dim=1, keepdim=True).clamp_min(1e-12)
 
 
 def low_frequency_dft(
