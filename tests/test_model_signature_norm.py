@@ -1,5 +1,6 @@
 """`model.signature_norm=unit`: the signature without the embedding's level and scale, in every
-path that makes one (training's, inference's), carried by a trained run, refused by the export."""
+path that makes one (training's, inference's, the export's matrix products), carried by a
+trained run."""
 
 from __future__ import annotations
 
@@ -9,11 +10,10 @@ import torch
 from training_util import tiny_config, write_prepared_sessions
 
 from radar2lidar.config import ModelConfig
-from radar2lidar.errors import Radar2LidarError
 from radar2lidar.inference.embedder import load_embedder
-from radar2lidar.inference.onnx_export import served_modalities
+from radar2lidar.inference.onnx_export import SignatureGraph
 from radar2lidar.model.network import PlaceNetwork
-from radar2lidar.model.signature import fft_signature
+from radar2lidar.model.signature import dft_signature, fft_signature, low_frequency_dft
 from radar2lidar.training.trainer import train
 
 
@@ -30,6 +30,10 @@ def test_a_unit_signature_ignores_the_embeddings_level_and_scale_and_keeps_its_s
     assert (fft_signature(2.5 * e, 32) - 2.5 * fft_signature(e, 32)).abs().max() < 1e-9
     with pytest.raises(ValueError, match="unit"):
         fft_signature(e, 32, "l1")
+    left, right = low_frequency_dft(40, 120, 32)
+    torch.testing.assert_close(
+        dft_signature(e, left, right, "unit"), unit.float(), atol=1e-5, rtol=0
+    )
 
 
 def test_the_network_makes_unit_signatures_in_every_path():
@@ -42,7 +46,7 @@ def test_the_network_makes_unit_signatures_in_every_path():
     torch.testing.assert_close(sig_radar.norm(dim=1), torch.ones(3))
 
 
-def test_a_trained_run_carries_it_to_the_embedder_and_export_refuses_it(tmp_path):
+def test_a_trained_run_carries_it_to_the_embedder_and_its_export_graph(tmp_path):
     paths = write_prepared_sessions(tmp_path, frames_per_session=40)
     cfg = tiny_config("joint", "model.signature_norm=unit", "training.margin=0.02")
     run = train(cfg, paths, tmp_path / "run", progress=False)
@@ -52,5 +56,6 @@ def test_a_trained_run_carries_it_to_the_embedder_and_export_refuses_it(tmp_path
     for sig in (embedder.signatures(images, "radar"),
                 embedder.embeddings_and_signatures(images, "lidar")[1]):  # fmt: skip
         np.testing.assert_allclose(np.linalg.norm(sig, axis=1), 1.0, atol=1e-5)
-    with pytest.raises(Radar2LidarError, match="signature_norm"):
-        served_modalities(embedder, None)
+    graph = SignatureGraph(embedder, "radar")
+    signature, _ = graph(torch.from_numpy(images))
+    np.testing.assert_allclose(signature.detach(), embedder.signatures(images, "radar"), atol=1e-5)

@@ -338,8 +338,10 @@ def _deep_update(base: dict[str, Any], new: Mapping[str, Any]) -> dict[str, Any]
 # batch-hard mining, six towns of every kind (seeds 200-205, which no other command simulates;
 # the demo's is 0) with randomised radars, a wider model, radar augmentation against the
 # sim-to-real gap. Simulated Oxford re-drive among 10,000 wrong places: 83.0 -> 97.5 % (the four
-# grid towns before; docs/benchmarks.md). float32: on CPUs without native bfloat16 (AMD EPYC
-# VMs) bfloat16 is emulated and several times slower.
+# grid towns before; docs/benchmarks.md). Since 2026-12-25 the signature is trained without the
+# embedding's level and scale (`signature_norm`, its margin scaled to match; the twelfth
+# recipe). float32: on CPUs without native bfloat16 (AMD EPYC VMs) bfloat16 is emulated and
+# several times slower.
 PRESETS["sim2real"] = _deep_update(
     json.loads(json.dumps(PRESETS["cpu"])),
     {
@@ -350,8 +352,9 @@ PRESETS["sim2real"] = _deep_update(
             "town_kind": "mixed",
             "radar_randomise": True,
         },
-        "model": {"base_channels": 16},
+        "model": {"base_channels": 16, "signature_norm": "unit"},
         "training": {
+            "margin": 0.02,
             "radar_augment": {"enabled": True},
             "precision": "float32",
             "epochs": 10,

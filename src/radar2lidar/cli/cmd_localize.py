@@ -83,9 +83,9 @@ def localize_command(
     accept: Annotated[
         float | None,
         typer.Option(
-            help="Reject poses whose place distinctiveness is below this (default: 0.13 for "
-            "joint, chosen with evaluation.rerank_scan_context_weight at its default, 0.15 "
-            "without the term; 0.08 for scan-context)."
+            help="Reject poses whose place distinctiveness is below this (default: 0.15 for "
+            "joint, chosen for the shipped model with evaluation.rerank_scan_context_weight at "
+            "its default; 0.08 for scan-context)."
         ),
     ] = None,
     correct_m: Annotated[float, typer.Option(help="A pose this close is correct.", min=0)] = 3.0,

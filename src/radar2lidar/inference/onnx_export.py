@@ -63,11 +63,6 @@ def served_modalities(embedder: Embedder, modality: str | None) -> tuple[str, ..
             f"{embedder.weights}: its radar branch first applies model.radar_input="
             f"{embedder.network.radar_input!r}, which the ONNX graph does not carry yet"
         )
-    if embedder.network.signature_norm != "raw":
-        raise Radar2LidarError(
-            f"{embedder.weights}: its signature is model.signature_norm="
-            f"{embedder.network.signature_norm!r}, which the ONNX graph does not carry yet"
-        )
     if not embedder.network.separate:
         return MODALITIES
     if modality is None:
@@ -87,10 +82,11 @@ class SignatureGraph(nn.Module):
         left, right = low_frequency_dft(*embedder.shape, embedder.network.signature_size)
         self.register_buffer("left", left)
         self.register_buffer("right", right)
+        self.signature_norm = embedder.network.signature_norm
 
     def forward(self, polar_image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         embedding = self.unet(polar_image.unsqueeze(1))[:, 0]
-        return dft_signature(embedding, self.left, self.right), embedding
+        return dft_signature(embedding, self.left, self.right, self.signature_norm), embedding
 
 
 def _metadata(embedder: Embedder, modalities: tuple[str, ...]) -> dict[str, str]:

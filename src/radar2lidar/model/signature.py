@@ -19,8 +19,6 @@ def fft_signature(embedding: torch.Tensor, size: int = 32, norm: str = "raw") ->
     for a float64 embedding). norm 'unit' sets the DC term to zero and scales each row to unit
     length: the signature then ignores the embedding's mean level and scale, as the re-rank's
     zero-mean, unit-norm correlation does (`model.signature_norm`)."""
-    if norm not in SIGNATURE_NORMS:
-        raise ValueError(f"unknown signature norm {norm!r}; choose one of {SIGNATURE_NORMS}")
     if embedding.dim() == 4:
         embedding = embedding.squeeze(1)
     r, s = embedding.shape[-2:]
@@ -32,13 +30,22 @@ def fft_signature(embedding: torch.Tensor, size: int = 32, norm: str = "raw") ->
     spectrum = torch.fft.fftshift(spectrum, dim=(-2, -1))
     r0, s0 = r // 2 - size // 2, s // 2 - size // 2
     crop = spectrum[..., r0 : r0 + size, s0 : s0 + size]
-    flat = crop.reshape(crop.shape[0], size * size)
+    return normalised(crop.reshape(crop.shape[0], size * size), norm)
+
+
+def normalised(signature: torch.Tensor, norm: str) -> torch.Tensor:
+    """[B, size * size] signatures as `norm` says: 'raw' as they are, 'unit' with the DC term
+    (the shifted spectrum's centre) zero and unit-length rows. Multiplies and a norm only, so
+    that the ONNX graph carries it too."""
+    if norm not in SIGNATURE_NORMS:
+        raise ValueError(f"unknown signature norm {norm!r}; choose one of {SIGNATURE_NORMS}")
     if norm == "raw":
-        return flat
-    not_dc = torch.ones(size * size, dtype=flat.dtype, device=flat.device)
-    not_dc[(size // 2) * size + size // 2] = 0.0  # the shifted spectrum's centre
-    flat = flat * not_dc
-    return flat / torch.linalg.vector_norm(flat, dim=1, keepdim=True).clamp_min(1e-12)
+        return signature
+    size = round(signature.shape[1] ** 0.5)
+    not_dc = torch.ones(size * size, dtype=signature.dtype, device=signature.device)
+    not_dc[(size // 2) * size + size // 2] = 0.0
+    signature = signature * not_dc
+    return signature / torch.linalg.vector_norm(signature, dim=1, keepdim=True).clamp_min(1e-12)
 
 
 def low_frequency_dft(
@@ -63,7 +70,9 @@ def low_frequency_dft(
     return left.float(), right.float()
 
 
-def dft_signature(embedding: torch.Tensor, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+def dft_signature(
+    embedding: torch.Tensor, left: torch.Tensor, right: torch.Tensor, norm: str = "raw"
+) -> torch.Tensor:
     """`fft_signature` as matrix products, for graphs without an FFT (the ONNX export).
 
     Only the kept frequencies are computed, and runtimes need just MatMul, which every ONNX
@@ -77,4 +86,4 @@ def dft_signature(embedding: torch.Tensor, left: torch.Tensor, right: torch.Tens
     blocks = left @ (embedding.float() @ right)  # [B, 2 size, 2 size]: [[CEC, CES], [SEC, SES]]
     real = blocks[:, :size, :size] - blocks[:, size:, size:]
     imag = blocks[:, :size, size:] + blocks[:, size:, :size]
-    return torch.sqrt(real * real + imag * imag).reshape(-1, size * size)
+    return normalised(torch.sqrt(real * real + imag * imag).reshape(-1, size * size), norm)

@@ -56,10 +56,9 @@ SHORTLISTS: tuple[str, ...] = ("coarse", "signature")
 RECALL_M = (3.0, 5.0, 10.0)
 WINDOW_SNAP_M = 20.0  # map windows are centred on this grid, so scans share them
 # accept thresholds per method, set on simulated towns only: the right town against another
-# (docs/benchmarks.md); the methods' distinctiveness differs in scale. Joint's is for its
-# distance with Scan Context's term at the default weight (0.15 kept as many wrong-town
-# scans out without the term)
-ACCEPT = {"joint": 0.13, "scan-context": 0.08}
+# (docs/benchmarks.md); the methods' distinctiveness differs in scale. Joint's keeps as many
+# wrong-town scans out as 0.15 did before Scan Context's term, for the shipped model
+ACCEPT = {"joint": 0.15, "scan-context": 0.08}
 APART_M = 25.0  # a place this far from the chosen one is another place
 
 

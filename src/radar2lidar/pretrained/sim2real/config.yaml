@@ -42,7 +42,9 @@ model:
   circular_padding: true
   variant: shared
   signature_size: 32
+  signature_norm: unit
   transform_loss_weight: 0.2
+  radar_input: as_prepared
 training:
   method: joint
   mining: batch-hard
@@ -59,8 +61,9 @@ training:
   lr_decay: 0.85
   batch_size: 16
   epochs: 10
+  average_from_epoch: 0
   triplets_per_epoch: 3200
-  margin: 1.0
+  margin: 0.02
   disco_margins:
   - 0.5
   - 0.2
@@ -71,6 +74,10 @@ training:
   seed: 0
   num_threads: null
   bn_recalibration_batches: 16
+  memory_frames: 0
+  memory_start_epoch: 1
+  memory_negative_radius: null
+  map_render_share: 0.0
 evaluation:
   distance_threshold: 3.0
   index: auto
@@ -79,6 +86,10 @@ evaluation:
   sc_candidate_fraction: 0.01
   rerank_candidates: 100
   exhaustive_candidates: 50
+  rerank_scan_context_weight: 0.25
+  density_neighbours: 10
+  density_exponent: 0.5
+  density_pool: 1000
   recall_distances:
   - 1.0
   - 3.0
@@ -90,6 +101,7 @@ evaluation:
   - R2L
   - L2R
   backend: faiss
+  index_probes: null
   ivf_nlist: null
   ivf_nprobe: 8
   hnsw_m: 32
