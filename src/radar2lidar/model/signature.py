@@ -3,8 +3,9 @@
 A yaw rotation of the vehicle is a circular shift of the polar image along its sectors, and the
 magnitude of a 2-D DFT ignores circular shifts, so the signature ignores yaw (exactly for shifts
 that the U-Net commutes with, see `unet.py`). The orthonormal FFT keeps signature scale
-independent of image size. No further normalisation: the triplet margin m = 1 is set for these
-raw magnitudes, as in the published code.
+independent of image size. The published code compares these raw magnitudes under a triplet
+margin of 1; `model.signature_norm=unit` (the shipped recipe's since 2026-12-25) also removes
+the embedding's level and scale, under a margin scaled to match.
 """
 
 from __future__ import annotations

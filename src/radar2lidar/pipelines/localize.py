@@ -165,15 +165,14 @@ class PlaceSearch:
         self.embedder = embedder
         candidates = shortlist_length(opts, evaluation)
         self.k = self.places if candidates <= 0 else min(candidates, self.places)
+        self.scan_contexts = db.prepared.lidar_sc  # Scan Context's, or its term in Joint's distance
         if opts.method == "scan-context":
-            self.scan_contexts = db.prepared.lidar_sc
             self.spectra = unit_spectra(self.scan_contexts)
             return
         from radar2lidar.evaluation.exhaustive_rerank import coarse_index
 
         self.signatures, features = dbs.joint_features(embedder, db, cache)
         self.spectra = unit_spectra(features)
-        self.scan_contexts = db.prepared.lidar_sc  # for Scan Context's term, as `evaluate` adds
         self.coarse = self.scales = None
         if opts.shortlist == "coarse" and self.k < self.places:
             self.coarse = coarse_index(features)
