@@ -77,6 +77,13 @@ def main() -> None:
     add_study_arguments(ap)
     ap.add_argument("--distractors", default="0,1000,10000,100000")
     ap.add_argument("--simulated-queries", type=int, default=100)
+    ap.add_argument(
+        "--stress-bench",
+        type=Path,
+        default=None,
+        help="a `benchmark real` folder run with --set simulation.radar_model=stress: its "
+        "re-drive's radar is one more query set, 'stress' (a radar no training met)",
+    )
     ap.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped model")
     ap.add_argument("--out", type=Path, default=None, help="write the study as JSON here")
     ap.add_argument(
@@ -99,6 +106,10 @@ def main() -> None:
         "real": load_prepared(args.bench / "real_queries.npz"),
         "simulated": evenly_spaced(simulated, args.simulated_queries),
     }
+    if args.stress_bench is not None:
+        bench = args.stress_bench
+        stress = in_map_frame(bench / "prepared" / "session_01.npz", bench / "simulation")
+        queries["stress"] = evenly_spaced(load_prepared(stress), args.simulated_queries)
     scale = run_scale_study(
         database,
         queries,
@@ -107,7 +118,11 @@ def main() -> None:
         {"joint": joint_run(args.checkpoint)},
         evaluation,
         distances=REPORTED_M,
-        rank_distance={"real": HEADLINE_M, "simulated": evaluation.distance_threshold},
+        rank_distance={
+            "real": HEADLINE_M,
+            "simulated": evaluation.distance_threshold,
+            "stress": evaluation.distance_threshold,
+        },
         skip=SCAN_CONTEXT_METHODS if args.models_only else (),
         log=print,
     )

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from radar2lidar.config import SimulationConfig
 from radar2lidar.simulation.lidar import LIDAR_PRESETS, simulate_lidar
 from radar2lidar.simulation.radar import RadarSimulator
-from radar2lidar.simulation.radar_model import OXFORD_RADAR_MODEL, calibrated
+from radar2lidar.simulation.radar_model import OXFORD_RADAR_MODEL, RANDOMISED_RANGES, calibrated
 from radar2lidar.simulation.raycast import cast
 from radar2lidar.simulation.world import Material, WorldBuilder, rectangle
 
@@ -120,6 +121,27 @@ def test_range_skirt_lifts_the_far_bins_of_azimuths_with_echoes():
         lift[model] = float(wall - empty)
     assert lift["original"] <= 1.0, lift
     assert lift["calibrated"] >= 6.0, lift
+
+
+def test_stress_radar_lies_beyond_every_randomised_range_and_blurs_a_wall():
+    """No training meets it: each randomised parameter is past its range's upper end (the gain
+    at its middle, the streak chance at its cap), and a post's echo spreads over more azimuths
+    than the calibrated model's."""
+    stress = calibrated(OXFORD_RADAR_MODEL, "stress")
+    for name, (lo, hi) in RANDOMISED_RANGES.items():
+        value = getattr(stress, name)
+        if name == "gain_db":
+            assert value == (lo + hi) / 2
+        else:
+            assert value > hi or (name == "streak_probability" and value == 1.0), name
+    assert SimulationConfig(radar_model="stress").radar_model == "stress"
+    wb = WorldBuilder()
+    wb.polygon(rectangle(-0.5, -30.5, 1.0, 1.0), 0.0, 4.0, Material.BUILDING)  # 30 m right
+    lit = {}
+    for model in ("calibrated", "stress"):
+        post = radar_scan(wb.build(), radar_model=model)[:, int(29 / RES) : int(31 / RES)]
+        lit[model] = int((post.max(axis=1) > 60).sum())  # azimuths that see the post strongly
+    assert lit["stress"] > lit["calibrated"], lit
 
 
 def test_unknown_radar_model_names_the_choices():

@@ -78,10 +78,12 @@ class SimulationConfig(Section):
     weather: Literal["clear", "fog", "rain"] = "clear"
     weather_from_session: int = Field(1, ge=0, description="sessions from this index get weather")
     radar_sub_rays: int = Field(5, ge=1, description="rays cast per radar azimuth")
-    radar_model: Literal["calibrated", "original"] = Field(
+    radar_model: Literal["calibrated", "original", "stress"] = Field(
         "calibrated",
         description="'calibrated': against real Navtech scans at their poses in the real Oxford "
-        "map (range skirt, weaker streaks and ghosts; docs/benchmarks.md); 'original': before it",
+        "map (range skirt, weaker streaks and ghosts; docs/benchmarks.md); 'original': before it; "
+        "'stress': calibrated, with every randomised parameter beyond the randomisation's ranges "
+        "(a radar no training meets, for checking transfer on simulation)",
     )
     radar_randomise: bool = Field(
         False,

@@ -30,7 +30,11 @@ from radar2lidar.pipelines.report import markdown_table
 from radar2lidar.preprocessing.store import PreparedSequence
 from radar2lidar.vocabulary import METHODS, RERANK_METHODS
 
-QUERY_SETS = {"real": "real radar", "simulated": "simulated radar"}
+QUERY_SETS = {
+    "real": "real radar",
+    "simulated": "simulated radar",
+    "stress": "simulated radar, the stress radar (no training met it)",
+}
 
 
 def evenly_spaced(seq: PreparedSequence, n: int) -> PreparedSequence:
@@ -163,7 +167,7 @@ def scale_table(scale: Mapping[str, Any], queries: str) -> tuple[list[str], list
 def scale_report(scale: Mapping[str, Any]) -> list[str]:
     """The scale study as markdown: a table per query set, then where the places came from."""
     lines = []
-    for queries in ("real", "simulated"):
+    for queries in QUERY_SETS:
         if queries in scale:
             lines += [f"## {QUERY_SETS[queries]} against the database grown by wrong places"]
             lines += ["", *markdown_table(*scale_table(scale, queries)), ""]

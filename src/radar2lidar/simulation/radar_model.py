@@ -105,6 +105,20 @@ RADAR_CALIBRATIONS: dict[str, dict[str, float]] = {
 }
 
 
+# A radar no training meets (simulation.radar_model=stress): the calibrated model with each of
+# RANDOMISED_RANGES half its width beyond the end the ranges reach towards the real scans (the
+# upper one: wider returns, more clutter and streaks, stronger sidelobes and tails), the gain,
+# which has no such end, at its middle. Queries rendered with it test what simulation can test of
+# a model's transfer: how it holds up on a radar unlike every radar it was trained on.
+STRESS_TOWARDS_REAL = 0.5  # of each range's width, beyond its upper end
+STRESS_RADAR: dict[str, float] = {
+    k: (lo + hi) / 2 if k == "gain_db" else hi + STRESS_TOWARDS_REAL * (hi - lo)
+    for k, (lo, hi) in RANDOMISED_RANGES.items()
+}
+STRESS_RADAR["streak_probability"] = min(STRESS_RADAR["streak_probability"], 1.0)
+RADAR_CALIBRATIONS["stress"] = {**RADAR_CALIBRATIONS["calibrated"], **STRESS_RADAR}
+
+
 def calibrated(model: RadarModel, calibration: str) -> RadarModel:
     """`model` with one of RADAR_CALIBRATIONS applied."""
     try:
