@@ -78,11 +78,13 @@ def main() -> None:
     ap.add_argument("--distractors", default="0,1000,10000,100000")
     ap.add_argument("--simulated-queries", type=int, default=100)
     ap.add_argument(
-        "--stress-bench",
-        type=Path,
-        default=None,
-        help="a `benchmark real` folder run with --set simulation.radar_model=stress: its "
-        "re-drive's radar is one more query set, 'stress' (a radar no training met)",
+        "--rendered",
+        action="append",
+        default=[],
+        metavar="NAME=BENCH",
+        help="one more query set, NAME: the re-drive of another `benchmark real` folder, "
+        "rendered with other simulation settings (e.g. stress=RB_stress, made with --set "
+        "simulation.radar_model=stress)",
     )
     ap.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped model")
     ap.add_argument("--out", type=Path, default=None, help="write the study as JSON here")
@@ -106,10 +108,10 @@ def main() -> None:
         "real": load_prepared(args.bench / "real_queries.npz"),
         "simulated": evenly_spaced(simulated, args.simulated_queries),
     }
-    if args.stress_bench is not None:
-        bench = args.stress_bench
-        stress = in_map_frame(bench / "prepared" / "session_01.npz", bench / "simulation")
-        queries["stress"] = evenly_spaced(load_prepared(stress), args.simulated_queries)
+    for rendered in args.rendered:
+        name, bench = rendered.split("=", 1)
+        path = in_map_frame(Path(bench) / "prepared" / "session_01.npz", Path(bench) / "simulation")
+        queries[name] = evenly_spaced(load_prepared(path), args.simulated_queries)
     scale = run_scale_study(
         database,
         queries,
@@ -119,9 +121,8 @@ def main() -> None:
         evaluation,
         distances=REPORTED_M,
         rank_distance={
-            "real": HEADLINE_M,
-            "simulated": evaluation.distance_threshold,
-            "stress": evaluation.distance_threshold,
+            name: HEADLINE_M if name == "real" else evaluation.distance_threshold
+            for name in queries
         },
         skip=SCAN_CONTEXT_METHODS if args.models_only else (),
         log=print,

@@ -98,6 +98,13 @@ class SimulationConfig(Section):
     map_height_median: float = Field(6.0, gt=0, description="obstacle height, metres (map world)")
     map_height_sigma: float = Field(0.6, ge=0, description="log-normal spread of map heights")
     map_vegetation_share: float = Field(0.3, ge=0, le=1, description="map regions that are trees")
+    map_parking: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="share of the kerb slots beside each map drive that hold a car the map does "
+        "not (another day's cars); 0: the map is the world",
+    )
 
 
 class ModelConfig(Section):

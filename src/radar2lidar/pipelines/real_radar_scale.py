@@ -30,11 +30,7 @@ from radar2lidar.pipelines.report import markdown_table
 from radar2lidar.preprocessing.store import PreparedSequence
 from radar2lidar.vocabulary import METHODS, RERANK_METHODS
 
-QUERY_SETS = {
-    "real": "real radar",
-    "simulated": "simulated radar",
-    "stress": "simulated radar, the stress radar (no training met it)",
-}
+QUERY_SETS = {"real": "real radar", "simulated": "simulated radar"}
 
 
 def evenly_spaced(seq: PreparedSequence, n: int) -> PreparedSequence:
@@ -105,6 +101,7 @@ def run_scale_study(
     _warm(full, list(queries), skip)
     timing = cfg.model_copy(update={"tasks": ("R2L",)})
     result: dict[str, Any] = {name: {} for name in queries}
+    result["query_sets"] = list(queries)
     result["distances"] = list(distances)
     for n in counts:
         bank = full.head("database", len(database) + n)
@@ -167,9 +164,9 @@ def scale_table(scale: Mapping[str, Any], queries: str) -> tuple[list[str], list
 def scale_report(scale: Mapping[str, Any]) -> list[str]:
     """The scale study as markdown: a table per query set, then where the places came from."""
     lines = []
-    for queries in QUERY_SETS:
-        if queries in scale:
-            lines += [f"## {QUERY_SETS[queries]} against the database grown by wrong places"]
-            lines += ["", *markdown_table(*scale_table(scale, queries)), ""]
+    for queries in scale["query_sets"]:
+        label = QUERY_SETS.get(queries, f"simulated radar, {queries}")
+        lines += [f"## {label} against the database grown by wrong places"]
+        lines += ["", *markdown_table(*scale_table(scale, queries)), ""]
     lines += [f"Wrong places from {', '.join(scale['sources'])}; {scale['timed']}.", ""]
     return lines

@@ -114,8 +114,14 @@ def _records(cfg_json: dict, jobs: list[SessionJob]) -> list[dict]:
     from a stale one."""
     # Session k does not depend on how many follow it, so asking for more sessions keeps these;
     # `towns` is read by `pretrain` only, and an unrandomised original radar in a grid town is
-    # the world of before these settings existed, so none of them makes older sessions look stale.
-    as_before = {"radar_randomise": False, "radar_model": "original", "town_kind": "grid"}
+    # the world of before these settings existed, and so is a map world with no parked cars, so
+    # none of them makes older sessions look stale.
+    as_before = {
+        "radar_randomise": False,
+        "radar_model": "original",
+        "town_kind": "grid",
+        "map_parking": 0.0,
+    }
     settings = {
         k: v
         for k, v in cfg_json.items()

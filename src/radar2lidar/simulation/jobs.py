@@ -10,6 +10,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from radar2lidar.config import SimulationConfig
 from radar2lidar.datasets.occupancy_map import OccupancyMap
 from radar2lidar.errors import DatasetError
@@ -83,6 +85,7 @@ def map_jobs(
     Returns the jobs and the world's entry for world.json.
     """
     from radar2lidar.datasets.occupancy_map import load_occupancy_map, load_pose_file
+    from radar2lidar.simulation.map_world import parked_cars
 
     if not pose_files:
         raise DatasetError(map_yaml, "a map world needs at least one pose file (--poses)")
@@ -99,7 +102,13 @@ def map_jobs(
             poses = poses[: cfg.max_frames + 1]
         drive = pose_drive(poses, cfg.radar_rate_hz / cfg.stride, _session_start_us(spec))
         inputs = {"map": map_digest, "poses": array_digest(poses)}
-        jobs.append(SessionJob(spec, world, None, drive, inputs))
+        day = world
+        if cfg.map_parking > 0:  # this day's cars, which the map does not hold
+            cars = parked_cars(
+                occ, poses, cfg.map_parking, np.random.default_rng([spec.seed, 7105])
+            )
+            day = World.concat([world, cars])
+        jobs.append(SessionJob(spec, day, None, drive, inputs))
     description = {
         "kind": "map",
         "map": str(map_yaml),

@@ -12,9 +12,10 @@ from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from radar2lidar.datasets.occupancy_map import OccupancyMap
-from radar2lidar.simulation.world import Material, World
+from radar2lidar.simulation.world import Material, World, WorldBuilder, rectangles
 
 
 def _runs(
@@ -106,3 +107,43 @@ def world_occupancy(world: World, resolution: float = 0.25, margin_m: float = 1.
         [[1 / resolution, 0.0, -lo[0] / resolution], [0.0, 1 / resolution, -lo[1] / resolution]]
     )
     return OccupancyMap(occupied, pixel_from_world, resolution, Path("<world>"))
+
+
+PARKING_SPACING_M = 6.0  # kerb slots along a drive: a car's length and a gap
+PARKING_OFFSET_M = 4.0  # from the drive's path to a parked car's centre line
+CLEAR_OF_PATH_M = 3.0  # a slot this near any pose of the drive lies in a road it drives
+
+
+def parked_cars(
+    occ: OccupancyMap, path: np.ndarray, share: float, rng: np.random.Generator
+) -> World:
+    """Cars parked beside a drive through a map, which the map does not hold: a map is one
+    day's survey, and a drive on another day meets that day's cars. Slots line both sides of
+    `path` ([N, 2+] poses) every PARKING_SPACING_M; a `share` of those whose footprint lies in
+    free map cells, clear of the drive's own path, holds a car."""
+    xy = np.asarray(path, np.float64)[:, :2]
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(step)])
+    s = np.arange(PARKING_SPACING_M / 2, arc[-1], PARKING_SPACING_M)
+    centre = np.column_stack([np.interp(s, arc, xy[:, 0]), np.interp(s, arc, xy[:, 1])])
+    seg = np.clip(np.searchsorted(arc, s) - 1, 0, len(step) - 1)
+    moving = step[seg] > 0
+    heading = xy[seg + 1] - xy[seg]
+    centre, heading = centre[moving], heading[moving] / step[seg][moving, None]
+    normal = np.column_stack([-heading[:, 1], heading[:, 0]])
+    slots = np.concatenate([centre + PARKING_OFFSET_M * normal, centre - PARKING_OFFSET_M * normal])
+    yaw = np.tile(np.arctan2(heading[:, 1], heading[:, 0]), 2)
+    length = rng.uniform(3.8, 5.2, len(slots))
+    width = rng.uniform(1.7, 2.0, len(slots))
+    corners = rectangles(slots[:, 0], slots[:, 1], length, width, yaw)  # [S, 4, 2]
+    footprint = np.concatenate([slots[:, None], corners], axis=1).reshape(-1, 2)
+    colrow = occ.world_to_pixel(footprint)
+    inside = occ.in_bounds(colrow)
+    free = np.zeros(len(footprint), bool)
+    free[inside] = ~occ.occupied[colrow[inside, 1], colrow[inside, 0]]
+    nearest, _ = cKDTree(xy).query(slots)
+    keep = free.reshape(len(slots), 5).all(axis=1) & (nearest >= CLEAR_OF_PATH_M)
+    keep &= rng.random(len(slots)) < share
+    wb = WorldBuilder()
+    wb.polygons(corners[keep], 0.2, rng.uniform(1.4, 1.9, len(slots))[keep], Material.CAR)
+    return wb.build()
