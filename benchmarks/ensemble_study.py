@@ -50,6 +50,7 @@ def main() -> None:
     sys.path.insert(0, str(Path(__file__).parent))
     import scale_geometry
 
+    scale_geometry.joint_run = lambda *_: runs[0]  # not the shipped model's notice: unused
     scale_geometry.main()
 
 
