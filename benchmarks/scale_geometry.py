@@ -109,7 +109,9 @@ def main() -> None:
         "simulated": evenly_spaced(simulated, args.simulated_queries),
     }
     for rendered in args.rendered:
-        name, bench = rendered.split("=", 1)
+        name, _, bench = rendered.partition("=")
+        if not bench or name in queries:
+            ap.error(f"--rendered {rendered!r}: give NAME=BENCH, a NAME other than {list(queries)}")
         path = in_map_frame(Path(bench) / "prepared" / "session_01.npz", Path(bench) / "simulation")
         queries[name] = evenly_spaced(load_prepared(path), args.simulated_queries)
     scale = run_scale_study(
