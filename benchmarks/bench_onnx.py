@@ -49,7 +49,7 @@ class FFTGraph(SignatureGraph):
     """The exported graph with torch's FFT instead of the matrix products."""
 
     def forward(self, polar_image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        embedding = self.unet(polar_image.unsqueeze(1))[:, 0]
+        embedding = self.unets[0](polar_image.unsqueeze(1))[:, 0]  # one network's
         return fft_signature(embedding, self.left.shape[0] // 2), embedding
 
 

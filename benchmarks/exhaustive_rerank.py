@@ -172,8 +172,8 @@ def main() -> None:
         return ScanContextTerm(real.radar_sc[s], big_sc, w) if w > 0 else None
 
     def reranked(s, w=0.0):
-        first = signature(s, ev.rerank_candidates)
-        return rerank(first, q_emb[s], big_emb, ev.rerank_candidates, term(s, w))
+        first = signature(s, ev.rerank_length())
+        return rerank(first, q_emb[s], big_emb, ev.rerank_length(), term(s, w))
 
     def exhaustive(s, w=0.0):
         return exhaustive_rerank(

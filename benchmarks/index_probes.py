@@ -57,7 +57,7 @@ def model_case(bank: DescriptorBank, cfg) -> dict[str, dict[str, float]]:
     q, db = bank.sessions["query"], bank.sessions["database"]
     signatures = bank.get("joint", "database", "lidar")
     queries = bank.get("joint", "query", "radar")
-    k = cfg.rerank_candidates
+    k = cfg.rerank_length()
 
     def row(candidates: np.ndarray) -> dict[str, float]:
         metrics = scale_metrics(candidates, q.poses, db.poses, (), cfg.distance_threshold)

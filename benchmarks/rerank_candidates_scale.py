@@ -61,7 +61,7 @@ def ms_one_at_a_time(bank: DescriptorBank, cfg: EvaluationConfig) -> float:
     db_emb, q_emb = (bank.embeddings("joint", s, m) for s, m in [("database", "lidar"),
                                                                   ("query", "radar")])  # fmt: skip
     warm_index(db_sig, cfg)
-    k, scales = cfg.rerank_candidates, None
+    k, scales = cfg.rerank_length(), None
     if cfg.density_neighbours:
         scales = bank.place_scales("joint", "database", "lidar", cfg.density_neighbours)
     spectra, sc_spectra = embedding_spectra(db_emb), column_spectra(db.lidar_sc)
@@ -136,7 +136,7 @@ def main() -> None:
     chosen, score = choose(models)
     print("score (mean Joint + re-rank R@1 over the models and sizes): "
           + ", ".join(f"{k} {s:.2f}" for k, s in score.items()))  # fmt: skip
-    print(f"chosen by the rule: {chosen} (the code's default: {cfg.rerank_candidates})")
+    print(f"chosen by the rule: {chosen} (the code's default: {cfg.rerank_length()})")
     if args.out is not None:
         write_json_atomic(args.out, {"models": models, "score": score, "chosen": chosen})
 

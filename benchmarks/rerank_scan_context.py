@@ -78,7 +78,7 @@ def case_recalls(
     term = ScanContextTerm(q.radar_sc, db.lidar_sc, 1.0)
     out = {}
     for method in RERANK_METHODS:
-        k = base.rerank_candidates if method == "joint_rerank" else base.exhaustive_candidates
+        k = base.rerank_length() if method == "joint_rerank" else base.exhaustive_candidates
         shortlist = run_tasks(bank, base, methods=(method,), with_pr=False)[method]["R2L"]
         cand = shortlist.ranking[:, :k]
         emb, _ = shift_search(q_emb, db_emb, cand)

@@ -84,7 +84,7 @@ def spectra_change_nothing(bank: DescriptorBank, cfg: EvaluationConfig) -> bool:
         bank.embeddings("joint", "database", "lidar"),
         bank.embeddings("joint", "query", "radar"),
     )
-    k, w = cfg.rerank_candidates, cfg.rerank_scan_context_weight
+    k, w = cfg.rerank_length(), cfg.rerank_scan_context_weight
     first = signature_shortlist(
         bank.get("joint", "database", "lidar"), bank.get("joint", "query", "radar"), k, cfg
     )

@@ -49,7 +49,7 @@ def main() -> None:
     train_paths = sorted(splits.glob("*_train.npz"))
     db, q = load_sessions(splits / "session_00_test.npz", splits / "session_01_test.npz")
     ecfg = load_config(args.preset, environ={}).evaluation
-    cfg_eval = EvaluationConfig(**{**ecfg.model_dump(), "max_n": ecfg.rerank_candidates})
+    cfg_eval = EvaluationConfig(**{**ecfg.model_dump(), "max_n": ecfg.rerank_length()})
     d = cfg_eval.distance_threshold
 
     def r1(ranking, query_poses, db_poses) -> float:
@@ -79,7 +79,7 @@ def main() -> None:
             row.append(r1(first.ranking, q.poses, db.poses))
         q_emb = bank.embeddings("joint_rerank", "query", "radar")
         db_emb = bank.embeddings("joint_rerank", "database", "lidar")
-        reranked = rerank(first, q_emb, db_emb, cfg_eval.rerank_candidates)
+        reranked = rerank(first, q_emb, db_emb, cfg_eval.rerank_length())
         row.append(r1(reranked.ranking, q.poses, db.poses))
         print(
             f"| {name} | {seconds:.0f} | " + " | ".join(f"{v:.1f}" for v in row) + " |", flush=True

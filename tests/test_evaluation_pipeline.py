@@ -90,7 +90,7 @@ def test_evaluate_writes_everything(pair, two_laps, fake_runs, tmp_path):
     for method, per in on_disk["results"].items():
         assert set(per) == {"L2L", "R2R", "R2L", "L2R"}
         # the re-ranking scores its candidates per query only
-        candidates = {"joint_rerank": cfg.rerank_candidates}.get(method, cfg.exhaustive_candidates)
+        candidates = {"joint_rerank": cfg.rerank_length()}.get(method, cfg.exhaustive_candidates)
         shortlist = min(candidates, on_disk["database"]["frames"])
         pr_mode = f"top-{shortlist}" if method in RERANK_METHODS else "full"
         for r in per.values():

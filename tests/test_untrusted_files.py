@@ -39,7 +39,12 @@ def test_a_signature_bank_round_trips(tmp_path):
         (lambda b: b.update(timestamps=np.zeros((5, 1), np.int64)), "timestamps have shape"),
         (lambda b: b["radar"].__setitem__((2, 3), np.nan), "radar holds NaN"),
         (lambda b: b.update(signature_size=np.array(3)), "radar is float32 [5, 16], expected"),
-        (lambda b: b.update(signature_size=np.array(-2)), "not a positive integer"),
+        (lambda b: b.update(signature_size=np.array(-2)), "is not an integer in 1..4096"),
+        (lambda b: b.update(members=np.array(0)), "members 0 is not an integer in 1..64"),
+        (
+            lambda b: b.update(members=np.array(2)),
+            "radar is float32 [5, 16], expected floats [5, 32]",
+        ),
         (lambda b: b.update(method=np.array("nope")), "method 'nope'"),
         (lambda b: b.pop("poses"), "missing ['poses']"),
         (lambda b: b.update(name=np.array([{"a": 1}], dtype=object)), "not a readable"),

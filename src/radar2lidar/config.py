@@ -125,6 +125,20 @@ class ModelConfig(Section):
         description="what the radar branch sees: the prepared image, or 'ring_floor' (each "
         "ring's median removed, scaled by the 99th percentile)",
     )
+    members: int = Field(
+        1,
+        ge=1,
+        description="networks trained apart (seeds training.seed, + 1, ...) and used as one: "
+        "their signatures side by side, their embeddings stacked along the rings "
+        "(model.ensemble)",
+    )
+    rerank_candidates: int = Field(
+        100,
+        gt=0,
+        description="signature neighbours Joint + re-rank re-ranks with this model, where "
+        "evaluation.rerank_candidates is unset (100 chosen on simulation: "
+        "benchmarks/rerank_candidates.py)",
+    )
 
 
 class RadarAugmentConfig(Section):
@@ -227,11 +241,11 @@ class EvaluationConfig(Section):
     sc_candidate_fraction: float = Field(
         0.01, gt=0, le=1, description="ring-key candidates of the paper's Scan Context row"
     )
-    rerank_candidates: int = Field(
-        100,
+    rerank_candidates: int | None = Field(
+        None,
         gt=0,
-        description="Joint + re-rank: signature neighbours re-ranked by embeddings (chosen on "
-        "simulation: benchmarks/rerank_candidates.py)",
+        description="Joint + re-rank: signature neighbours re-ranked by embeddings (unset: the "
+        "Joint model's own model.rerank_candidates)",
     )
     exhaustive_candidates: int = Field(
         50,
@@ -291,6 +305,11 @@ class EvaluationConfig(Section):
         (1, 2, 3, 4, 5, 6, 7, 8, 9, 10), description="metres, recall@1 against d (Fig. 4A)"
     )
     sweep_margins: tuple[float, ...] = Field((0.5, 1.0, 1.5, 2.0), description="Fig. 4B")
+
+    def rerank_length(self, model: ModelConfig | None = None) -> int:
+        """How many signature neighbours Joint + re-rank re-ranks: this section's number, else
+        the Joint model's own (a model is judged at the length it was chosen with)."""
+        return self.rerank_candidates or (model or ModelConfig()).rerank_candidates
 
 
 class Radar2LidarConfig(Section):

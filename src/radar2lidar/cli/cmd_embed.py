@@ -31,8 +31,9 @@ def embed_command(
 ) -> None:
     """Compute the FFT signatures of every frame, for both sensors, in one .npz.
 
-    Keys: radar [N, 1024], lidar [N, 1024], poses [N, 3], timestamps [N], method, name,
-    signature_size.
+    Keys: radar [N, D], lidar [N, D], poses [N, 3], timestamps [N], method, name,
+    signature_size and members (D = members x signature_size^2: 1,024 for one network of the
+    paper's 32 x 32, 2,048 for the shipped two-member model).
 
     Load it with [bold]np.load(path)[/] (no pickles needed), or with
     radar2lidar.inference.embedder.load_signatures, which also checks every shape and dtype.
@@ -57,7 +58,8 @@ def embed_command(
             f"{embedder.shape[0]}x{embedder.shape[1]}",
         )
     sigs = embed_sequence(embedder, seq, batch_size)
-    save_signatures(out, sigs, embedder.method, seq.name, embedder.network.signature_size)
+    size = embedder.network.signature_size
+    save_signatures(out, sigs, embedder.method, seq.name, size, embedder.members)
     console.print(f"[green]wrote[/] {out}: {len(seq)} frames, {sigs['radar'].shape[1]} values each")
 
 

@@ -53,8 +53,9 @@ def evaluate_command(
     Scan Context always runs, twice: as the paper runs it (top-1 among 1 % ring-key
     candidates) and exhaustive (every frame at every shift, the stronger baseline). DiSCO runs
     where its runs cover the task (R2R needs --disco-radar, L2L --disco-lidar, R2L and L2R
-    both); Joint, "Joint + re-rank" (its signature's evaluation.rerank_candidates nearest
-    frames re-ordered by embedding shift search, with a yaw estimate) and "Joint + exhaustive
+    both); Joint, "Joint + re-rank" (its signature's nearest frames, as many as the model's
+    own model.rerank_candidates unless evaluation.rerank_candidates is set, re-ordered by
+    embedding shift search, with a yaw estimate) and "Joint + exhaustive
     re-rank" (every frame scored by a coarse embedding correlation, its
     evaluation.exhaustive_candidates best shift-searched in full: what holds among many wrong
     places) with --checkpoint, or with the shipped pretrained model when none is given (and it

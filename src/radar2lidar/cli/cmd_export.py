@@ -68,11 +68,11 @@ def export_command(
     diffs = check_against_embedder(model, embedder, modality)
     blob = model.SerializeToString()
     write_bytes_atomic(onnx_path, blob)
-    rings, sectors = embedder.shape
-    size = embedder.network.signature_size
+    (rings, sectors), stacked = embedder.shape, embedder.embedding_shape
     io = (
         f"{INPUT} float32 [{BATCH}, {rings}, {sectors}] -> {OUTPUTS[0]} float32 "
-        f"[{BATCH}, {size * size}], {OUTPUTS[1]} float32 [{BATCH}, {rings}, {sectors}]"
+        f"[{BATCH}, {embedder.network.signature_dim}], {OUTPUTS[1]} float32 "
+        f"[{BATCH}, {stacked[0]}, {stacked[1]}]"
     )
     served = "/".join(served_modalities(embedder, modality))
     console.print(

@@ -70,8 +70,8 @@ def localize_command(
         int | None,
         typer.Option(
             help="Shortlisted places re-ranked by shift search (0: all; default: "
-            "evaluation.exhaustive_candidates for coarse, evaluation.rerank_candidates for "
-            "signature, as `evaluate` re-ranks).",
+            "evaluation.exhaustive_candidates for coarse, the model's own rerank_candidates "
+            "for signature, as `evaluate` re-ranks).",
             min=0,
         ),
     ] = None,

@@ -28,6 +28,7 @@ from radar2lidar.model.checkpoint import (
     read_run_config,
     refuse_pickle,
 )
+from radar2lidar.model.ensemble import NetworkEnsemble, build_network, member_networks
 from radar2lidar.model.fusion import fold_batchnorm
 from radar2lidar.model.network import PlaceNetwork
 from radar2lidar.preprocessing.store import PreparedSequence
@@ -38,13 +39,22 @@ class Embedder:
     """A trained network in eval mode, turning float32 polar images into signatures.
 
     It holds a copy of the network with BatchNorm folded into the convolutions (inference only).
+    An ensemble's embeddings hold each member's rings in turn (`model.ensemble`).
     """
 
-    def __init__(self, network: PlaceNetwork, method: str, device: torch.device, shape: tuple):
+    def __init__(
+        self,
+        network: PlaceNetwork | NetworkEnsemble,
+        method: str,
+        device: torch.device,
+        shape: tuple,
+    ):
         self.network = fold_batchnorm(network).to(device)
         self.method = method
         self.device = device
         self.shape = tuple(shape)  # (rings, sectors) the network was trained on
+        self.members = len(member_networks(self.network))
+        self.embedding_shape = (self.members * self.shape[0], self.shape[1])
         self.weights: Path | None = None  # the file it was loaded from, for cache keys
         self.config: Radar2LidarConfig | None = None  # the run's settings, when loaded from one
 
@@ -58,27 +68,28 @@ class Embedder:
 
     @torch.inference_mode()
     def signatures(self, images: np.ndarray, modality: str, batch_size: int = 256) -> np.ndarray:
-        """float32 [N, R, S] images -> float32 [N, signature_size**2] signatures."""
+        """float32 [N, R, S] images -> float32 [N, signature_dim] signatures."""
         check_modality(modality)
         out = [self.network.signature(b, modality).cpu() for b in self._batches(images, batch_size)]
-        size = self.network.signature_size**2
-        return torch.cat(out).numpy() if out else np.zeros((0, size), np.float32)
+        return (
+            torch.cat(out).numpy() if out else np.zeros((0, self.network.signature_dim), np.float32)
+        )
 
     @torch.inference_mode()
     def embeddings(self, images: np.ndarray, modality: str, batch_size: int = 256) -> np.ndarray:
-        """float32 [N, R, S] images -> float32 [N, R, S] U-Net embeddings."""
+        """float32 [N, R, S] images -> float32 [N, *embedding_shape] U-Net embeddings."""
         check_modality(modality)
         out = [
             self.network.embed(b, modality)[:, 0].cpu() for b in self._batches(images, batch_size)
         ]
-        return torch.cat(out).numpy() if out else np.zeros((0, *self.shape), np.float32)
+        return torch.cat(out).numpy() if out else np.zeros((0, *self.embedding_shape), np.float32)
 
     @torch.inference_mode()
     def embeddings_and_signatures(
         self, images: np.ndarray, modality: str, batch_size: int = 256
     ) -> tuple[np.ndarray, np.ndarray]:
         """Both from one forward pass (the signature is the embedding's FFT magnitude):
-        ([N, R, S] embeddings, [N, signature_size**2] signatures)."""
+        ([N, *embedding_shape] embeddings, [N, signature_dim] signatures)."""
         check_modality(modality)
         emb, sig = [], []
         for b in self._batches(images, batch_size):
@@ -86,8 +97,8 @@ class Embedder:
             emb.append(e[:, 0].float().cpu())
             sig.append(self.network.signature_of(e).cpu())
         if not emb:
-            return np.zeros((0, *self.shape), np.float32), np.zeros(
-                (0, self.network.signature_size**2), np.float32
+            return np.zeros((0, *self.embedding_shape), np.float32), np.zeros(
+                (0, self.network.signature_dim), np.float32
             )
         return torch.cat(emb).numpy(), torch.cat(sig).numpy()
 
@@ -134,7 +145,7 @@ def load_embedder(run_dir: Path, device: str | None = None) -> Embedder:
         raise DatasetError(
             weights, f"weights are for method {method!r}, the config says {cfg.training.method!r}"
         )
-    network = PlaceNetwork(cfg.model, method)
+    network = build_network(cfg.model, method)
     load_weights(weights, network)
     shape = (cfg.representation.rings, cfg.representation.sectors)
     embedder = Embedder(network, method, pick_device(device), shape)
@@ -156,11 +167,18 @@ def embed_sequence(
 
 
 def save_signatures(
-    path: Path, sigs: dict[str, np.ndarray], method: str, name: str, signature_size: int
+    path: Path,
+    sigs: dict[str, np.ndarray],
+    method: str,
+    name: str,
+    signature_size: int,
+    members: int = 1,
 ) -> None:
     """One npz that `np.load(path)` opens without pickles, with the settings that shape it."""
     meta = {"method": np.array(method), "name": np.array(name)}
-    savez_atomic(path, **meta, signature_size=np.array(signature_size, np.int64), **sigs)
+    shape = {k: np.array(v, np.int64) for k, v in (("signature_size", signature_size),
+                                                   ("members", members))}  # fmt: skip
+    savez_atomic(path, **meta, **shape, **sigs)
 
 
 SIGNATURE_KEYS = ("radar", "lidar", "poses", "timestamps", "method", "signature_size")
@@ -179,13 +197,15 @@ def load_signatures(path: Path) -> dict[str, np.ndarray]:
     if missing:
         raise DatasetError(path, f"not a signature bank: missing {missing}")
     size, method = bank["signature_size"], str(bank["method"])
-    if size.shape != () or size.dtype.kind not in "iu" or not 0 < size <= 4096:
-        raise DatasetError(path, f"signature_size {size!r} is not a positive integer")
+    members = bank.get("members", np.array(1))  # banks written before ensembles: one network
+    for key, value, most in (("signature_size", size, 4096), ("members", members, 64)):
+        if value.shape != () or value.dtype.kind not in "iu" or not 0 < value <= most:
+            raise DatasetError(path, f"{key} {value.tolist()!r} is not an integer in 1..{most}")
     if method not in TRAINING_METHODS:
         raise DatasetError(path, f"method {method!r} is not one of {TRAINING_METHODS}")
     if bank["timestamps"].ndim != 1:
         raise DatasetError(path, f"timestamps have shape {bank['timestamps'].shape}, not [N]")
-    n, d = len(bank["timestamps"]), int(size) ** 2
+    n, d = len(bank["timestamps"]), int(members) * int(size) ** 2
     want = {"radar": ((n, d), "f"), "lidar": ((n, d), "f"), "poses": ((n, 3), "f")}
     want["timestamps"] = ((n,), "iu")
     for key, (shape, kinds) in want.items():

@@ -5,6 +5,9 @@ and the U-Net embedding [batch, rings, sectors] (for re-ranking and yaw), with a
 dimension. The modality is baked in: a shared network serves both sensors with one file, a
 separate-variant run exports one file per sensor. The FFT signature is written as two fixed
 matrix products (`model.signature.dft_signature`), so the graph needs only standard operators.
+An ensemble's graph holds every member's U-Net and joins their outputs as `model.ensemble`
+does: its signature is [batch, members * size**2] and its embedding [batch, members * rings,
+sectors].
 
 onnx, onnxscript (torch's exporter) and onnxruntime (the check) are the optional `onnx` extra.
 `radar2lidar export` writes a model only after onnx.checker passes it (`to_onnx`) and
@@ -27,6 +30,7 @@ from torch import nn
 from radar2lidar import __version__
 from radar2lidar.errors import Radar2LidarError
 from radar2lidar.inference.embedder import Embedder
+from radar2lidar.model.ensemble import joined_signatures, member_networks
 from radar2lidar.model.signature import dft_signature, low_frequency_dft
 from radar2lidar.vocabulary import MODALITIES, check_modality
 
@@ -74,19 +78,25 @@ def served_modalities(embedder: Embedder, modality: str | None) -> tuple[str, ..
 
 
 class SignatureGraph(nn.Module):
-    """One sensor's folded U-Net and the signature, as the exported graph computes them."""
+    """One sensor's folded U-Net (one per ensemble member) and the signature, as the exported
+    graph computes them."""
 
     def __init__(self, embedder: Embedder, modality: str):
         super().__init__()
-        self.unet = copy.deepcopy(embedder.network.net(modality)).cpu().eval()
+        self.unets = nn.ModuleList(
+            copy.deepcopy(member.net(modality)).cpu().eval()
+            for member in member_networks(embedder.network)
+        )
         left, right = low_frequency_dft(*embedder.shape, embedder.network.signature_size)
         self.register_buffer("left", left)
         self.register_buffer("right", right)
         self.signature_norm = embedder.network.signature_norm
 
     def forward(self, polar_image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        embedding = self.unet(polar_image.unsqueeze(1))[:, 0]
-        return dft_signature(embedding, self.left, self.right, self.signature_norm), embedding
+        embeddings = [unet(polar_image.unsqueeze(1))[:, 0] for unet in self.unets]
+        norm = self.signature_norm
+        signatures = [dft_signature(e, self.left, self.right, norm) for e in embeddings]
+        return joined_signatures(signatures), torch.cat(embeddings, dim=1)
 
 
 def _metadata(embedder: Embedder, modalities: tuple[str, ...]) -> dict[str, str]:
@@ -98,6 +108,7 @@ def _metadata(embedder: Embedder, modalities: tuple[str, ...]) -> dict[str, str]
         "rings": str(embedder.shape[0]),
         "sectors": str(embedder.shape[1]),
         "signature_size": str(embedder.network.signature_size),
+        "members": str(embedder.members),
     }
     if embedder.config is not None:
         meta["variant"] = embedder.config.model.variant
@@ -150,7 +161,8 @@ def to_onnx(embedder: Embedder, modality: str | None = None) -> onnx.ModelProto:
     model.doc_string = (
         f"radar2lidar {embedder.method} network, {'/'.join(modalities)}: {INPUT} float32 "
         f"[{BATCH}, rings, sectors] polar image in [0, 1] -> {OUTPUTS[0]} float32 "
-        f"[{BATCH}, signature_size**2], {OUTPUTS[1]} float32 [{BATCH}, rings, sectors]"
+        f"[{BATCH}, members * signature_size**2], {OUTPUTS[1]} float32 "
+        f"[{BATCH}, members * rings, sectors]"
     )
     onnx.helper.set_model_props(model, _metadata(embedder, modalities))
     onnx.checker.check_model(model, full_check=True)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -181,6 +182,16 @@ def save_safetensors(
     Path(path).write_bytes(data)
 
 
+def _weights_metadata(cfg: Radar2LidarConfig, epoch: int) -> dict[str, str]:
+    """What `load_embedder` checks a weights file against its run's config.yaml with."""
+    return {
+        "format": "radar2lidar-weights-1",
+        "method": cfg.training.method,
+        "model_config": cfg.model.model_dump_json(),
+        "epoch": str(epoch),
+    }
+
+
 def save_checkpoint(
     run_dir: Path,
     epoch: int,
@@ -201,12 +212,7 @@ def save_checkpoint(
         return {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
 
     weights = tensors(network if averaged is None else averaged)
-    meta = {
-        "format": "radar2lidar-weights-1",
-        "method": cfg.training.method,
-        "model_config": cfg.model.model_dump_json(),
-        "epoch": str(epoch),
-    }
+    meta = _weights_metadata(cfg, epoch)
     opt_tensors, opt_meta = _split_optimizer(optimizer.state_dict())
     opt_tensors["rng.torch"] = torch.get_rng_state()
     with atomic_directory(final) as tmp:
@@ -253,3 +259,32 @@ def load_training_state(
     if rng is not None:
         torch.set_rng_state(rng)
     return state
+
+
+def save_ensemble_checkpoint(
+    run_dir: Path, member_runs: Sequence[Path], cfg: Radar2LidarConfig
+) -> Path:
+    """The members' last weights as one inference checkpoint of `run_dir` (`members.K.` before
+    each name, model.safetensors only: an ensemble is not trained as one), at their epoch, with
+    `cfg` (model.members of them) as the run's config.yaml. Written atomically; returns it."""
+    weights = []
+    for run in member_runs:
+        ckpt = latest_checkpoint(run)
+        if ckpt is None:
+            raise DatasetError(Path(run), "no finished checkpoint to join into the ensemble")
+        weights.append(ckpt / MODEL_FILE)
+    epochs = {checkpoint_epoch(w.parent) for w in weights}
+    if len(epochs) != 1:
+        raise DatasetError(Path(run_dir), f"its members stopped at different epochs {epochs}")
+    epoch = epochs.pop()
+    tensors = {
+        f"members.{k}.{name}": value
+        for k, path in enumerate(weights)
+        for name, value in _load_tensors(path).items()
+    }
+    final = Path(run_dir) / CHECKPOINTS / f"epoch_{epoch:04d}"
+    final.parent.mkdir(parents=True, exist_ok=True)
+    cfg.save(Path(run_dir) / CONFIG_NAME)
+    with atomic_directory(final) as tmp:
+        save_safetensors(tensors, tmp / MODEL_FILE, _weights_metadata(cfg, epoch))
+    return final

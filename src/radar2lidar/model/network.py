@@ -23,6 +23,7 @@ class PlaceNetwork(nn.Module):
     def __init__(self, cfg: ModelConfig, method: str = "joint"):
         super().__init__()
         self.signature_size, self.signature_norm = cfg.signature_size, cfg.signature_norm
+        self.signature_dim = cfg.signature_size**2  # values a signature holds
         self.radar_input = cfg.radar_input
         self.separate = method == "joint" and cfg.variant != "shared"
         names = MODALITIES if self.separate else ("shared",)

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from radar2lidar.config import ModelConfig
 from radar2lidar.errors import DatasetError
 from radar2lidar.preprocessing.store import PreparedSequence, load_prepared
 from radar2lidar.vocabulary import (
@@ -39,6 +40,12 @@ def settings_warnings(db: PreparedSequence, q: PreparedSequence) -> list[str]:
     return [
         f"representation.{k} differs: database {a[k]!r}, query {b[k]!r}" for k in a if a[k] != b[k]
     ]
+
+
+def model_settings(embedder: Any) -> ModelConfig | None:
+    """The model settings of the run an embedder was loaded from (None: built in code)."""
+    config = getattr(embedder, "config", None)
+    return None if config is None else config.model
 
 
 def load_embedders(

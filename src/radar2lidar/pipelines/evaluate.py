@@ -37,6 +37,7 @@ from radar2lidar.pipelines.descriptors import (
     DescriptorBank,
     load_embedders,
     load_sessions,
+    model_settings,
     settings_warnings,
 )
 from radar2lidar.pipelines.report import write_report
@@ -113,14 +114,15 @@ def _rerank(
     if cfg.density_neighbours:
         scales = bank.place_scales(method, db_session, db_mod, cfg.density_neighbours)
     # a shortlist as long as the re-ranking needs, beyond the reported ranking
+    candidates = cfg.rerank_length(model_settings(bank.embedder(method, q_mod)))
     first = signature_shortlist(
         bank.get(method, db_session, db_mod),
         bank.get(method, q_session, q_mod),
-        max(ranking_length(db_size, cfg), cfg.rerank_candidates),
+        max(ranking_length(db_size, cfg), candidates),
         cfg,
         scales,
     )
-    return rerank(first, q_emb, db_emb, cfg.rerank_candidates, term)
+    return rerank(first, q_emb, db_emb, candidates, term)
 
 
 def _self_similarity_rows(method: str, q: np.ndarray, db: np.ndarray, chunk: int = 512):

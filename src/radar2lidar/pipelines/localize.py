@@ -46,6 +46,7 @@ from radar2lidar.localization.matching import correlate, unit_spectra
 from radar2lidar.localization.registration import map_window, points_field, register
 from radar2lidar.localization.sequence import sequence_filter, step_lengths
 from radar2lidar.pipelines import localize_database as dbs
+from radar2lidar.pipelines.descriptors import model_settings
 from radar2lidar.pipelines.stages import StageTimer
 from radar2lidar.preprocessing.polar_images import quantise, radar_scan_context
 
@@ -139,12 +140,14 @@ def read_queries(
     return Queries(seq, np.stack(images), points, truth, source)
 
 
-def shortlist_length(opts: LocalizeOptions, ev: EvaluationConfig) -> int:
+def shortlist_length(opts: LocalizeOptions, ev: EvaluationConfig, embedder=None) -> int:
     """Places re-ranked by shift search: the option's, else as `evaluate` re-ranks each
-    shortlist."""
+    shortlist (the signature's: the Joint model's own length, unless the settings give one)."""
     if opts.candidates is not None:
         return opts.candidates
-    return ev.exhaustive_candidates if opts.shortlist == "coarse" else ev.rerank_candidates
+    if opts.shortlist == "coarse":
+        return ev.exhaustive_candidates
+    return ev.rerank_length(model_settings(embedder))
 
 
 class PlaceSearch:
@@ -163,7 +166,7 @@ class PlaceSearch:
         self.method, self.evaluation = opts.method, evaluation
         self.sectors, self.places = db.prepared.config.sectors, len(db.prepared)
         self.embedder = embedder
-        candidates = shortlist_length(opts, evaluation)
+        candidates = shortlist_length(opts, evaluation, embedder)
         self.k = self.places if candidates <= 0 else min(candidates, self.places)
         self.scan_contexts = db.prepared.lidar_sc  # Scan Context's, or its term in Joint's distance
         if opts.method == "scan-context":

@@ -1,4 +1,5 @@
-"""The recipe of the shipped pretrained model: simulate towns, prepare them, train one joint run.
+"""The recipe of the shipped pretrained model: simulate towns, prepare them, train one joint run
+(of `model.members` networks, each its own seed: `training.trainer`).
 
 Nothing real enters it: the towns are procedural (`simulation.towns` of them, seeds from
 `simulation.seed`), each driven `simulation.sessions` times, and every town is its own world, so
@@ -87,8 +88,9 @@ def run_pretraining(
     renders = None
     if mixed:
         renders = timer("map renders", lambda: _map_renders(cfg, out, prepared))
+    members = cfg.model.members
     run = timer(
-        "train joint",
+        "train joint" + (f" ({members} members, one after another)" if members > 1 else ""),
         lambda: train(
             cfg,
             paths,

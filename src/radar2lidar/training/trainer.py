@@ -34,6 +34,7 @@ from radar2lidar.model.checkpoint import (
     load_weights,
     read_run_config,
     save_checkpoint,
+    save_ensemble_checkpoint,
 )
 from radar2lidar.model.losses import (
     batch_hard_joint_loss,
@@ -276,7 +277,8 @@ def recalibrate_batchnorm(
 def _check_resumable(out: Path, cfg: Radar2LidarConfig, sources: list[dict[str, Any]]) -> None:
     saved = read_run_config(out)
     for section in ("model", "training"):
-        free = {"epochs", "num_threads"}  # neither changes the result of finished epochs
+        # none changes the result of finished epochs (the last, no training at all)
+        free = {"epochs", "num_threads", "rerank_candidates"}
         old = getattr(saved, section).model_dump(exclude=free)
         new = getattr(cfg, section).model_dump(exclude=free)
         diff = sorted(k for k in new if old.get(k) != new[k])
@@ -319,12 +321,44 @@ def train(
             "training.map_render_share > 0 needs the map renders of the training worlds: "
             "`radar2lidar pretrain` builds them, `train` cannot"
         )
+    if cfg.model.members > 1:
+        options = {"resume": resume, "progress": progress, "worlds": worlds}
+        return _train_members(cfg, train_paths, Path(out), map_renders=map_renders, **options)
     args = (cfg, [Path(p) for p in train_paths], Path(out), resume, progress, worlds, map_renders)
     with distributed.process_group() as ranks:
         if ranks is not None and not ranks.main:
             return _train(*args, ranks)
         with output_lock(out):
             return _train(*args, ranks)
+
+
+def member_runs(cfg: Radar2LidarConfig, out: Path) -> list[Path]:
+    """Where an ensemble run trains its members: out/members/seed_S, one per seed."""
+    seeds = range(cfg.training.seed, cfg.training.seed + cfg.model.members)
+    return [Path(out) / "members" / f"seed_{s}" for s in seeds]
+
+
+def _train_members(
+    cfg: Radar2LidarConfig, train_paths: Sequence[Path], out: Path, **options: Any
+) -> Path:
+    """`model.members` ordinary runs of seeds training.seed, + 1, ..., one after another with
+    every core (as fast as side by side on a core each), then joined into `out`'s checkpoint
+    (`model.ensemble`). Each member is the run its seed gives alone, and resumes as one."""
+    runs = member_runs(cfg, out)
+    with distributed.process_group() as ranks:  # one group for every member
+        for k, run in enumerate(runs):
+            member = cfg.model_copy(
+                update={
+                    "model": cfg.model.model_copy(update={"members": 1}),
+                    "training": cfg.training.model_copy(update={"seed": cfg.training.seed + k}),
+                }
+            )
+            train(member, train_paths, run, **options)
+        if ranks is not None and not ranks.main:
+            return out
+        with output_lock(out):
+            save_ensemble_checkpoint(out, runs, cfg)
+    return out
 
 
 def _train(
