@@ -94,7 +94,8 @@ def test_shipped_model_matches_pytorch_on_random_images(shipped):
         images = rng.random((n, *embedder.shape), dtype=np.float32)
         images[0] = rng.random(embedder.shape) < 0.1  # a lidar-like binary image too
         signature, embedding = run_onnx(onnx_session, images)
-        assert signature.shape == (n, 1024) and signature.dtype == np.float32
+        assert signature.shape == (n, embedder.network.signature_dim)
+        assert signature.dtype == np.float32
         want = embedder.signatures(images, "radar")
         np.testing.assert_allclose(signature, want, rtol=0, atol=TOLERANCE)
         np.testing.assert_allclose(embedding, embedder.embeddings(images, "radar"), atol=TOLERANCE)
@@ -146,7 +147,7 @@ def test_without_the_extra_export_says_how_to_install(monkeypatch, tmp_path):
 
 def test_help_keeps_its_brackets():
     said = " ".join(runner.invoke(app, ["export", "--help"]).output.split())
-    assert "[batch, 1024]" in said and "pip install 'radar2lidar[onnx]'" in said
+    assert "[batch, members x 1024]" in said and "pip install 'radar2lidar[onnx]'" in said
 
 
 def test_bad_run_and_modality_are_clear(onnx_extra, tmp_path):

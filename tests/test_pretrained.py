@@ -25,6 +25,7 @@ from radar2lidar.inference.pretrained import (
 )
 from radar2lidar.model.checkpoint import read_run_config
 from radar2lidar.pipelines.pretrain import run_pretraining
+from radar2lidar.training.trainer import member_runs
 
 
 def test_shipped_model_matches_its_card_and_recipe():
@@ -102,7 +103,9 @@ def test_pretrain_recipe_end_to_end_and_resumes(tmp_path):
     assert "2 simulated towns" in card["trained_on"] and card["sha256"][:16] in r.output
     assert card["command"].endswith(f"--config {tmp_path / 'config.yaml'}")  # not the preset
     assert load_embedder(exported).method == "joint"
-    sources = json.loads((tmp_path / "run" / "run.json").read_text())["sources"]
+    assert load_embedder(exported).members == 2  # the preset's: seeds 0 and 1
+    member = member_runs(read_run_config(exported), tmp_path / "run")[1]
+    sources = json.loads((member / "run.json").read_text())["sources"]
     assert [s["world"] for s in sources] == [0, 0, 1, 1]
     assert len({s["map_render_digest"] for s in sources}) == 4
     _assert_renders_show_their_places(tmp_path / "prepared", tmp_path / "map_renders")

@@ -368,8 +368,9 @@ def _deep_update(base: dict[str, Any], new: Mapping[str, Any]) -> dict[str, Any]
 # sim-to-real gap. Simulated Oxford re-drive among 10,000 wrong places: 83.0 -> 97.5 % (the four
 # grid towns before; docs/benchmarks.md). Since 2026-12-25 the signature is trained without the
 # embedding's level and scale (`signature_norm`, its margin scaled to match; the twelfth
-# recipe). float32: on CPUs without native bfloat16 (AMD EPYC VMs) bfloat16 is emulated and
-# several times slower.
+# recipe), and since the same day it is two seeds as one model (`members`), re-ranking 50
+# candidates, not 100 (both by rules written first, docs/benchmarks.md). float32: on CPUs
+# without native bfloat16 (AMD EPYC VMs) bfloat16 is emulated and several times slower.
 PRESETS["sim2real"] = _deep_update(
     json.loads(json.dumps(PRESETS["cpu"])),
     {
@@ -380,7 +381,12 @@ PRESETS["sim2real"] = _deep_update(
             "town_kind": "mixed",
             "radar_randomise": True,
         },
-        "model": {"base_channels": 16, "signature_norm": "unit"},
+        "model": {
+            "base_channels": 16,
+            "signature_norm": "unit",
+            "members": 2,
+            "rerank_candidates": 50,
+        },
         "training": {
             "margin": 0.02,
             "radar_augment": {"enabled": True},

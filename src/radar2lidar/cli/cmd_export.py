@@ -33,10 +33,11 @@ def export_command(
     """Export the network, polar image to signature, as ONNX with a dynamic batch dimension.
 
     Input polar_image float32 \\[batch, rings, sectors] in [0, 1]; outputs signature float32
-    \\[batch, 1024] and embedding float32 \\[batch, rings, sectors]. The model's metadata holds
-    the polar grid, the method, the sensors it serves and the weights' SHA-256. Every export is
-    checked with onnx.checker and against PyTorch in onnxruntime (within 1e-4) before it is
-    written. Needs the optional extra: pip install 'radar2lidar\\[onnx]'.
+    \\[batch, members x 1024] and embedding float32 \\[batch, members x rings, sectors] (an
+    ensemble's members side by side: 2 for the shipped model). The model's metadata holds the
+    polar grid, the method, the members, the sensors it serves and the weights' SHA-256. Every
+    export is checked with onnx.checker and against PyTorch in onnxruntime (within 1e-4) before
+    it is written. Needs the optional extra: pip install 'radar2lidar\\[onnx]'.
 
     [bold]Example[/]:
 

@@ -37,6 +37,7 @@ simulation:
   map_height_median: 6.0
   map_height_sigma: 0.6
   map_vegetation_share: 0.3
+  map_parking: 0.0
 model:
   base_channels: 16
   circular_padding: true
@@ -45,6 +46,8 @@ model:
   signature_norm: unit
   transform_loss_weight: 0.2
   radar_input: as_prepared
+  members: 2
+  rerank_candidates: 50
 training:
   method: joint
   mining: batch-hard
@@ -84,7 +87,7 @@ evaluation:
   max_n: 25
   loop_exclusion_frames: 50
   sc_candidate_fraction: 0.01
-  rerank_candidates: 100
+  rerank_candidates: null
   exhaustive_candidates: 50
   rerank_scan_context_weight: 0.25
   density_neighbours: 10
