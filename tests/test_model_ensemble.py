@@ -136,3 +136,21 @@ def test_the_onnx_graph_of_an_ensemble_is_its_embedder(trained, tmp_path):
     assert signature.shape == (3, 2048) and embedding.shape == (3, 80, 120)
     np.testing.assert_allclose(signature, want_signature, atol=TOLERANCE)
     np.testing.assert_allclose(embedding, want_embedding, atol=TOLERANCE)
+
+
+def test_a_run_may_change_its_rerank_length_but_not_what_shapes_its_weights(trained, tmp_path):
+    """model.rerank_candidates says how a model is used: a run's config may change it without
+    retraining (as an ensemble's member runs do), and its weights still load."""
+    import shutil
+
+    import yaml
+
+    run = shutil.copytree(trained["alone"], tmp_path / "run")
+    saved = yaml.safe_load((run / "config.yaml").read_text())
+    saved["model"]["rerank_candidates"] = 9
+    (run / "config.yaml").write_text(yaml.safe_dump(saved))
+    assert EvaluationConfig().rerank_length(load_embedder(run).config.model) == 9
+    saved["model"]["signature_norm"] = "raw"
+    (run / "config.yaml").write_text(yaml.safe_dump(saved))
+    with pytest.raises(DatasetError, match="trained with model settings"):
+        load_embedder(run)

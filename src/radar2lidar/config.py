@@ -11,7 +11,7 @@ import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -109,6 +109,13 @@ class SimulationConfig(Section):
 
 class ModelConfig(Section):
     """The shared U-Net and its FFT signature (paper Sec. 3.2)."""
+
+    # how the model is used, not what its weights are: a run may change it without retraining
+    USE_ONLY: ClassVar[frozenset[str]] = frozenset({"rerank_candidates"})
+
+    def weights_settings(self) -> dict[str, Any]:
+        """The settings that shape the weights (all but USE_ONLY)."""
+        return self.model_dump(mode="json", exclude=set(self.USE_ONLY))
 
     base_channels: int = Field(64, gt=0, description="encoder widths are 1x, 2x, 4x this")
     circular_padding: bool = Field(True, description="pad the sector axis circularly, not zeros")

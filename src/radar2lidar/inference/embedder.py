@@ -134,11 +134,11 @@ def load_embedder(run_dir: Path, device: str | None = None) -> Embedder:
             saved = ModelConfig(**saved_model)
         except ValidationError as e:
             raise DatasetError(weights, f"unreadable model settings in its metadata ({e})") from e
-        if saved != cfg.model:
+        if saved.weights_settings() != cfg.model.weights_settings():
             raise DatasetError(
                 weights,
-                f"trained with model settings {saved.model_dump(mode='json')}, but "
-                f"{run / 'config.yaml'} says {cfg.model.model_dump(mode='json')}",
+                f"trained with model settings {saved.weights_settings()}, but "
+                f"{run / 'config.yaml'} says {cfg.model.weights_settings()}",
             )
     method = meta.get("method", cfg.training.method)
     if method != cfg.training.method:

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from radar2lidar.config import Radar2LidarConfig, RadarAugmentConfig
+from radar2lidar.config import ModelConfig, Radar2LidarConfig, RadarAugmentConfig
 from radar2lidar.device import autocast, setup
 from radar2lidar.errors import ConfigError, DatasetError
 from radar2lidar.io_utils import output_lock, write_csv_atomic, write_json_atomic
@@ -277,8 +277,8 @@ def recalibrate_batchnorm(
 def _check_resumable(out: Path, cfg: Radar2LidarConfig, sources: list[dict[str, Any]]) -> None:
     saved = read_run_config(out)
     for section in ("model", "training"):
-        # none changes the result of finished epochs (the last, no training at all)
-        free = {"epochs", "num_threads", "rerank_candidates"}
+        # none changes the result of finished epochs
+        free = {"epochs", "num_threads", *ModelConfig.USE_ONLY}
         old = getattr(saved, section).model_dump(exclude=free)
         new = getattr(cfg, section).model_dump(exclude=free)
         diff = sorted(k for k in new if old.get(k) != new[k])
