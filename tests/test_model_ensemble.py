@@ -154,3 +154,23 @@ def test_a_run_may_change_its_rerank_length_but_not_what_shapes_its_weights(trai
     (run / "config.yaml").write_text(yaml.safe_dump(saved))
     with pytest.raises(DatasetError, match="trained with model settings"):
         load_embedder(run)
+
+
+def test_the_train_command_trains_an_ensemble(tmp_path):
+    from typer.testing import CliRunner
+
+    from radar2lidar.cli.main import app
+
+    data = write_prepared_sessions(tmp_path / "data", frames_per_session=30)
+    tiny = ["model.base_channels=4", "training.batch_size=4", "training.triplets_per_epoch=8",
+            "training.epochs=1", "training.num_threads=1", "model.members=2"]  # fmt: skip
+    args = ["train", "--preset", "cpu", "--out", str(tmp_path / "run"), "--no-progress"]
+    for path in data:
+        args += ["--train", str(path)]
+    for item in tiny:
+        args += ["--set", item]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "2 members" in result.output
+    assert load_embedder(tmp_path / "run").members == 2
+    assert {p.name for p in (tmp_path / "run" / "members").iterdir()} == {"seed_0", "seed_1"}

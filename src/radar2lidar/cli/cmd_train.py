@@ -48,6 +48,9 @@ def train_command(
     Under torchrun it trains data-parallel: training.batch_size is the whole batch, split over
     the processes (README, "Training on several GPUs or machines").
 
+    With model.members=M it trains M networks as one model, seeds training.seed, + 1, ...: each
+    an ordinary run under RUN/members/seed_S, one after another, joined into RUN's checkpoint.
+
     [bold]Example[/]:
 
         radar2lidar train --preset cpu --train prep/s1.npz --train prep/s2.npz --out runs/joint
@@ -62,9 +65,11 @@ def train_command(
     cfg = build_config(preset, config, [*(overrides or []), *fields("training", method=method)])
     main = main_process()  # under torchrun, rank 0 alone reports
     if main:
+        members = cfg.model.members
         console.print(
             f"training [bold]{cfg.training.method}[/] ({cfg.model.variant}, width "
-            f"{cfg.model.base_channels}) on {len(train)} sequence(s) -> {out}"
+            f"{cfg.model.base_channels}{f', {members} members' if members > 1 else ''}) on "
+            f"{len(train)} sequence(s) -> {out}"
         )
     run = run_training(cfg, train, out, resume=resume, progress=progress)
     if main:
