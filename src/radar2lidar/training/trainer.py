@@ -322,8 +322,13 @@ def train(
             "`radar2lidar pretrain` builds them, `train` cannot"
         )
     if cfg.model.members > 1:
-        options = {"resume": resume, "progress": progress, "worlds": worlds}
-        return _train_members(cfg, train_paths, Path(out), map_renders=map_renders, **options)
+        options = {
+            "resume": resume,
+            "progress": progress,
+            "worlds": worlds,
+            "map_renders": map_renders,
+        }
+        return _train_members(cfg, train_paths, Path(out), **options)
     args = (cfg, [Path(p) for p in train_paths], Path(out), resume, progress, worlds, map_renders)
     with distributed.process_group() as ranks:
         if ranks is not None and not ranks.main:
@@ -341,9 +346,10 @@ def member_runs(cfg: Radar2LidarConfig, out: Path) -> list[Path]:
 def _train_members(
     cfg: Radar2LidarConfig, train_paths: Sequence[Path], out: Path, **options: Any
 ) -> Path:
-    """`model.members` ordinary runs of seeds training.seed, + 1, ..., one after another with
-    every core (as fast as side by side on a core each), then joined into `out`'s checkpoint
-    (`model.ensemble`). Each member is the run its seed gives alone, and resumes as one."""
+    """`model.members` ordinary runs of seeds training.seed, + 1, ..., one after another, each
+    with training.num_threads (every core by default: as fast as side by side on a core each),
+    then joined into `out`'s checkpoint (`model.ensemble`). Each member is the run its seed
+    gives alone, and resumes as one."""
     runs = member_runs(cfg, out)
     with distributed.process_group() as ranks:  # one group for every member
         for k, run in enumerate(runs):
