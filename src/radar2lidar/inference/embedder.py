@@ -176,9 +176,9 @@ def save_signatures(
 ) -> None:
     """One npz that `np.load(path)` opens without pickles, with the settings that shape it."""
     meta = {"method": np.array(method), "name": np.array(name)}
-    shape = {k: np.array(v, np.int64) for k, v in (("signature_size", signature_size),
-                                                   ("members", members))}  # fmt: skip
-    savez_atomic(path, **meta, **shape, **sigs)
+    meta["signature_size"] = np.array(signature_size, np.int64)
+    meta["members"] = np.array(members, np.int64)
+    savez_atomic(path, **meta, **sigs)
 
 
 SIGNATURE_KEYS = ("radar", "lidar", "poses", "timestamps", "method", "signature_size")

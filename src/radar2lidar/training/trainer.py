@@ -322,13 +322,15 @@ def train(
             "`radar2lidar pretrain` builds them, `train` cannot"
         )
     if cfg.model.members > 1:
-        options = {
-            "resume": resume,
-            "progress": progress,
-            "worlds": worlds,
-            "map_renders": map_renders,
-        }
-        return _train_members(cfg, train_paths, Path(out), **options)
+        return _train_members(
+            cfg,
+            train_paths,
+            Path(out),
+            resume=resume,
+            progress=progress,
+            worlds=worlds,
+            map_renders=map_renders,
+        )
     args = (cfg, [Path(p) for p in train_paths], Path(out), resume, progress, worlds, map_renders)
     with distributed.process_group() as ranks:
         if ranks is not None and not ranks.main:
