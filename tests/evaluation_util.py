@@ -78,7 +78,7 @@ class FakeEmbedder:
 
     def __init__(self, method: str = "joint", size: int = 32):
         self.method, self.size = method, size
-        self.shape = (RINGS, SECTORS)
+        self.shape, self.members = (RINGS, SECTORS), 1
 
     def signatures(self, images: np.ndarray, modality: str) -> np.ndarray:
         spec = np.abs(np.fft.fft(np.asarray(images, np.float32), axis=2))[:, :, : self.size]

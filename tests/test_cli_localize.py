@@ -222,12 +222,16 @@ def test_the_signature_shortlist_is_rescaled_as_the_evaluation_settings_say(
         assert res.exit_code == 0, res.output
         return (tmp_path / "o" / "poses.csv").read_text()
 
+    from radar2lidar.inference.embedder import load_embedder
+    from radar2lidar.inference.pretrained import joint_run
+
+    members = load_embedder(joint_run(None, log=lambda s: None)).members  # one scale each
     first = run(3)
-    assert len(calls) == 1 and calls[0][0] == calls[0][1] > 5 and calls[0][2] == 3
+    assert len(calls) == members and all(c[0] == c[1] > 5 and c[2] == 3 for c in calls)
     assert (tmp_path / "o" / "database_scales.npz").is_file()
-    assert run(3) == first and len(calls) == 1  # read from the cache, the same answers
+    assert run(3) == first and len(calls) == members  # read from the cache, the same answers
     run(4)
-    assert len(calls) == 2 and calls[1][2] == 4
+    assert len(calls) == 2 * members and calls[-1][2] == 4
 
 
 def test_joints_place_distance_adds_scan_contexts_term_as_the_evaluation_settings_say(town):

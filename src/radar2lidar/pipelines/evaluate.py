@@ -15,7 +15,6 @@ import numpy as np
 
 from radar2lidar.baselines.scan_context import sc_distance_rows
 from radar2lidar.config import EvaluationConfig
-from radar2lidar.evaluation.density import signature_shortlist
 from radar2lidar.evaluation.exhaustive_rerank import exhaustive_rerank
 from radar2lidar.evaluation.knn import pairwise_distances
 from radar2lidar.evaluation.loop_closure import (
@@ -23,6 +22,7 @@ from radar2lidar.evaluation.loop_closure import (
     loop_closure,
     loop_closure_streamed,
 )
+from radar2lidar.evaluation.member_shortlist import member_shortlist
 from radar2lidar.evaluation.rerank import ScanContextTerm, rerank
 from radar2lidar.evaluation.retrieval import (
     Retrieval,
@@ -115,9 +115,9 @@ def _rerank(
         scales = bank.place_scales(method, db_session, db_mod, cfg.density_neighbours)
     # a shortlist as long as the re-ranking needs, beyond the reported ranking
     candidates = cfg.rerank_length(model_settings(bank.embedder(method, q_mod)))
-    first = signature_shortlist(
-        bank.get(method, db_session, db_mod),
-        bank.get(method, q_session, q_mod),
+    first = member_shortlist(
+        bank.member_signatures(method, db_session, db_mod),
+        bank.member_signatures(method, q_session, q_mod),
         max(ranking_length(db_size, cfg), candidates),
         cfg,
         scales,

@@ -34,6 +34,7 @@ from radar2lidar.datasets.factory import open_sequence
 from radar2lidar.datasets.occupancy_map import load_pose_file
 from radar2lidar.errors import DatasetError
 from radar2lidar.evaluation.localization import accepted_pr, localization_metrics, pose_errors
+from radar2lidar.evaluation.member_shortlist import member_columns, member_shortlist
 from radar2lidar.evaluation.rerank import ScanContextTerm, shift_to_yaw
 from radar2lidar.io_utils import (
     locks_output,
@@ -174,7 +175,8 @@ class PlaceSearch:
             return
         from radar2lidar.evaluation.exhaustive_rerank import coarse_index
 
-        self.signatures, features = dbs.joint_features(embedder, db, cache)
+        signatures, features = dbs.joint_features(embedder, db, cache)
+        self.signatures = member_columns(signatures, embedder.members)  # what shortlists search
         self.spectra = unit_spectra(features)
         self.coarse = self.scales = None
         if opts.shortlist == "coarse" and self.k < self.places:
@@ -205,9 +207,8 @@ class PlaceSearch:
         return dist, q_feat
 
     def _signature_shortlist(self, q_sig: np.ndarray) -> np.ndarray:
-        from radar2lidar.evaluation.density import signature_shortlist
-
-        first = signature_shortlist(self.signatures, q_sig, self.k, self.evaluation, self.scales)
+        q_sigs = member_columns(q_sig, len(self.signatures))
+        first = member_shortlist(self.signatures, q_sigs, self.k, self.evaluation, self.scales)
         return first.ranking[:, : self.k]
 
     def shifts(self, features: np.ndarray, chosen: np.ndarray) -> np.ndarray:

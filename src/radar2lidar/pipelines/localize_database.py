@@ -155,15 +155,17 @@ def joint_features(embedder, db: Database, out: Path | None) -> tuple[np.ndarray
 
 
 def place_scales_cached(
-    signatures: np.ndarray, db: Database, neighbours: int, out: Path | None
-) -> np.ndarray:
-    """`evaluation.density.place_scales` of the database's places, cached under OUT by the
-    signatures, the places and `neighbours` (None: not cached): about 20 s at 100,000 places."""
+    signatures: list[np.ndarray], db: Database, neighbours: int, out: Path | None
+) -> list[np.ndarray]:
+    """`evaluation.density.place_scales` of the database's places by each member's
+    `signatures`, cached under OUT by them, the places and `neighbours` (None: not cached):
+    about 20 s a member at 100,000 places."""
     from radar2lidar.evaluation.density import place_scales
 
     def build() -> dict[str, np.ndarray]:
-        return {"scales": place_scales(signatures, db.prepared.poses, neighbours)}
+        poses = db.prepared.poses
+        return {"scales": np.stack([place_scales(s, poses, neighbours) for s in signatures])}
 
-    key = array_digest(signatures, db.prepared.poses, extra=f"k={neighbours}")
+    key = array_digest(*signatures, db.prepared.poses, extra=f"k={neighbours}")
     path = None if out is None else out / "database_scales.npz"
-    return _cached_arrays(path, key, build)["scales"]
+    return list(np.atleast_2d(_cached_arrays(path, key, build)["scales"]))  # older files: [N]
