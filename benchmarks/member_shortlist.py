@@ -1,5 +1,5 @@
 """An ensemble's Joint + re-rank among 100,000 map-built places: the joined signature's
-shortlist against the members' own, interleaved (`evaluation.member_shortlist`), timed in
+shortlist against the members' order of its pool (`evaluation.member_shortlist`), timed in
 alternation in one process, with Joint's signature search as the reference.
 
 The database is `scale_geometry.py`'s (the map's 750 places and the map-built wrong places);
@@ -99,12 +99,7 @@ class Shortlists:
         self.k = max(ranking_length(len(db), cfg), self.length)
         sig = {s: bank.get("joint", s, m) for s, m in (("database", "lidar"), ("query", "radar"))}
         self.joined = (sig["database"], sig["query"])
-        self.split = tuple(
-            bank.member_signatures("joint", s, m)
-            for s, m in (("database", "lidar"), ("query", "radar"))
-        )
-        for signatures in [self.joined[0], *self.split[0]]:
-            warm_index(signatures, cfg)
+        warm_index(self.joined[0], cfg)
         k = cfg.density_neighbours
         self.joined_scales = place_scales(self.joined[0], db.poses, k)
         self.member_scales = bank.place_scales("joint", "database", "lidar", k)
@@ -121,7 +116,9 @@ class Shortlists:
         if joined:
             first = signature_shortlist(*self.joined, self.k, self.cfg, self.joined_scales)
         else:
-            first = member_shortlist(*self.split, self.k, self.cfg, self.member_scales)
+            first = member_shortlist(
+                *self.joined, self.members, self.k, self.cfg, self.member_scales
+            )
         return rerank(first, *self.embeddings, self.length, self.term)
 
     def recall(self, retrieval) -> float:

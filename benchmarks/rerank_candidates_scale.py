@@ -57,12 +57,11 @@ def ms_one_at_a_time(bank: DescriptorBank, cfg: EvaluationConfig) -> float:
     made beforehand: the signatures' index, the places' scales, and the spectra of their
     embeddings and polar images (`embedding_spectra`, `column_spectra`)."""
     q, db = bank.sessions["query"], bank.sessions["database"]
-    db_sig = bank.member_signatures("joint", "database", "lidar")
-    q_sig = bank.member_signatures("joint", "query", "radar")
+    db_sig, q_sig = bank.get("joint", "database", "lidar"), bank.get("joint", "query", "radar")
+    members = bank.embedder("joint", "radar").members
     db_emb, q_emb = (bank.embeddings("joint", s, m) for s, m in [("database", "lidar"),
                                                                   ("query", "radar")])  # fmt: skip
-    for member in db_sig:
-        warm_index(member, cfg)
+    warm_index(db_sig, cfg)
     k, scales = cfg.rerank_length(), None
     if cfg.density_neighbours:
         scales = bank.place_scales("joint", "database", "lidar", cfg.density_neighbours)
@@ -70,7 +69,7 @@ def ms_one_at_a_time(bank: DescriptorBank, cfg: EvaluationConfig) -> float:
     w = cfg.rerank_scan_context_weight
     t0 = time.perf_counter()
     for i in range(len(q)):
-        first = member_shortlist(db_sig, [q[i : i + 1] for q in q_sig], k, cfg, scales)
+        first = member_shortlist(db_sig, q_sig[i : i + 1], members, k, cfg, scales)
         term = ScanContextTerm(q.radar_sc[i : i + 1], db.lidar_sc, w, sc_spectra)
         rerank(first, q_emb[i : i + 1], db_emb, k, term, spectra)
     return 1000.0 * (time.perf_counter() - t0) / len(q)

@@ -1,14 +1,18 @@
-"""An ensemble's shortlist: each member's own signature shortlist, interleaved
-(evaluation.member_shortlist), and the index cache that keeps each member's index."""
+"""An ensemble's shortlist: the joined signature's pool, re-ordered by each member and
+interleaved (evaluation.member_shortlist)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from radar2lidar.config import EvaluationConfig
-from radar2lidar.evaluation import ann, knn
 from radar2lidar.evaluation.density import signature_shortlist
-from radar2lidar.evaluation.member_shortlist import interleaved, member_columns, member_shortlist
+from radar2lidar.evaluation.member_shortlist import (
+    interleaved,
+    member_columns,
+    member_distances,
+    member_shortlist,
+)
 from radar2lidar.evaluation.retrieval import Retrieval
 
 
@@ -46,41 +50,45 @@ def test_interleaving_matches_a_plain_loop_and_holds_every_members_first_k():
         assert len(set(row)) == len(row) == 20
 
 
-def test_one_networks_shortlist_is_its_own_and_an_ensembles_is_its_members():
+def members_order_by_hand(db, q, members, pool, scales, exponent):
+    """Each query's `pool` nearest joined signatures, ordered by each member's own distance over
+    its scale**exponent, interleaved; then the rest of the joined order, to 60 places."""
+    joined = np.argsort(np.linalg.norm(db[None] - q[:, None], axis=2), axis=1, kind="stable")
+    head = joined[:, :pool]
+    cols = np.split(np.arange(db.shape[1]), members)
+    orders = []
+    for m, c in enumerate(cols):
+        d = np.linalg.norm(db[head][:, :, c] - q[:, None, c], axis=2) / scales[m][head] ** exponent
+        orders.append(np.take_along_axis(head, np.argsort(d, axis=1, kind="stable"), 1))
+    return np.concatenate([interleaved_by_hand(orders), joined[:, pool:]], axis=1)[:, :60]
+
+
+def test_one_networks_shortlist_is_its_own_and_an_ensembles_its_members_order_of_one_pool():
     rng = np.random.default_rng(1)
-    db, q = rng.normal(size=(200, 16)).astype(np.float32), rng.normal(size=(7, 16))
-    q = q.astype(np.float32)
-    (alone,) = member_columns(db, 1)
-    assert alone is db
-    cfg = EvaluationConfig()
-    want = signature_shortlist(db, q, 10, cfg)
-    got = member_shortlist([db], [q], 10, cfg)
-    np.testing.assert_array_equal(got.ranking, want.ranking)
-    members_db, members_q = member_columns(db, 2), member_columns(q, 2)
-    assert all(m.flags.c_contiguous and m.shape == (200, 8) for m in members_db)
-    np.testing.assert_array_equal(np.concatenate(members_db, axis=1), db)
+    db = rng.normal(size=(200, 16)).astype(np.float32)
+    q = (db[:7] + 0.5 * rng.normal(size=(7, 16))).astype(np.float32)
+    cfg = EvaluationConfig(density_pool=40)
     scales = [rng.uniform(0.5, 2, 200).astype(np.float32) for _ in range(2)]
-    got = member_shortlist(members_db, members_q, 10, cfg, scales)
-    each = [
-        signature_shortlist(d, x, 10, cfg, s)
-        for d, x, s in zip(members_db, members_q, scales, strict=True)
-    ]
-    np.testing.assert_array_equal(got.ranking, interleaved_by_hand([e.ranking for e in each]))
-    assert not np.array_equal(got.ranking, want.ranking)
+    for given in (None, scales[:1]):
+        want = signature_shortlist(db, q, 60, cfg, None if given is None else given[0])
+        got = member_shortlist(db, q, 1, 60, cfg, given)
+        np.testing.assert_array_equal(got.ranking, want.ranking)
+    got = member_shortlist(db, q, 2, 60, cfg, scales)
+    assert got.ranking.shape == (7, 60) and np.isinf(got.distances[:, 40:]).all()
+    np.testing.assert_array_equal(got.ranking, members_order_by_hand(db, q, 2, 40, scales, 0.5))
+    unscaled = member_shortlist(db, q, 2, 60, cfg)
+    ones = [np.ones(200, np.float32)] * 2
+    np.testing.assert_array_equal(unscaled.ranking, members_order_by_hand(db, q, 2, 40, ones, 1))
+    joined = signature_shortlist(db, q, 60, cfg)
+    assert not np.array_equal(unscaled.ranking[:, :10], joined.ranking[:, :10])
 
 
-def test_the_index_of_each_member_is_built_once_as_they_take_turns(monkeypatch):
-    built = []
-    build = ann.build_index
-    monkeypatch.setattr(ann, "build_index", lambda db, plan: built.append(1) or build(db, plan))
-    rng = np.random.default_rng(2)
-    arrays = [rng.normal(size=(300, 8)).astype(np.float32) for _ in range(knn.KEPT_INDEXES)]
-    plan = ann.plan_index(300, 8, kind="hnsw")
-    for _ in range(3):
-        for a in arrays:
-            knn.auto_index(a, plan)
-    assert len(built) == knn.KEPT_INDEXES
-    knn.auto_index(rng.normal(size=(300, 8)).astype(np.float32), plan)  # one more: the oldest goes
-    knn.auto_index(arrays[-1], plan)
-    knn.auto_index(arrays[0], plan)
-    assert len(built) == knn.KEPT_INDEXES + 2
+def test_member_distances_are_each_members_own():
+    rng = np.random.default_rng(3)
+    db, q = rng.normal(size=(50, 12)), rng.normal(size=(40, 12))
+    cand = rng.integers(0, 50, size=(40, 9))
+    got = member_distances(db, q, cand, 3)
+    for m, c in enumerate(np.split(np.arange(12), 3)):
+        want = np.linalg.norm(db[cand][:, :, c] - q[:, None, c], axis=2)
+        np.testing.assert_allclose(got[:, :, m], want, rtol=1e-5)
+    assert [a.shape for a in member_columns(db, 3)] == [(50, 4)] * 3

@@ -15,6 +15,7 @@ from radar2lidar.config import EvaluationConfig, ModelConfig
 from radar2lidar.errors import DatasetError
 from radar2lidar.evaluation.density import signature_shortlist
 from radar2lidar.evaluation.member_shortlist import interleaved
+from radar2lidar.evaluation.retrieval import Retrieval
 from radar2lidar.inference.embedder import load_embedder, load_signatures, save_signatures
 from radar2lidar.model.checkpoint import MODEL_FILE, latest_checkpoint, save_ensemble_checkpoint
 from radar2lidar.pipelines.descriptors import DescriptorBank
@@ -22,8 +23,6 @@ from radar2lidar.pipelines.evaluate import run_tasks
 from radar2lidar.pipelines.localize import LocalizeOptions, shortlist_length
 from radar2lidar.preprocessing.store import load_prepared
 from radar2lidar.training.trainer import member_runs, train
-
-TASK_SESSIONS = (("database", "lidar"), ("query", "radar"))  # R2L
 
 
 @pytest.fixture(scope="module")
@@ -90,21 +89,26 @@ def test_the_models_own_rerank_length_holds_unless_the_settings_give_one(trained
     assert shortlist_length(LocalizeOptions(), EvaluationConfig(), ensemble) == 50  # coarse
 
 
-def test_an_ensembles_rerank_shortlists_each_members_own_signatures(trained):
-    """Joint + re-rank re-ranks the first 7 (the model's length) of the members' own
-    shortlists interleaved, not the joined signature's nearest; Joint keeps the joined one."""
+def test_an_ensembles_rerank_takes_its_members_order_of_the_joined_pool(trained):
+    """Joint + re-rank re-ranks the first 7 (the model's length) of the members' own orders
+    of the joined signature's nearest places, interleaved; Joint keeps the joined order."""
     db, q = (load_prepared(p) for p in trained["data"][:2])
     bank = DescriptorBank(
         {"database": db, "query": q}, {"joint": load_embedder(trained["ensemble"])}
     )
     cfg = EvaluationConfig(tasks=("R2L",), density_neighbours=0, rerank_scan_context_weight=0)
     got = run_tasks(bank, cfg, query_session="query", methods=("joint", "joint_rerank"))
-    members = zip(*(bank.member_signatures("joint", s, m) for s, m in TASK_SESSIONS), strict=True)
-    each = [signature_shortlist(d, x, 25, cfg) for d, x in members]
-    head = interleaved(each).ranking[:, :7]
+    db_sig, q_sig = (
+        bank.get("joint", s, m) for s, m in (("database", "lidar"), ("query", "radar"))
+    )
+    orders = []
+    for cols in np.split(np.arange(db_sig.shape[1]), 2):  # the pool is all 40 places here
+        d = np.linalg.norm(db_sig[None, :, cols] - q_sig[:, None, cols], axis=2)
+        orders.append(Retrieval(np.argsort(d, axis=1, kind="stable"), d.astype(np.float32)))
+    head = interleaved(orders).ranking[:, :7]
     reranked = got["joint_rerank"]["R2L"].ranking[:, :7]
     assert all(set(a) == set(b) for a, b in zip(reranked, head, strict=True))
-    joined = signature_shortlist(*(bank.get("joint", s, m) for s, m in TASK_SESSIONS), 25, cfg)
+    joined = signature_shortlist(db_sig, q_sig, 25, cfg)
     np.testing.assert_array_equal(got["joint"]["R2L"].ranking, joined.ranking)
     assert any(set(a) != set(b) for a, b in zip(head, joined.ranking[:, :7], strict=True))
 

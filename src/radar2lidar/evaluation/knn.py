@@ -126,14 +126,12 @@ def knn(
     raise ValueError(f"unknown backend {backend!r}")
 
 
-KEPT_INDEXES = 4  # the joined signatures' and each member's of an ensemble (member_shortlist)
-_auto_indexes: list = []  # [(key, weakref to the array's memory, index, norms)], latest first
+_last_auto_index: list = []  # [(key, weakref to the array's memory, index, norms)]: one entry
 
 
 def auto_index(db: np.ndarray, plan) -> tuple:
     """The index of `knn`'s automatic path over `db` and the rows' `ann.row_norms` (which
-    change no bit of a search, only spare it work), kept for the next calls on the same array (the
-    latest `KEPT_INDEXES` arrays').
+    change no bit of a search, only spare it work), kept for the next call on the same array.
 
     `evaluate` searches one database once per task and method, and IVF-PQ takes seconds to build
     at 100,000 places. The key is the array's memory (its owner while that lives, address,
@@ -149,13 +147,10 @@ def auto_index(db: np.ndarray, plan) -> tuple:
     address = db.__array_interface__["data"][0]
     sample = db[:: max(1, len(db) // 64)]
     key = (id(owner), address, db.shape, db.strides, plan.built_by(), array_digest(sample))
-    for i, entry in enumerate(_auto_indexes):
-        if entry[0] == key and entry[1]() is owner:
-            _auto_indexes.insert(0, _auto_indexes.pop(i))
-            return entry[2:]
+    if _last_auto_index and _last_auto_index[0][0] == key and _last_auto_index[0][1]() is owner:
+        return _last_auto_index[0][2:]
     index, norms = build_index(db, plan), row_norms(db)
-    _auto_indexes.insert(0, (key, weakref.ref(owner), index, norms))
-    del _auto_indexes[KEPT_INDEXES:]
+    _last_auto_index[:] = [(key, weakref.ref(owner), index, norms)]
     return index, norms
 
 

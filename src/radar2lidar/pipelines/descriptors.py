@@ -136,34 +136,20 @@ class DescriptorBank:
             self._cache[key] = coarse_index(self.embeddings(method, session, modality))
         return self._cache[key]
 
-    def member_signatures(self, method: str, session: str, modality: str) -> list[np.ndarray]:
-        """Each member's own signatures, which an ensemble's re-rank shortlists by
-        (`evaluation.member_shortlist`); one network's are `get`'s."""
-        from radar2lidar.evaluation.member_shortlist import member_columns
-
-        method = signature_method(method)
-        signatures = self.get(method, session, modality)
-        members = self.embedder(method, modality).members
-        if members == 1:
-            return [signatures]
-        keys = [(f"{method} member {i}", session, modality) for i in range(members)]
-        if keys[0] not in self._cache:  # arrays: `head` slices them, and finds their index
-            self._cache.update(zip(keys, member_columns(signatures, members), strict=True))
-        return [self._cache[key] for key in keys]
-
     def place_scales(
         self, method: str, session: str, modality: str, neighbours: int
     ) -> list[np.ndarray]:
         """Each place's neighbourhood scale for the signature shortlist (`evaluation.density`),
         one array per member: learned from the whole session, so `head` builds them anew."""
         from radar2lidar.evaluation.density import place_scales
+        from radar2lidar.evaluation.member_shortlist import member_columns
 
         key = (f"{signature_method(method)} scales {neighbours}", session, modality)
         if key not in self._cache:
-            poses = self.sessions[session].poses
+            poses, members = self.sessions[session].poses, self.embedder(method, modality).members
             self._cache[key] = tuple(  # not an array: `head` does not slice it
                 place_scales(sig, poses, neighbours)
-                for sig in self.member_signatures(method, session, modality)
+                for sig in member_columns(self.get(method, session, modality), members)
             )
         return list(self._cache[key])
 

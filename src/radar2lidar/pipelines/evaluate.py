@@ -116,8 +116,9 @@ def _rerank(
     # a shortlist as long as the re-ranking needs, beyond the reported ranking
     candidates = cfg.rerank_length(model_settings(bank.embedder(method, q_mod)))
     first = member_shortlist(
-        bank.member_signatures(method, db_session, db_mod),
-        bank.member_signatures(method, q_session, q_mod),
+        bank.get(method, db_session, db_mod),
+        bank.get(method, q_session, q_mod),
+        bank.embedder(method, q_mod).members,
         max(ranking_length(db_size, cfg), candidates),
         cfg,
         scales,

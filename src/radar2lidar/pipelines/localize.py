@@ -175,16 +175,14 @@ class PlaceSearch:
             return
         from radar2lidar.evaluation.exhaustive_rerank import coarse_index
 
-        signatures, features = dbs.joint_features(embedder, db, cache)
-        self.signatures = member_columns(signatures, embedder.members)  # what shortlists search
+        self.signatures, features = dbs.joint_features(embedder, db, cache)
         self.spectra = unit_spectra(features)
         self.coarse = self.scales = None
         if opts.shortlist == "coarse" and self.k < self.places:
             self.coarse = coarse_index(features)
         elif evaluation.density_neighbours and self.k < self.places:
-            self.scales = dbs.place_scales_cached(
-                self.signatures, db, evaluation.density_neighbours, cache
-            )
+            members = member_columns(self.signatures, embedder.members)
+            self.scales = dbs.place_scales_cached(members, db, evaluation.density_neighbours, cache)
 
     def distances(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(distance to every place [Q, M] of uint8 radar images [Q, R, S], and what `shifts`
@@ -207,8 +205,9 @@ class PlaceSearch:
         return dist, q_feat
 
     def _signature_shortlist(self, q_sig: np.ndarray) -> np.ndarray:
-        q_sigs = member_columns(q_sig, len(self.signatures))
-        first = member_shortlist(self.signatures, q_sigs, self.k, self.evaluation, self.scales)
+        first = member_shortlist(
+            self.signatures, q_sig, self.embedder.members, self.k, self.evaluation, self.scales
+        )
         return first.ranking[:, : self.k]
 
     def shifts(self, features: np.ndarray, chosen: np.ndarray) -> np.ndarray:

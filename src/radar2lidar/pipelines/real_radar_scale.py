@@ -69,9 +69,7 @@ def build_offline(bank: DescriptorBank, cfg: EvaluationConfig) -> None:
     if bank.can_run("joint_exhaustive", "R2L"):
         bank.coarse_index("joint_exhaustive", "database", "lidar")
     if bank.can_run("joint", "R2L"):
-        for signatures in [bank.get("joint", "database", "lidar"),
-                           *bank.member_signatures("joint", "database", "lidar")]:  # fmt: skip
-            warm_index(signatures, cfg)  # Joint's, and each member's for Joint + re-rank's
+        warm_index(bank.get("joint", "database", "lidar"), cfg)
         if cfg.density_neighbours:
             bank.place_scales("joint_rerank", "database", "lidar", cfg.density_neighbours)
 
