@@ -281,7 +281,8 @@ class EvaluationConfig(Section):
         1000,
         gt=0,
         description="signature neighbours put in that scaled order before the re-rank takes its "
-        "first evaluation.rerank_candidates",
+        "first evaluation.rerank_candidates (an ensemble's: the pool each member re-orders, "
+        "evaluation.member_shortlist)",
     )
     recall_distances: tuple[float, ...] = Field(
         (1.0, 3.0, 5.0, 10.0), description="metres: recall@1 is also reported at each of these"

@@ -5,9 +5,9 @@ a query pulls wrong places into the list the others would have kept them out of:
 simulator's render of the seq07 re-drive the shipped pair's joined shortlist of 50 missed 6.5 %
 of the true places among 10,000 wrong ones. Each member's own order of the joined signature's
 first `evaluation.density_pool` places, interleaved rank by rank, missed 2.5 %, as each
-member's own index did, at the cost of one search (docs/benchmarks.md, "An ensemble's
-shortlist"). The re-rank then takes the first K of it, as it takes the first K of one
-network's.
+member's own index did (docs/benchmarks.md, "An ensemble's shortlist"). It costs the one index
+search and each member's distance to the pool's places: 8.3 ms a query among 100,000. The
+re-rank then takes the first K of it, as it takes the first K of one network's.
 """
 
 from __future__ import annotations
